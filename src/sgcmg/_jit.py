@@ -1,0 +1,38 @@
+"""The one place that decides how sgcmg's kernels are compiled.
+
+``NUMBA_DISABLE_JIT=1`` turns every kernel into plain Python (for debugging and
+coverage).  Compiled kernels are cached on disk so a new process loads them
+instead of compiling again.  Numba checks a cached kernel only against the
+file that defines it, not against the laws it inlines from other files, so
+the cache lives in a folder named after a hash of all of sgcmg's sources: any
+edit anywhere gives a fresh cache.  ``NUMBA_CACHE_DIR`` still wins if set.
+"""
+
+import hashlib
+import os
+from pathlib import Path
+
+import numba
+
+
+def _cache_dir() -> str:
+    package = Path(__file__).resolve().parent
+    digest = hashlib.sha1(numba.__version__.encode())
+    for path in sorted(package.rglob("*.py")):
+        digest.update(path.read_bytes())
+    root = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
+    return str(root / "sgcmg" / f"numba-{digest.hexdigest()[:16]}")
+
+
+if not os.environ.get("NUMBA_CACHE_DIR"):
+    numba.config.CACHE_DIR = _cache_dir()
+
+#: Small physical laws, inlined at the numba IR level into the kernel (numba does
+#: not inline across separately compiled functions, and a call per law per RK
+#: stage costs more than the law itself).
+law = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+
+#: Entry points called from Python.  They release the GIL, so the engine runs
+#: slices of a batch on plain threads, one per core (no numba threading layer,
+#: which keeps the kernels safe inside Dask worker processes).
+batch_kernel = numba.njit(cache=True, nogil=True, error_model="numpy")

@@ -1,0 +1,59 @@
+"""From a parameter set or a finished run to the spec's metrics and the linear speed loop."""
+
+from __future__ import annotations
+
+from ..params import Params
+from .linear import SpeedLoop, margin_to_json, rigid_plant, speed_loop, two_inertia_plant
+from .metrics import compute_metrics
+
+__all__ = ["linear_plant", "linear_speed_loop", "run_metrics"]
+
+
+def linear_plant(p: Params):
+    """Linearised plant, motor torque → (motor speed, gimbal rate), friction as viscous terms only.
+
+    Harmonic drive: two inertias J_pw + J_hw and J_gwz joined by K1 (hysteresis,
+    Coulomb and Stribeck terms dropped); direct drive: one rigid inertia.
+    """
+    d = p.derived()
+    if p.harmonic:
+        return two_inertia_plant(d.motor_side_inertia, d.load_inertia, p.harmonic_drive.stiffness, d.ratio,
+                                 c_m=p.motor.viscous_coeff + p.harmonic_drive.viscous_coeff,
+                                 c_L=p.bearing.viscous_coeff)
+    return rigid_plant(d.motor_side_inertia, p.motor.viscous_coeff + p.bearing.viscous_coeff)
+
+
+def linear_speed_loop(p: Params, *, kp: float | None = None, ki: float | None = None,
+                      notch=None) -> SpeedLoop:
+    """The discrete speed loop of ``p`` (gains and notch from the parameter set unless given)."""
+    from ..sim.pack import notch_coefficients_for
+
+    d = p.derived()
+    b, a = notch_coefficients_for(p) if notch is None else notch
+    use_notch = p.filters.notch if notch is None else True
+    return speed_loop(linear_plant(p), d.torque_constant, d.speed_kp if kp is None else kp,
+                      d.speed_ki if ki is None else ki, p.control.speed_loop_rate, p.control.current_bandwidth,
+                      p.sensors.rate_filter_cutoff, feedback=p.control.feedback, N=d.ratio,
+                      notch=(b, a) if use_notch else None)
+
+
+def run_metrics(result, linear: bool = True) -> dict:
+    """The spec's metrics of a run, plus its counters (saturation, clamping, sticking).
+
+    ``metrics.start`` is used as set, or half the run when the run is shorter.
+    """
+    p = result.params
+    d = p.derived()
+    start = p.metrics.start if p.metrics.start < 0.9 * float(result.t[-1]) else 0.5 * float(result.t[-1])
+    gm = pm = None
+    if linear:
+        loop = linear_speed_loop(p)
+        gm, pm = margin_to_json(loop.gain_margin_db), margin_to_json(loop.phase_margin_deg)
+    m = compute_metrics(result.t, result["gimbal_rate_cmd"], result["gimbal_rate"], result["output_torque"],
+                        d.angular_momentum, drive=p.drive.kind, scenario=p.scenario.name, metrics_start=start,
+                        split_frequency=p.metrics.split_frequency,
+                        zero_crossing_window=p.metrics.zero_crossing_window,
+                        predicted_resonance_frequency=d.resonance_frequency,
+                        gain_margin_db=gm, phase_margin_deg=pm)
+    m.update({k: v for k, v in result.stats.items() if k not in ("wall_time",)})
+    return m

@@ -1,0 +1,178 @@
+"""The resolved parameter set of one gimbal servo, and the quantities derived from it."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+from .schema import (
+    SECTIONS, BearingParams, ControlParams, DriveParams, FilterParams, GimbalParams,
+    HarmonicDriveParams, MetricsParams, MotorParams, ParameterError, ScenarioParams,
+    SensorParams, SolverParams,
+)
+
+__all__ = ["Params", "Derived"]
+
+
+@dataclass(frozen=True, slots=True)
+class Derived:
+    """Quantities computed once from a parameter set (SI).
+
+    Attributes
+    ----------
+    ratio : float
+        Effective transmission ratio N (1 for direct drive).
+    load_inertia : float
+        J_gwz = I_w,zz + I_g,zz, gimbal-axis inertia of gimbal and rotor, kg·m².
+    motor_side_inertia : float
+        Harmonic drive: J_pw + J_hw; direct drive: J_pw + J_gwz (kg·m²).
+    total_inertia_at_motor : float
+        Rigid-body inertia seen by the motor, J_pw + J_hw + J_gwz/N², kg·m².
+    angular_momentum : float
+        Rotor angular momentum h = I_w,xx·Ω, N·m·s.
+    torque_constant : float
+        K_t = k·p_n·ψ_f with k = 3/2 (amplitude-invariant) or 1 (power-invariant), N·m/A.
+    voltage_limit : float
+        Largest dq voltage magnitude of the SVPWM inverter in its linear range, V.
+    current_limit : float
+        Largest dq current magnitude in the chosen convention, A.
+    current_kp, current_ki : float
+        Current PI gains (V/A, V/(A·s)).
+    speed_kp, speed_ki : float
+        Speed PI gains in motor units (A·s/rad, A/rad).
+    """
+
+    ratio: float
+    load_inertia: float
+    motor_side_inertia: float
+    total_inertia_at_motor: float
+    angular_momentum: float
+    torque_constant: float
+    torque_factor: float
+    voltage_limit: float
+    current_limit: float
+    current_kp: float
+    current_ki: float
+    speed_kp: float
+    speed_ki: float
+    antiresonance_frequency: float | None
+    resonance_frequency: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class Params:
+    """A complete, validated gimbal-servo parameter set with its scenario.
+
+    ``provenance`` maps each dotted key to where its value came from, and
+    ``source`` names the preset or file the set was loaded from.
+    """
+
+    drive: DriveParams = field(default_factory=DriveParams)
+    harmonic_drive: HarmonicDriveParams = field(default_factory=HarmonicDriveParams)
+    motor: MotorParams = field(default_factory=MotorParams)
+    gimbal: GimbalParams = field(default_factory=GimbalParams)
+    bearing: BearingParams = field(default_factory=BearingParams)
+    control: ControlParams = field(default_factory=ControlParams)
+    sensors: SensorParams = field(default_factory=SensorParams)
+    filters: FilterParams = field(default_factory=FilterParams)
+    solver: SolverParams = field(default_factory=SolverParams)
+    scenario: ScenarioParams = field(default_factory=ScenarioParams)
+    metrics: MetricsParams = field(default_factory=MetricsParams)
+    provenance: dict = field(default_factory=dict, compare=False)
+    source: str = field(default="", compare=False)
+
+    def __post_init__(self):
+        _check_consistency(self)
+
+    @property
+    def harmonic(self) -> bool:
+        """True when a harmonic drive sits between motor and gimbal."""
+        return self.drive.kind == "harmonic"
+
+    def derived(self) -> Derived:
+        """The derived quantities (inertias, K_t, limits, gains, resonances)."""
+        return _derive(self)
+
+    def get(self, dotted: str):
+        """Value of a dotted key such as ``'harmonic_drive.ratio'``."""
+        section, name = dotted.split(".", 1)
+        return getattr(getattr(self, section), name)
+
+    def replace(self, **sections) -> "Params":
+        """A copy with whole sections replaced (validated again)."""
+        return dataclasses.replace(self, **sections)
+
+
+def _derive(p: Params) -> Derived:
+    hd, m, g = p.harmonic_drive, p.motor, p.gimbal
+    harmonic = p.harmonic
+    n = hd.ratio if harmonic else 1.0
+    j_load = g.rotor_inertia[2] + g.gimbal_inertia[2]
+    if harmonic:
+        j_motor = m.rotor_inertia + hd.wave_generator_inertia
+        j_total = j_motor + j_load / n**2
+    else:
+        j_motor = m.rotor_inertia + j_load
+        j_total = j_motor
+    power_invariant = m.dq_convention == "power-invariant"
+    k = 1.0 if power_invariant else 1.5
+    k_t = k * m.pole_pairs * m.flux_linkage
+    # The linear SVPWM range reaches V_dc/√3 in phase amplitude; the
+    # power-invariant transform scales dq voltages and currents by √(3/2).
+    scale = math.sqrt(1.5) if power_invariant else 1.0
+    v_lim = m.dc_bus_voltage / math.sqrt(3.0) * scale
+    i_lim = m.current_limit * scale
+    w_ci = 2 * math.pi * p.control.current_bandwidth
+    w_cs = 2 * math.pi * p.control.speed_bandwidth
+    c = p.control
+    cur_kp = c.current_kp if c.current_kp is not None else m.inductance_q * w_ci
+    cur_ki = c.current_ki if c.current_ki is not None else m.resistance * w_ci
+    spd_kp = c.speed_kp if c.speed_kp is not None else j_total * w_cs / k_t
+    spd_ki = c.speed_ki if c.speed_ki is not None else spd_kp * w_cs / c.speed_integral_ratio
+    if harmonic:
+        f_a = math.sqrt(hd.stiffness / j_load) / (2 * math.pi)
+        f_r = math.sqrt(hd.stiffness * (1 / j_load + 1 / (j_motor * n**2))) / (2 * math.pi)
+    else:
+        f_a = f_r = None
+    return Derived(n, j_load, j_motor, j_total, g.rotor_inertia[0] * g.rotor_spin_rate, k_t, k,
+                   v_lim, i_lim, cur_kp, cur_ki, spd_kp, spd_ki, f_a, f_r)
+
+
+def _check_consistency(p: Params) -> None:
+    """Checks that involve more than one key; each names the keys involved."""
+    c, s = p.control, p.solver
+    ratio = c.current_loop_rate / c.speed_loop_rate
+    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        raise ParameterError(
+            f"key 'control.speed_loop_rate' = {c.speed_loop_rate:g}: the current-loop rate "
+            f"({c.current_loop_rate:g} Hz) must be a whole multiple of it")
+    save = c.current_loop_rate / s.save_rate
+    if abs(save - round(save)) > 1e-9 or round(save) < 1:
+        raise ParameterError(
+            f"key 'solver.save_rate' = {s.save_rate:g}: must divide the current-loop rate "
+            f"({c.current_loop_rate:g} Hz) into a whole number of ticks")
+    if c.current_bandwidth > c.current_loop_rate / 4:
+        raise ParameterError(
+            f"key 'control.current_bandwidth' = {c.current_bandwidth:g}: must be at most a quarter "
+            f"of control.current_loop_rate ({c.current_loop_rate / 4:g} Hz) for a discrete PI to be stable")
+    if c.speed_bandwidth > c.speed_loop_rate / 10:
+        raise ParameterError(
+            f"key 'control.speed_bandwidth' = {c.speed_bandwidth:g}: must be at most a tenth "
+            f"of control.speed_loop_rate ({c.speed_loop_rate / 10:g} Hz)")
+    if p.sensors.rate_filter_cutoff >= c.speed_loop_rate / 2:
+        raise ParameterError(
+            f"key 'sensors.rate_filter_cutoff' = {p.sensors.rate_filter_cutoff:g}: must be below the "
+            f"speed loop's Nyquist frequency ({c.speed_loop_rate / 2:g} Hz)")
+    f = p.filters
+    if f.notch and f.notch_frequency >= c.speed_loop_rate / 2:
+        raise ParameterError(
+            f"key 'filters.notch_frequency' = {f.notch_frequency:g}: must be below the speed loop's "
+            f"Nyquist frequency ({c.speed_loop_rate / 2:g} Hz)")
+    if p.scenario.name == "table" and not p.scenario.table:
+        raise ParameterError("key 'scenario.table' is empty: scenario 'table' needs a CSV file 't,gimbal_rate_cmd'")
+    if p.metrics.split_frequency >= s.save_rate / 2:
+        raise ParameterError(
+            f"key 'metrics.split_frequency' = {p.metrics.split_frequency:g}: must be below the Nyquist "
+            f"frequency of the saved series ({s.save_rate / 2:g} Hz)")
+

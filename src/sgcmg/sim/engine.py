@@ -1,0 +1,258 @@
+"""params → packed arrays → kernel → results: one path for a run, a batch and a sweep."""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..params import ParameterError, Params, load, with_overrides
+from . import layout as L
+from .kernel import run_cases
+from .pack import initial_controller, initial_state, pack_params
+from .result import SimulationResult
+from .scenarios import Scenario
+
+__all__ = ["SimulationError", "simulate", "simulate_batch", "run_batch", "schedule"]
+
+
+class SimulationError(RuntimeError):
+    """A run that stopped: diverged or left a physical bound.  The message says when, in what state, and why."""
+
+
+def schedule(p: Params, duration: float) -> dict:
+    """Tick schedule of a run: tick length, dividers and tick counts."""
+    rate = p.control.current_loop_rate
+    speed_div = round(rate / p.control.speed_loop_rate)
+    save_div = round(rate / p.solver.save_rate)
+    unit = math.lcm(speed_div, save_div)
+    n_ticks = int(math.floor(duration * rate / unit + 1e-9)) * unit
+    if n_ticks == 0:
+        raise ParameterError(f"key 'scenario.duration' = {duration:g}: shorter than one save period "
+                             f"({unit / rate:g} s)")
+    return {"dt": 1.0 / rate, "speed_div": speed_div, "save_div": save_div, "unit": unit, "n_ticks": n_ticks}
+
+
+def _likely_cause(p: Params) -> str:
+    d = p.derived()
+    if p.harmonic and not p.filters.notch and p.control.speed_bandwidth > d.antiresonance_frequency / 2:
+        return (f"speed-loop bandwidth {p.control.speed_bandwidth:g} Hz above half the anti-resonance "
+                f"({d.antiresonance_frequency:.1f} Hz) without a notch")
+    if p.control.speed_kp is not None or p.control.current_kp is not None:
+        return "explicit PI gains (control.*_kp/ki) too high for the plant and sample rate"
+    if p.control.current_bandwidth > p.control.current_loop_rate / 10:
+        return "current-loop bandwidth close to the current-loop sample rate"
+    return "unstable loop gains, or a plant step too long for the stiffest dynamics (raise solver.substeps)"
+
+
+def _failure_message(p: Params, code: int, tick: int, x: np.ndarray, dt: float) -> str:
+    what = "a state became non-finite" if code == L.STATUS_NONFINITE else (
+        f"the current left ±{p.solver.divergence_current_factor:g} x the current limit")
+    state = ", ".join(f"{n}={v:.4g}" for n, v in zip(L.STATE_NAMES, x))
+    return f"simulation stopped at t = {tick * dt:.4f} s: {what}; state: {state}; likely cause: {_likely_cause(p)}"
+
+
+def _stats(c: np.ndarray, p: Params, sched: dict, wall: float) -> dict:
+    ts = sched["dt"] * sched["speed_div"]
+    ticks = int(c[L.C_TICK])
+    return {
+        "voltage_saturation_time": float(c[L.C_VOLT_SAT_TICKS] * sched["dt"]),
+        "current_limit_time": float(c[L.C_CUR_SAT_SAMPLES] * ts),
+        "integrator_clamp_time": float(c[L.C_INT_CLAMP_SAMPLES] * ts),
+        "stick_events": int(c[L.C_STICK_EVENTS]),
+        "stick_time": float(c[L.C_STICK_SAMPLES] * ts),
+        "ticks": ticks,
+        "plant_steps": ticks * p.solver.substeps,
+        "wall_time": wall,
+    }
+
+
+def _run_threads(P, X, C, cmd, base, n, out, status, threads):
+    """Run one chunk, the cases cut into one contiguous slice per thread (the kernel releases the GIL)."""
+    n_cases = P.shape[0]
+    if threads <= 1:
+        run_cases(P, X, C, cmd, base, n, out, status, 0, n_cases)
+        return
+    bounds = np.linspace(0, n_cases, threads + 1).astype(int)
+    with ThreadPoolExecutor(threads) as pool:
+        jobs = [pool.submit(run_cases, P, X, C, cmd, base, n, out, status, int(a), int(b))
+                for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+        for job in jobs:
+            job.result()
+
+
+def simulate_batch(params: Sequence[Params], duration: float | None = None, *, signals: Sequence[str] | None = None,
+                   chunk_seconds: float = 1.0, progress: bool = False,
+                   threads: int | None = None) -> list[SimulationResult]:
+    """Simulate many parameter sets in one kernel call per chunk (threads across cases).
+
+    Parameters
+    ----------
+    params : sequence of Params
+        Cases; they must share the loop and save rates (the tick schedule).
+    duration : float, optional
+        Simulated time, s (default: each set's ``scenario.duration``, which must then agree).
+    signals : sequence of str, optional
+        Signals to keep (default all); keeping few saves memory in large batches.
+    chunk_seconds : float
+        Simulated time per kernel call; memory for a call grows with it, not with the run.
+    progress : bool
+        Show a progress bar over the chunks.
+    threads : int, optional
+        Threads across cases (default: one per core).
+
+    Returns
+    -------
+    list of SimulationResult
+        In the order of ``params``; a diverged case has ``success = False``.
+    """
+    if not params:
+        return []
+    first = params[0]
+    durations = {duration if duration is not None else p.scenario.duration for p in params}
+    if len(durations) != 1:
+        raise ParameterError(f"cases of one batch need one duration, got {sorted(durations)}")
+    duration = durations.pop()
+    sched = schedule(first, duration)
+    for p in params[1:]:
+        if schedule(p, duration) != sched:
+            raise ParameterError("cases of one batch need the same control.current_loop_rate, "
+                                 "control.speed_loop_rate and solver.save_rate")
+    keep = list(L.SIGNAL_NAMES) if signals is None else list(dict.fromkeys(["t", *signals]))
+    keep_idx = [L.SIGNAL_NAMES.index(s) for s in keep]
+
+    scen_rows: dict = {}
+    base_rows: dict = {}
+    scenarios: list[Scenario] = []
+    base_scenarios: list[Scenario] = []
+    P = np.empty((len(params), L.NP))
+    X = np.empty((len(params), L.NX))
+    C = np.empty((len(params), L.NC))
+    for i, p in enumerate(params):
+        if p.scenario not in scen_rows:
+            scen_rows[p.scenario] = len(scenarios)
+            scenarios.append(Scenario.from_params(p.scenario))
+        sc = scenarios[scen_rows[p.scenario]]
+        base_row = -1
+        if sc.moving_base:
+            if p.scenario not in base_rows:
+                base_rows[p.scenario] = len(base_scenarios)
+                base_scenarios.append(sc)
+            base_row = base_rows[p.scenario]
+        P[i] = pack_params(p, scen_rows[p.scenario], base_row)
+        X[i] = initial_state(p)
+        C[i] = initial_controller(p, X[i])
+
+    dt, speed_div, save_div, n_total = sched["dt"], sched["speed_div"], sched["save_div"], sched["n_ticks"]
+    chunk = max(1, round(chunk_seconds / dt / sched["unit"])) * sched["unit"]
+    n_save_total = n_total // save_div
+    saved = np.empty((len(params), n_save_total, len(keep)))
+    status = np.zeros((len(params), 2), dtype=np.int64)
+    buf = np.empty((len(params), chunk // save_div, L.NS))
+    starts = range(0, n_total, chunk)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_total * dt, unit="sim-s", desc="simulating", leave=False,
+                   bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]")
+    threads = min(threads or os.cpu_count() or 1, len(params))
+    t_wall = time.perf_counter()
+    for tick0 in starts:
+        n = min(chunk, n_total - tick0)
+        t_spd = (tick0 + np.arange(n // speed_div) * speed_div) * dt
+        cmd = np.stack([sc.command(t_spd) for sc in scenarios])
+        base = (np.stack([sc.base(t_spd) for sc in base_scenarios]) if base_scenarios
+                else np.zeros((0, t_spd.size, 4)))
+        out = buf if n == chunk else np.empty((len(params), n // save_div, L.NS))
+        out[:] = np.nan
+        _run_threads(P, X, C, cmd, base, n, out, status, threads)
+        s0 = tick0 // save_div
+        saved[:, s0:s0 + n // save_div, :] = out[:, :, keep_idx]
+        if bar is not None:
+            bar.update(n * dt)
+        if np.all(status[:, 0] != 0):
+            break
+    wall = time.perf_counter() - t_wall
+    if bar is not None:
+        bar.close()
+
+    results = []
+    for i, p in enumerate(params):
+        n_ok = n_save_total
+        success, message = True, f"ran {n_total * dt:g} s"
+        if status[i, 0] != 0:
+            n_ok = int(status[i, 1]) // save_div + 1
+            success = False
+            message = _failure_message(p, int(status[i, 0]), int(status[i, 1]), X[i], dt)
+        sig = {name: saved[i, :n_ok, j] for j, name in enumerate(keep)}
+        p_run = p if p.scenario.duration == duration else with_overrides(p, {"scenario.duration": duration})
+        results.append(SimulationResult(sig["t"], sig, p_run, success, message,
+                                        _stats(C[i], p, sched, wall / len(params))))
+    return results
+
+
+def simulate(params: Params | str | None = None, duration: float | None = None, *, progress: bool = False,
+             check: bool = True, **kwargs) -> SimulationResult:
+    """Simulate one gimbal servo.
+
+    Parameters
+    ----------
+    params : Params, str or None
+        A parameter set, a preset name or a parameter-file path (default ``seed-harmonic``).
+    duration : float, optional
+        Simulated time, s (default ``scenario.duration``).
+    progress : bool
+        Show a progress bar.
+    check : bool
+        Raise :class:`SimulationError` when the run stops early (else return it with ``success = False``).
+    """
+    if params is None or isinstance(params, str):
+        name = params or "seed-harmonic"
+        params = load(file=name) if name.endswith(".toml") else load(preset_name=name)
+    result = simulate_batch([params], duration, progress=progress, **kwargs)[0]
+    if check and not result.success:
+        raise SimulationError(result.message)
+    return result
+
+
+def run_batch(base: str, scenario: dict, cases: list) -> list[dict]:
+    """Run sweep cases and return one row of metrics each (the sweep engine's worker function).
+
+    Parameters
+    ----------
+    base : str
+        Preset name or parameter-file path.
+    scenario : dict
+        Scenario keys (``name``, ``duration``, ...) applied to every case.
+    cases : list of (case_id, overrides)
+        Overrides map dotted keys to values.
+    """
+    base_p = load(file=base) if base.endswith(".toml") else load(preset_name=base)
+    scen = {f"scenario.{k}": v for k, v in scenario.items()}
+    rows: dict[int, dict] = {}
+    good = []
+    for case_id, overrides in cases:
+        try:
+            good.append((case_id, with_overrides(base_p, {**scen, **overrides}, origin="sweep")))
+        except ParameterError as exc:
+            rows[case_id] = {"case_id": case_id, "status": "failed", "error": str(exc)}
+    groups: dict = {}
+    for case_id, p in good:
+        groups.setdefault((p.control.current_loop_rate, p.control.speed_loop_rate, p.solver.save_rate), []).append((case_id, p))
+    for group in groups.values():
+        results = simulate_batch([p for _, p in group],
+                                 signals=["gimbal_rate_cmd", "gimbal_rate", "output_torque"])
+        for (case_id, _), res in zip(group, results):
+            if res.success:
+                try:
+                    rows[case_id] = {"case_id": case_id, "status": "ok", "error": None, **res.metrics()}
+                except Exception as exc:  # a metric that cannot be computed fails this case only
+                    rows[case_id] = {"case_id": case_id, "status": "failed", "error": f"metrics: {exc}"}
+            else:
+                rows[case_id] = {"case_id": case_id, "status": "failed", "error": res.message}
+    return [rows[case_id] for case_id, _ in cases]

@@ -1,0 +1,341 @@
+"""The simulation kernel: controllers on an integer tick clock, plant by RK4 (or Heun).
+
+One tick is one current-loop period.  Per tick, in the order of the block
+diagram:
+
+1. every ``speed_div`` ticks, the speed loop: quantised encoder angle →
+   backward-difference rate → first-order low-pass → PI (anti-windup by
+   conditional integration) → optional notch → current limit → ``i_q*``; the
+   command and the base-coupling torque are sampled here and held;
+2. the current loop: PI on i_d (reference 0) and i_q with ω_e decoupling,
+   SVPWM voltage limit |u| ≤ V_lim by scaling, conditional integration when
+   limited;
+3. the plant: ``substeps`` steps of RK4 (4th order) or Heun (2nd order) over
+   the tick with u_d, u_q held (zero-order hold), so no step straddles a
+   controller update;
+4. every ``save_div`` ticks the state at the tick start is written out.
+
+The kernel allocates nothing and draws no random numbers; inputs come in
+pre-computed arrays, one chunk of ticks per call, so long runs stream.
+"""
+
+import math
+
+import numpy as np
+
+from .._jit import batch_kernel, law
+from ..models.friction import coulomb_viscous, dahl_rate, stribeck_torque
+from ..models.gimbal import base_coupling_torque, output_torque
+from ..models.harmonic_drive import flexspline_torque
+from ..models.pmsm import current_rates, electromagnetic_torque, torque_disturbance
+from . import layout as L
+
+
+@law
+def _load_torques(x, p):
+    """Friction and transmission torques of state x (N·m): (T_fs, T_fh, T_fp, T_fg)."""
+    w_m = x[3]
+    w_g = x[5]
+    if p[L.P_DIRECT] == 0.0:
+        inv_n = p[L.P_INV_RATIO]
+        t_fs = flexspline_torque(x[2] * inv_n - x[4], w_m * inv_n - w_g,
+                                 p[L.P_K1], p[L.P_K_ST], p[L.P_ALPHA], p[L.P_INV_BAND_TWIST])
+        t_fh = stribeck_torque(w_m, p[L.P_T_C], p[L.P_T_S], p[L.P_INV_W_S], p[L.P_EPS], p[L.P_K_VH],
+                               p[L.P_INV_BAND_MOTOR])
+    else:
+        t_fs = 0.0
+        t_fh = 0.0
+    t_fp = coulomb_viscous(w_m, p[L.P_TFP_C], p[L.P_TFP_V], p[L.P_INV_BAND_MOTOR])
+    t_fg = coulomb_viscous(w_g, p[L.P_K_C] * p[L.P_COULOMB_ON], p[L.P_K_V], p[L.P_INV_BAND_BEAR]) + x[6]
+    return t_fs, t_fh, t_fp, t_fg
+
+
+@law
+def _motor_torque(x, p):
+    """T_e plus cogging and ripple, N·m."""
+    t_e = electromagnetic_torque(x[0], x[1], p[L.P_P_N], p[L.P_PSI_F], p[L.P_L_D], p[L.P_L_Q], p[L.P_K_TORQUE])
+    return t_e + torque_disturbance(t_e, x[2], p[L.P_P_N], p[L.P_COG_AMP], p[L.P_COG_PERIODS],
+                                    p[L.P_RIPPLE_FRAC], p[L.P_RIPPLE_ORDER])
+
+
+@law
+def plant_rhs(x, u_d, u_q, t_gw, p):
+    """Time derivative of the plant state (the seed's motor-side and gimbal-side equations).
+
+    Harmonic drive::
+
+        (J_pw + J_hw)·ω̇_m = T_e − T_fp − T_fh − T_cfs/N
+        J_gwz·δ̈          = T_cfs − T_fg − T_gw
+
+    Direct drive: ``(J_pw + J_gwz)·δ̈ = T_e − T_fp − T_fg − T_gw`` and θ_m ≡ δ.
+
+    Parameters
+    ----------
+    x : tuple of 7 floats
+        (i_d A, i_q A, θ_m rad, ω_m rad/s, δ rad, δ̇ rad/s, T_dah N·m).
+    u_d, u_q : float
+        Applied dq voltages, V.
+    t_gw : float
+        Base-coupling torque T_gw, N·m.
+    p : 1-D float array
+        Packed parameters (layout ``PARAM_NAMES``).
+    """
+    w_m = x[3]
+    di_d, di_q = current_rates(x[0], x[1], u_d, u_q, p[L.P_P_N] * w_m, p[L.P_R_S], p[L.P_L_D], p[L.P_L_Q],
+                               p[L.P_INV_LD], p[L.P_INV_LQ], p[L.P_PSI_F])
+    t_e = _motor_torque(x, p)
+    t_fs, t_fh, t_fp, t_fg = _load_torques(x, p)
+    dt_dahl = dahl_rate(x[6], x[5], p[L.P_INV_K_C], p[L.P_SIGMA], p[L.P_LAM])
+    if p[L.P_DIRECT] == 0.0:
+        dw_m = (t_e - t_fp - t_fh - t_fs * p[L.P_INV_RATIO]) * p[L.P_INV_J_M]
+        dw_g = (t_fs - t_fg - t_gw) * p[L.P_INV_J_L]
+        return (di_d, di_q, w_m, dw_m, x[5], dw_g, dt_dahl)
+    dw_g = (t_e - t_fp - t_fg - t_gw) * p[L.P_INV_J_M]
+    return (di_d, di_q, x[5], dw_g, x[5], dw_g, dt_dahl)
+
+
+@law
+def _axpy(x, k, h):
+    return (x[0] + h * k[0], x[1] + h * k[1], x[2] + h * k[2], x[3] + h * k[3],
+            x[4] + h * k[4], x[5] + h * k[5], x[6] + h * k[6])
+
+
+@law
+def rk4_step(x, u_d, u_q, t_gw, p, h):
+    """One classical Runge–Kutta step of length h (s) with inputs held."""
+    k1 = plant_rhs(x, u_d, u_q, t_gw, p)
+    k2 = plant_rhs(_axpy(x, k1, 0.5 * h), u_d, u_q, t_gw, p)
+    k3 = plant_rhs(_axpy(x, k2, 0.5 * h), u_d, u_q, t_gw, p)
+    k4 = plant_rhs(_axpy(x, k3, h), u_d, u_q, t_gw, p)
+    h6 = h / 6.0
+    return (x[0] + h6 * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]),
+            x[1] + h6 * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1]),
+            x[2] + h6 * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2]),
+            x[3] + h6 * (k1[3] + 2.0 * (k2[3] + k3[3]) + k4[3]),
+            x[4] + h6 * (k1[4] + 2.0 * (k2[4] + k3[4]) + k4[4]),
+            x[5] + h6 * (k1[5] + 2.0 * (k2[5] + k3[5]) + k4[5]),
+            x[6] + h6 * (k1[6] + 2.0 * (k2[6] + k3[6]) + k4[6]))
+
+
+@law
+def heun_step(x, u_d, u_q, t_gw, p, h):
+    """One Heun (explicit trapezoidal, 2nd order) step of length h (s)."""
+    k1 = plant_rhs(x, u_d, u_q, t_gw, p)
+    k2 = plant_rhs(_axpy(x, k1, h), u_d, u_q, t_gw, p)
+    hh = 0.5 * h
+    return (x[0] + hh * (k1[0] + k2[0]), x[1] + hh * (k1[1] + k2[1]), x[2] + hh * (k1[2] + k2[2]),
+            x[3] + hh * (k1[3] + k2[3]), x[4] + hh * (k1[4] + k2[4]), x[5] + hh * (k1[5] + k2[5]),
+            x[6] + hh * (k1[6] + k2[6]))
+
+
+@law
+def quantise(angle, lsb):
+    """Encoder reading: the angle floored to whole counts of ``lsb`` rad (0 = ideal)."""
+    if lsb == 0.0:
+        return angle
+    return math.floor(angle / lsb) * lsb
+
+
+@law
+def speed_loop(c, x, p, cmd):
+    """One speed-loop sample: rate estimate, PI, notch and current limit; updates c in place."""
+    n = p[L.P_RATIO]
+    ts = p[L.P_DT] * p[L.P_SPEED_DIV]
+    if p[L.P_GIMBAL_FEEDBACK] == 0.0:
+        angle = quantise(x[2], p[L.P_LSB_M])
+        scale = 1.0
+    else:
+        angle = quantise(x[4], p[L.P_LSB_G])
+        scale = n
+    raw = (angle - c[L.C_ENC_PREV]) / ts * scale
+    c[L.C_ENC_PREV] = angle
+    rate = c[L.C_RATE_EST] + p[L.P_LPF_A] * (raw - c[L.C_RATE_EST])
+    c[L.C_RATE_EST] = rate
+    err = n * cmd - rate
+    u = p[L.P_SPD_KP] * err + c[L.C_SPEED_INT]
+    # Notch as a transposed direct-form-II biquad (identity when off).
+    y = p[L.P_NB0] * u + c[L.C_NOTCH_S1]
+    c[L.C_NOTCH_S1] = p[L.P_NB1] * u - p[L.P_NA1] * y + c[L.C_NOTCH_S2]
+    c[L.C_NOTCH_S2] = p[L.P_NB2] * u - p[L.P_NA2] * y
+    i_lim = p[L.P_I_LIM]
+    if y > i_lim or y < -i_lim:
+        y = i_lim if y > 0.0 else -i_lim
+        c[L.C_CUR_SAT_SAMPLES] += 1.0
+        # Conditional integration: stop integrating in the direction that deepens saturation.
+        if err * y > 0.0:
+            c[L.C_INT_CLAMP_SAMPLES] += 1.0
+        else:
+            c[L.C_SPEED_INT] += p[L.P_SPD_KI] * ts * err
+    else:
+        c[L.C_SPEED_INT] += p[L.P_SPD_KI] * ts * err
+    c[L.C_IQ_REF] = y
+    # Stick bookkeeping: the gimbal nearly at rest while commanded to move.
+    band = 1.0 / p[L.P_INV_BAND_BEAR]
+    stuck = abs(x[5]) < band and abs(cmd) > 10.0 * band
+    if stuck:
+        c[L.C_STICK_SAMPLES] += 1.0
+        if c[L.C_STUCK] == 0.0:
+            c[L.C_STICK_EVENTS] += 1.0
+    c[L.C_STUCK] = 1.0 if stuck else 0.0
+
+
+@law
+def current_loop(c, x, p):
+    """One current-loop tick: dq PI with ω_e decoupling and the SVPWM voltage limit."""
+    dt = p[L.P_DT]
+    w_e = p[L.P_P_N] * x[3]
+    e_d = -x[0]
+    e_q = c[L.C_IQ_REF] - x[1]
+    u_d = p[L.P_CUR_KP] * e_d + c[L.C_INT_D] - w_e * p[L.P_L_Q] * x[1]
+    u_q = p[L.P_CUR_KP] * e_q + c[L.C_INT_Q] + w_e * (p[L.P_L_D] * x[0] + p[L.P_PSI_F])
+    mag2 = u_d * u_d + u_q * u_q
+    v_lim = p[L.P_V_LIM]
+    if mag2 > v_lim * v_lim:
+        s = v_lim / math.sqrt(mag2)
+        u_d *= s
+        u_q *= s
+        c[L.C_VOLT_SAT_TICKS] += 1.0
+    else:
+        c[L.C_INT_D] += p[L.P_CUR_KI] * dt * e_d
+        c[L.C_INT_Q] += p[L.P_CUR_KI] * dt * e_q
+    c[L.C_U_D] = u_d
+    c[L.C_U_Q] = u_q
+
+
+@law
+def save_sample(o, x, c, p, t):
+    """Write the spec's signals of state x at time t (s) into the row o."""
+    t_fs, t_fh, t_fp, t_fg = _load_torques(x, p)
+    o[L.S_T] = t
+    o[L.S_GIMBAL_RATE_CMD] = c[L.C_CMD]
+    o[L.S_GIMBAL_RATE] = x[5]
+    o[L.S_GIMBAL_ANGLE] = x[4]
+    o[L.S_MOTOR_SPEED] = x[3]
+    o[L.S_MOTOR_ANGLE] = x[2]
+    o[L.S_I_D] = x[0]
+    o[L.S_I_Q] = x[1]
+    o[L.S_U_D] = c[L.C_U_D]
+    o[L.S_U_Q] = c[L.C_U_Q]
+    o[L.S_TORQUE_EM] = _motor_torque(x, p)
+    o[L.S_FLEXSPLINE_TORQUE] = t_fs
+    o[L.S_TWIST] = x[2] * p[L.P_INV_RATIO] - x[4] if p[L.P_DIRECT] == 0.0 else 0.0
+    o[L.S_BEARING_FRICTION] = t_fg
+    o[L.S_MESH_FRICTION] = t_fh
+    o[L.S_DAHL_TORQUE] = x[6]
+    o[L.S_OUTPUT_TORQUE] = output_torque(p[L.P_H], x[5], c[L.C_W_Z])
+    o[L.S_IQ_REF] = c[L.C_IQ_REF]
+    o[L.S_RATE_ESTIMATE] = c[L.C_RATE_EST] / p[L.P_RATIO]
+    o[L.S_MOTOR_FRICTION] = t_fp
+    o[L.S_BASE_TORQUE] = c[L.C_T_GW]
+
+
+@law
+def _finite(x):
+    return (math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2]) and math.isfinite(x[3])
+            and math.isfinite(x[4]) and math.isfinite(x[5]) and math.isfinite(x[6]))
+
+
+@law
+def run_case(p, xs, c, cmd, base, n_ticks, out, status):
+    """Advance one case by n_ticks; xs (state) and c (controller) are updated in place.
+
+    Parameters
+    ----------
+    p : float[NP]
+        Packed parameters.
+    xs : float[NX]
+        Plant state at the chunk start; holds the final state on return.
+    c : float[NC]
+        Controller state.
+    cmd : float[n_speed]
+        Gimbal-rate command at each speed sample of the chunk, rad/s.
+    base : float[n_speed, 4]
+        Base rate (ω_x, ω_y, ω_z rad/s) and ω̇_z (rad/s²) at each speed sample,
+        or an empty array when the base does not move.
+    n_ticks : int
+        Ticks in this chunk (a multiple of speed_div and save_div).
+    out : float[n_ticks // save_div, NS]
+        Saved signals.
+    status : int64[2]
+        (code, tick) of a stop; code 0 means the chunk ran through.
+    """
+    speed_div = int(p[L.P_SPEED_DIV])
+    save_div = int(p[L.P_SAVE_DIV])
+    substeps = int(p[L.P_SUBSTEPS])
+    dt = p[L.P_DT]
+    h = dt / substeps
+    rk4 = p[L.P_RK_ORDER] == 4.0
+    i_bound = p[L.P_I_BOUND]
+    moving_base = base.shape[0] > 0
+    tick0 = int(c[L.C_TICK])
+    x = (xs[0], xs[1], xs[2], xs[3], xs[4], xs[5], xs[6])
+    done = n_ticks
+    j = 0          # speed sample within the chunk
+    to_speed = 0   # ticks until the next speed sample
+    to_save = 0    # ticks until the next saved sample
+    n_saved = 0
+    for k in range(n_ticks):
+        if to_speed == 0:
+            to_speed = speed_div
+            c[L.C_CMD] = cmd[j]
+            if moving_base:
+                c[L.C_T_GW] = base_coupling_torque(x[4], base[j, 0], base[j, 1], base[j, 3],
+                                                   p[L.P_J_G], p[L.P_JS_MINUS_JT], p[L.P_H])
+                c[L.C_W_Z] = base[j, 2]
+            finite = _finite(x)
+            if not finite or abs(x[0]) > i_bound or abs(x[1]) > i_bound:
+                status[0] = L.STATUS_BOUND if finite else L.STATUS_NONFINITE
+                status[1] = tick0 + k
+                done = k
+                break
+            speed_loop(c, x, p, c[L.C_CMD])
+            j += 1
+        to_speed -= 1
+        current_loop(c, x, p)
+        if to_save == 0:
+            to_save = save_div
+            save_sample(out[n_saved], x, c, p, (tick0 + k) * dt)
+            n_saved += 1
+        to_save -= 1
+        u_d = c[L.C_U_D]
+        u_q = c[L.C_U_Q]
+        t_gw = c[L.C_T_GW]
+        for _ in range(substeps):
+            if rk4:
+                x = rk4_step(x, u_d, u_q, t_gw, p, h)
+            else:
+                x = heun_step(x, u_d, u_q, t_gw, p, h)
+        if p[L.P_DIRECT] != 0.0:
+            x = (x[0], x[1], x[4], x[5], x[4], x[5], x[6])
+    for i in range(7):
+        xs[i] = x[i]
+    c[L.C_TICK] = tick0 + done
+
+
+@batch_kernel
+def run_cases(P, X, C, cmd, base, n_ticks, out, status, first, last):
+    """Advance cases first..last-1 by n_ticks (see :func:`run_case`); one thread runs one slice.
+
+    Parameters
+    ----------
+    P : float[n_cases, NP]
+    X : float[n_cases, NX]
+    C : float[n_cases, NC]
+    cmd : float[n_rows, n_speed]
+        Command tables; case i uses row ``P[i, cmd_row]``.
+    base : float[n_rows_b, n_speed, 4]
+        Base-motion tables; case i uses row ``P[i, base_row]`` (−1: none).
+    n_ticks : int
+    out : float[n_cases, n_ticks // save_div, NS]
+    status : int64[n_cases, 2]
+    first, last : int
+        The slice of cases.
+    """
+    empty = np.zeros((0, 4))
+    for i in range(first, last):
+        if status[i, 0] != 0:
+            continue
+        row = int(P[i, L.P_BASE_ROW])
+        b = base[row] if row >= 0 else empty
+        run_case(P[i], X[i], C[i], cmd[int(P[i, L.P_CMD_ROW])], b, n_ticks, out[i], status[i])
+

@@ -1,0 +1,74 @@
+"""Column layouts of the packed arrays shared by the packer and the kernel.
+
+Each layout is defined once here as a tuple of names; the integer constants
+the kernel indexes with are generated from it, so a name and its column can
+never disagree.  Numba reads module-level integers as compile-time constants.
+"""
+
+#: Packed parameters P[case, :], SI.
+PARAM_NAMES = (
+    "direct",            # 0: harmonic drive, 1: direct drive
+    "inv_ratio",         # 1/N
+    "ratio",             # N (1 for direct drive)
+    "k1", "k_st", "alpha",
+    "inv_j_m",           # 1/(J_pw + J_hw)  (direct: 1/(J_pw + J_gwz))
+    "inv_j_l",           # 1/J_gwz
+    "t_c", "t_s", "inv_w_s", "eps", "k_vh",
+    "r_s", "l_d", "l_q", "inv_ld", "inv_lq", "psi_f", "p_n", "k_torque",
+    "tfp_c", "tfp_v",
+    "cog_amp", "cog_periods", "ripple_frac", "ripple_order",
+    "k_c", "inv_k_c", "k_v", "sigma", "lam", "coulomb_on",
+    "h", "j_g", "js_minus_jt",
+    "dt", "substeps", "rk_order",
+    "v_lim", "i_lim",
+    "cur_kp", "cur_ki", "spd_kp", "spd_ki",
+    "speed_div", "save_div",
+    "gimbal_feedback", "lsb_m", "lsb_g", "lpf_a",
+    "nb0", "nb1", "nb2", "na1", "na2",
+    "inv_band_bear", "inv_band_motor", "inv_band_twist",
+    "i_bound",
+    "cmd_row", "base_row",
+)
+
+#: Plant state X[case, :].
+STATE_NAMES = ("i_d", "i_q", "motor_angle", "motor_speed", "gimbal_angle", "gimbal_rate", "dahl_torque")
+
+#: Controller and bookkeeping state C[case, :].
+CTRL_NAMES = (
+    "tick",              # ticks done (global clock)
+    "speed_int",         # speed PI integrator, A
+    "int_d", "int_q",    # current PI integrators, V
+    "u_d", "u_q",        # voltages applied over the current tick, V
+    "iq_ref",            # current reference, A
+    "enc_prev",          # previous quantised feedback angle, rad
+    "rate_est",          # filtered rate estimate, rad/s (motor units)
+    "notch_s1", "notch_s2",
+    "t_gw",              # base-coupling torque held over the speed period, N·m
+    "w_z",               # base rate about the gimbal axis, rad/s
+    "cmd",               # gimbal-rate command held over the speed period, rad/s
+    "volt_sat_ticks", "cur_sat_samples", "int_clamp_samples",
+    "stick_events", "stick_samples", "stuck",
+)
+
+#: Saved signals out[case, sample, :], SI; the spec's columns first.
+SIGNAL_NAMES = (
+    "t", "gimbal_rate_cmd", "gimbal_rate", "gimbal_angle", "motor_speed", "motor_angle",
+    "i_d", "i_q", "u_d", "u_q", "torque_em", "flexspline_torque", "twist",
+    "bearing_friction", "mesh_friction", "dahl_torque", "output_torque",
+    "iq_ref", "rate_estimate", "motor_friction", "base_torque",
+)
+
+#: Status codes of a case, status[case, 0]; status[case, 1] holds the tick.
+STATUS_OK, STATUS_NONFINITE, STATUS_BOUND = 0, 1, 2
+
+for _i, _n in enumerate(PARAM_NAMES):
+    globals()["P_" + _n.upper()] = _i
+for _i, _n in enumerate(STATE_NAMES):
+    globals()["X_" + _n.upper()] = _i
+for _i, _n in enumerate(CTRL_NAMES):
+    globals()["C_" + _n.upper()] = _i
+for _i, _n in enumerate(SIGNAL_NAMES):
+    globals()["S_" + _n.upper()] = _i
+del _i, _n
+
+NP, NX, NC, NS = len(PARAM_NAMES), len(STATE_NAMES), len(CTRL_NAMES), len(SIGNAL_NAMES)

@@ -1,0 +1,94 @@
+"""Params → packed arrays for the kernel (the one place that knows both)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..params import Params
+from . import layout as L
+
+__all__ = ["pack_params", "initial_state", "initial_controller", "notch_coefficients_for", "encoder_lsb"]
+
+
+def encoder_lsb(bits: int) -> float:
+    """Angle of one encoder count, rad (0 for an ideal encoder, ``bits = 0``)."""
+    return 0.0 if bits == 0 else 2 * math.pi / 2**bits
+
+
+def notch_coefficients_for(p: Params) -> tuple[np.ndarray, np.ndarray]:
+    """Biquad (b, a) of the speed-loop notch at the speed-loop rate; identity when off."""
+    if not p.filters.notch:
+        return np.array([1.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0])
+    from ..control.filters import notch_coefficients
+
+    f0 = p.filters.notch_frequency or p.derived().resonance_frequency
+    if f0 is None:
+        f0 = p.filters.notch_frequency
+    return notch_coefficients(f0, p.filters.notch_depth, p.filters.notch_width, p.control.speed_loop_rate)
+
+
+def pack_params(p: Params, cmd_row: int = 0, base_row: int = -1) -> np.ndarray:
+    """The packed parameter row float[NP] of one case (layout ``PARAM_NAMES``)."""
+    d = p.derived()
+    hd, m, g, br, c, s, sv = p.harmonic_drive, p.motor, p.gimbal, p.bearing, p.control, p.sensors, p.solver
+    b, a = notch_coefficients_for(p)
+    ts_speed = 1.0 / c.speed_loop_rate
+    values = {
+        "direct": 0.0 if p.harmonic else 1.0,
+        "inv_ratio": 1.0 / d.ratio,
+        "ratio": d.ratio,
+        "k1": hd.stiffness, "k_st": hd.hysteresis_coeff, "alpha": hd.hysteresis_exp,
+        "inv_j_m": 1.0 / d.motor_side_inertia,
+        "inv_j_l": 1.0 / d.load_inertia,
+        "t_c": hd.coulomb_torque, "t_s": hd.stribeck_torque, "inv_w_s": 1.0 / hd.stribeck_speed,
+        "eps": hd.stribeck_exp, "k_vh": hd.viscous_coeff,
+        "r_s": m.resistance, "l_d": m.inductance_d, "l_q": m.inductance_q,
+        "inv_ld": 1.0 / m.inductance_d, "inv_lq": 1.0 / m.inductance_q,
+        "psi_f": m.flux_linkage, "p_n": float(m.pole_pairs), "k_torque": d.torque_factor,
+        "tfp_c": m.coulomb_torque, "tfp_v": m.viscous_coeff,
+        "cog_amp": m.cogging_torque, "cog_periods": float(m.cogging_periods),
+        "ripple_frac": m.ripple_fraction, "ripple_order": float(m.ripple_order),
+        "k_c": br.coulomb_torque, "inv_k_c": 1.0 / br.coulomb_torque if br.coulomb_torque > 0 else 0.0,
+        "k_v": br.viscous_coeff, "sigma": br.dahl_stiffness,
+        "lam": br.dahl_exp, "coulomb_on": 1.0 if br.friction_model == "sum" else 0.0,
+        "h": d.angular_momentum, "j_g": d.load_inertia,
+        "js_minus_jt": (g.rotor_inertia[0] + g.gimbal_inertia[0]) - (g.rotor_inertia[1] + g.gimbal_inertia[1]),
+        "dt": 1.0 / c.current_loop_rate, "substeps": float(sv.substeps),
+        "rk_order": 4.0 if sv.method == "rk4" else 2.0,
+        "v_lim": d.voltage_limit, "i_lim": d.current_limit,
+        "cur_kp": d.current_kp, "cur_ki": d.current_ki, "spd_kp": d.speed_kp, "spd_ki": d.speed_ki,
+        "speed_div": float(round(c.current_loop_rate / c.speed_loop_rate)),
+        "save_div": float(round(c.current_loop_rate / sv.save_rate)),
+        "gimbal_feedback": 1.0 if c.feedback == "gimbal" else 0.0,
+        "lsb_m": encoder_lsb(s.motor_encoder_bits), "lsb_g": encoder_lsb(s.gimbal_encoder_bits),
+        "lpf_a": 1.0 - math.exp(-2 * math.pi * s.rate_filter_cutoff * ts_speed),
+        "nb0": b[0], "nb1": b[1], "nb2": b[2], "na1": a[1], "na2": a[2],
+        "inv_band_bear": 1.0 / sv.bearing_speed_band,
+        "inv_band_motor": 1.0 / sv.motor_speed_band,
+        "inv_band_twist": 1.0 / sv.twist_rate_band,
+        "i_bound": sv.divergence_current_factor * d.current_limit,
+        "cmd_row": float(cmd_row), "base_row": float(base_row),
+    }
+    row = np.empty(L.NP)
+    for i, name in enumerate(L.PARAM_NAMES):
+        row[i] = values[name]
+    return row
+
+
+def initial_state(p: Params) -> np.ndarray:
+    """Plant state at t = 0: at rest, δ = 0, no twist, no Dahl torque; float[NX]."""
+    return np.zeros(L.NX)
+
+
+def initial_controller(p: Params, x0: np.ndarray) -> np.ndarray:
+    """Controller state at t = 0: integrators empty, encoder reading of x0; float[NC]."""
+    c = np.zeros(L.NC)
+    s = p.sensors
+    if p.control.feedback == "motor":
+        lsb, angle = encoder_lsb(s.motor_encoder_bits), x0[L.X_MOTOR_ANGLE]
+    else:
+        lsb, angle = encoder_lsb(s.gimbal_encoder_bits), x0[L.X_GIMBAL_ANGLE]
+    c[L.C_ENC_PREV] = angle if lsb == 0.0 else math.floor(angle / lsb) * lsb
+    return c
