@@ -4,8 +4,9 @@
 coverage).  Compiled kernels are cached on disk so a new process loads them
 instead of compiling again.  Numba checks a cached kernel only against the
 file that defines it, not against the laws it inlines from other files, so
-the cache lives in a folder named after a hash of all of sgcmg's sources: any
-edit anywhere gives a fresh cache.  ``NUMBA_CACHE_DIR`` still wins if set.
+the cache lives in a folder named after a hash of the kernel's sources
+(``models/``, ``sim/kernel.py``, ``sim/layout.py``, this file): any edit there
+gives a fresh cache.  ``NUMBA_CACHE_DIR`` still wins if set.
 """
 
 import hashlib
@@ -18,7 +19,8 @@ import numba
 def _cache_dir() -> str:
     package = Path(__file__).resolve().parent
     digest = hashlib.sha1(numba.__version__.encode())
-    for path in sorted(package.rglob("*.py")):
+    for path in [package / "_jit.py", *sorted((package / "models").glob("*.py")),
+                 package / "sim" / "kernel.py", package / "sim" / "layout.py"]:
         digest.update(path.read_bytes())
     root = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
     return str(root / "sgcmg" / f"numba-{digest.hexdigest()[:16]}")
@@ -27,10 +29,14 @@ def _cache_dir() -> str:
 if not os.environ.get("NUMBA_CACHE_DIR"):
     numba.config.CACHE_DIR = _cache_dir()
 
-#: Small physical laws, inlined at the numba IR level into the kernel (numba does
-#: not inline across separately compiled functions, and a call per law per RK
-#: stage costs more than the law itself).
+#: Small physical laws and the right-hand side, inlined at the numba IR level
+#: into their caller: numba does not inline across separately compiled
+#: functions, and a call per law per RK stage costs more than the law itself.
 law = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+
+#: Blocks of the tick loop (an integrator step, a controller update): called,
+#: not inlined, which keeps compile time to seconds at a call per tick.
+block = numba.njit(cache=True, nogil=True, error_model="numpy")
 
 #: Entry points called from Python.  They release the GIL, so the engine runs
 #: slices of a batch on plain threads, one per core (no numba threading layer,

@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from .._jit import batch_kernel, law
+from .._jit import batch_kernel, block, law
 from ..models.friction import coulomb_viscous, dahl_rate, stribeck_torque
 from ..models.gimbal import base_coupling_torque, output_torque
 from ..models.harmonic_drive import flexspline_torque
@@ -100,7 +100,7 @@ def _axpy(x, k, h):
             x[4] + h * k[4], x[5] + h * k[5], x[6] + h * k[6])
 
 
-@law
+@block
 def rk4_step(x, u_d, u_q, t_gw, p, h):
     """One classical Runge–Kutta step of length h (s) with inputs held."""
     k1 = plant_rhs(x, u_d, u_q, t_gw, p)
@@ -117,7 +117,7 @@ def rk4_step(x, u_d, u_q, t_gw, p, h):
             x[6] + h6 * (k1[6] + 2.0 * (k2[6] + k3[6]) + k4[6]))
 
 
-@law
+@block
 def heun_step(x, u_d, u_q, t_gw, p, h):
     """One Heun (explicit trapezoidal, 2nd order) step of length h (s)."""
     k1 = plant_rhs(x, u_d, u_q, t_gw, p)
@@ -136,7 +136,7 @@ def quantise(angle, lsb):
     return math.floor(angle / lsb) * lsb
 
 
-@law
+@block
 def speed_loop(c, x, p, cmd):
     """One speed-loop sample: rate estimate, PI, notch and current limit; updates c in place."""
     n = p[L.P_RATIO]
@@ -179,7 +179,7 @@ def speed_loop(c, x, p, cmd):
     c[L.C_STUCK] = 1.0 if stuck else 0.0
 
 
-@law
+@block
 def current_loop(c, x, p):
     """One current-loop tick: dq PI with ω_e decoupling and the SVPWM voltage limit."""
     dt = p[L.P_DT]
@@ -202,7 +202,7 @@ def current_loop(c, x, p):
     c[L.C_U_Q] = u_q
 
 
-@law
+@block
 def save_sample(o, x, c, p, t):
     """Write the spec's signals of state x at time t (s) into the row o."""
     t_fs, t_fh, t_fp, t_fg = _load_torques(x, p)
@@ -235,7 +235,7 @@ def _finite(x):
             and math.isfinite(x[4]) and math.isfinite(x[5]) and math.isfinite(x[6]))
 
 
-@law
+@block
 def run_case(p, xs, c, cmd, base, n_ticks, out, status):
     """Advance one case by n_ticks; xs (state) and c (controller) are updated in place.
 
