@@ -221,7 +221,7 @@ def sanity_warnings(p: Params) -> dict[str, str]:
     lsb = 2 * math.pi / 2**bits
     scale = d.ratio if p.control.feedback == "motor" else 1.0
     rate_step = lsb * p.control.speed_loop_rate / scale
-    w_cmd = abs(math.radians(p.scenario.rate_deg_s))
+    w_cmd = abs(p.scenario.rate)
     if w_cmd > 0 and rate_step > 0.05 * w_cmd:
         key = "sensors.motor_encoder_bits" if p.control.feedback == "motor" else "sensors.gimbal_encoder_bits"
         w[key] = (f"one encoder count per speed sample is {math.degrees(rate_step):.3g} deg/s at the gimbal, "

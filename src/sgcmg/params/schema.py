@@ -277,13 +277,25 @@ class ScenarioParams(_Section):
     SECTION = "scenario"
     name: str = _p("constant", "-", "", SEED, "command shape", choices=("constant", "sine", "step", "table"))
     duration: float = _p(20.0, "s", "", "E", "simulated time", lo=0.0, lo_open=True, hi=1e6)
-    rate_deg_s: float = _p(2.0, "deg/s", "", SEED, "constant/step: the rate; sine: the amplitude", lo=-1e4, hi=1e4)
+    rate_deg_s: float | None = _p(None, "deg/s", "", SEED,
+                                  "constant/step: the rate; sine: the amplitude; unset = the seed's "
+                                  "(2 deg/s constant and step, 10 deg/s sine)", lo=-1e4, hi=1e4, optional=True)
     period: float = _p(10.0, "s", "", SEED, "sine period (the seed's 10·sin(πt/5) has 10 s)", lo=0.0, lo_open=True)
     step_time: float = _p(0.0, "s", "", "E", "step: time of the step from 0 to rate_deg_s", lo=0.0)
     table: str = _p("", "-", "", "", "table: CSV 't,gimbal_rate_cmd' (s, rad/s), relative to the parameter file")
     base_rate: tuple = _p((0.0, 0.0, 0.0), "rad/s", "ω", "E: zero by default",
                           "spacecraft angular velocity in {g0}; rotor spin on axis 1, gimbal axis 3", lo=-10.0, hi=10.0, length=3)
     base_rate_table: str = _p("", "-", "", "", "CSV 't,wx,wy,wz' (s, rad/s) of base angular velocity; overrides base_rate")
+
+    @property
+    def rate(self) -> float:
+        """The command rate (constant, step) or amplitude (sine), rad/s."""
+        deg = self.rate_deg_s if self.rate_deg_s is not None else SEED_RATE_DEG_S[self.name]
+        return math.radians(deg)
+
+
+#: The seed's command rates, deg/s, used when ``scenario.rate_deg_s`` is not set.
+SEED_RATE_DEG_S = {"constant": 2.0, "step": 2.0, "sine": 10.0, "table": 0.0}
 
 
 @dataclass(frozen=True, slots=True)

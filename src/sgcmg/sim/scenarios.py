@@ -81,7 +81,7 @@ class Scenario:
     def command(self, t: np.ndarray) -> np.ndarray:
         """Gimbal-rate command δ̇_cmd(t), rad/s."""
         sp = self.params
-        rate = math.radians(sp.rate_deg_s)
+        rate = sp.rate
         if sp.name == "constant":
             return np.full_like(t, rate)
         if sp.name == "sine":

@@ -1,0 +1,1 @@
+"""Studies over many runs: the seed study, sweeps, Monte Carlo, sensitivity."""
