@@ -22,8 +22,24 @@ def _cache_dir() -> str:
     for path in [package / "_jit.py", *sorted((package / "models").glob("*.py")),
                  package / "sim" / "kernel.py", package / "sim" / "layout.py"]:
         digest.update(path.read_bytes())
-    root = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
-    return str(root / "sgcmg" / f"numba-{digest.hexdigest()[:16]}")
+    root = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "sgcmg"
+    here = root / f"numba-{digest.hexdigest()[:16]}"
+    if not here.exists():
+        _drop_stale(root)
+    return str(here)
+
+
+def _drop_stale(root: Path, max_age_s: float = 7 * 86400) -> None:
+    """Remove caches of other kernel versions unused for a week (best effort)."""
+    import shutil
+    import time
+
+    for old in root.glob("numba-*"):
+        try:
+            if time.time() - old.stat().st_mtime > max_age_s:
+                shutil.rmtree(old, ignore_errors=True)
+        except OSError:
+            pass
 
 
 if not os.environ.get("NUMBA_CACHE_DIR"):
