@@ -11,7 +11,9 @@ import json
 import math
 import os
 import shutil
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -50,6 +52,17 @@ def _params_from_args(args):
     return with_overrides(p, overrides, origin="command line") if overrides else p
 
 
+def _scenario(p):
+    """The run's scenario with its tables read; errors also name the parameter file."""
+    from .sim.scenarios import Scenario
+
+    try:
+        return Scenario.from_params(p.scenario)
+    except ParameterError as exc:
+        src = p.source if p.source and not p.source.startswith("preset") else ""
+        raise ParameterError(f"{src}: {exc}" if src and not str(exc).startswith(src) else str(exc)) from None
+
+
 def _parse_value(raw: str):
     import tomllib
 
@@ -59,37 +72,119 @@ def _parse_value(raw: str):
         return raw
 
 
+#: What ``sgcmg run`` writes; ``--overwrite`` replaces only a folder holding nothing else.
+_OUTPUT_MARKER = ".sgcmg-output"
+_OUTPUT_SUFFIXES = (".toml", ".json", ".csv", ".parquet", ".png", ".html")
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, ValueError):
+        return True
+    return True
+
+
+def _remove_stale(out: Path) -> None:
+    """Remove staging (``.<out>.partial-<pid>``) and replaced (``.<out>.old-<pid>``) folders of dead runs."""
+    for kind in ("partial", "old"):
+        for leftover in out.parent.glob(f".{out.name}.{kind}-*"):
+            pid = leftover.name.rsplit("-", 1)[-1]
+            if pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)) and leftover.is_dir():
+                shutil.rmtree(leftover, ignore_errors=True)
+
+
+def _foreign_entries(out: Path) -> list[str]:
+    """Entries of ``out`` that sgcmg would not have written there."""
+    entries = list(out.iterdir())
+    if any(e.name == _OUTPUT_MARKER for e in entries):
+        return []
+    return sorted(e.name for e in entries if not (e.is_file() and e.suffix in _OUTPUT_SUFFIXES))
+
+
 def _prepare_out(out: Path, overwrite: bool) -> Path:
-    """A fresh staging folder beside ``out``; the caller renames it into place when complete."""
+    """A fresh staging folder beside ``out``; the caller renames it into place when complete.
+
+    Refuses (exit 2) a non-empty ``out`` without ``overwrite``, and even with
+    it a folder that holds files sgcmg did not write, the current folder or
+    one of its parents.  Staging folders left by killed runs are removed.
+    """
+    real = out.resolve()
+    if real == Path(real.anchor) or real == Path.cwd() or real in Path.cwd().parents:
+        raise InputError(f"--out {out}: is the current folder, one of its parents or the root; "
+                         f"choose a folder of its own, e.g. --out out/run")
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out}: exists and is not a folder")
-    if out.exists() and any(out.iterdir()) and not overwrite:
-        raise InputError(f"--out {out}: folder exists and is not empty; pass --overwrite to replace it")
-    stage = out.parent / f".{out.name}.partial-{os.getpid()}"
+    if out.exists() and any(out.iterdir()):
+        if not overwrite:
+            raise InputError(f"--out {out}: folder exists and is not empty; pass --overwrite to replace it")
+        foreign = _foreign_entries(out)
+        if foreign:
+            shown = ", ".join(repr(n) for n in foreign[:3]) + (" ..." if len(foreign) > 3 else "")
+            raise InputError(f"--out {out}: holds files sgcmg did not write ({shown}); refusing to replace it "
+                             f"even with --overwrite; choose another folder")
+    _remove_stale(real)
+    stage = real.parent / f".{real.name}.partial-{os.getpid()}"
     if stage.exists():
         shutil.rmtree(stage)
-    stage.mkdir(parents=True)
+    try:
+        stage.mkdir(parents=True)
+    except OSError as exc:
+        raise InputError(f"--out {out}: cannot create the output folder ({exc.strerror})") from None
+    (stage / _OUTPUT_MARKER).write_text("written by sgcmg; --overwrite may replace this folder\n", encoding="utf-8")
     return stage
 
 
 def _commit_out(stage: Path, out: Path) -> None:
-    if out.exists():
-        old = out.parent / f".{out.name}.old-{os.getpid()}"
-        out.rename(old)
-        stage.rename(out)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        stage.rename(out)
+    """Rename the finished ``stage`` to ``out`` (replacing an old result); signals wait until it is done."""
+    out = out.resolve()
+    blocked = {signal.SIGINT, signal.SIGTERM} | ({signal.SIGHUP} if hasattr(signal, "SIGHUP") else set())
+    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, blocked) if hasattr(signal, "pthread_sigmask") else None
+    try:
+        if out.exists():
+            old = out.parent / f".{out.name}.old-{os.getpid()}"
+            if old.exists():
+                shutil.rmtree(old)
+            out.rename(old)
+            stage.rename(out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            stage.rename(out)
+    finally:
+        if old_mask is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
 
 
-def _json_default(value):
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    raise TypeError(f"not JSON serialisable: {value!r}")
+def _finite_json(value):
+    """``value`` with every non-finite float replaced by None (JSON has no inf or NaN)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_json(v) for v in value]
+    if hasattr(value, "item") and callable(value.item) and getattr(value, "ndim", 1) == 0:  # numpy scalars
+        return _finite_json(value.item())
+    return value
 
 
 def write_json(path: Path, obj) -> None:
-    path.write_text(json.dumps(obj, indent=2, default=_json_default, allow_nan=False) + "\n", encoding="utf-8")
+    """Write ``obj`` as JSON; non-finite numbers become null."""
+    path.write_text(json.dumps(_finite_json(obj), indent=2, allow_nan=False) + "\n", encoding="utf-8")
+
+
+class Terminated(BaseException):
+    """SIGTERM or SIGHUP arrived; unwinds like KeyboardInterrupt so staging folders are removed."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated(signum)
 
 
 # --- subcommands -----------------------------------------------------------
@@ -118,9 +213,9 @@ def cmd_params(args) -> int:
 
 def cmd_validate(args) -> int:
     p = load(file=args.file)
-    from .sim.scenarios import Scenario
+    from .analysis.steady import check_case_limits
 
-    Scenario.from_params(p.scenario)
+    check_case_limits(p, max_duration=None, scenario=_scenario(p))
     from .params import sanity_warnings
 
     for key, text in sanity_warnings(p).items():
@@ -132,7 +227,10 @@ def cmd_validate(args) -> int:
 def cmd_run(args) -> int:
     from .sim.engine import SimulationError, simulate
 
+    from .analysis.steady import check_case_limits
+
     p = _params_from_args(args)
+    check_case_limits(p, max_duration=None, scenario=_scenario(p))
     out = Path(args.out)
     stage = _prepare_out(out, args.overwrite)
     try:
@@ -246,20 +344,40 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line(text) -> str:
+    return " ".join(str(text).split())
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"sgcmg: warning: {category.__name__}: {_one_line(message)}", file=sys.stderr)
+
+
 def main(argv=None) -> int:
+    import warnings
+
     parser = build_parser()
+    handlers = {}
+    if threading.current_thread() is threading.main_thread():
+        for name in ("SIGTERM", "SIGHUP"):
+            if hasattr(signal, name):
+                handlers[getattr(signal, name)] = signal.signal(getattr(signal, name), _raise_terminated)
     try:
-        args = parser.parse_args(argv)
-        if args.command is None:
-            parser.print_help()
-            return EXIT_INPUT
-        return args.func(args)
+        with warnings.catch_warnings():
+            warnings.showwarning = _show_warning
+            args = parser.parse_args(argv)
+            if args.command is None:
+                parser.print_help()
+                return EXIT_INPUT
+            return args.func(args)
     except (InputError, ParameterError) as exc:
-        print(f"sgcmg: error: {exc}", file=sys.stderr)
+        print(f"sgcmg: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_INPUT
     except KeyboardInterrupt:
         print("sgcmg: interrupted; no partial result was kept", file=sys.stderr)
         return 130
+    except Terminated as exc:
+        print(f"sgcmg: terminated by signal {exc.signum}; no partial result was kept", file=sys.stderr)
+        return 128 + exc.signum
     except BrokenPipeError:  # output piped into a reader that stopped early (| head)
         sys.stderr.close()
         return EXIT_OK
@@ -268,11 +386,14 @@ def main(argv=None) -> int:
         from .studies.sweep import SweepError
 
         if isinstance(exc, SweepError):
-            print(f"sgcmg: error: {exc}", file=sys.stderr)
+            print(f"sgcmg: error: {_one_line(exc)}", file=sys.stderr)
             return EXIT_INPUT
         kind = "" if isinstance(exc, SimulationError) else f"{type(exc).__name__}: "
-        print(f"sgcmg: failed: {kind}{exc}", file=sys.stderr)
+        print(f"sgcmg: failed: {kind}{_one_line(exc)}", file=sys.stderr)
         return EXIT_FAILURE
+    finally:
+        for signum, previous in handlers.items():
+            signal.signal(signum, previous)
 
 
 if __name__ == "__main__":

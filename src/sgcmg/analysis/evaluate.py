@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import functools
+
 from ..params import Params
-from .linear import SpeedLoop, margin_to_json, rigid_plant, speed_loop, two_inertia_plant
+from .linear import SpeedLoop, rigid_plant, speed_loop, two_inertia_plant
 from .metrics import compute_metrics
 
-__all__ = ["linear_plant", "linear_speed_loop", "run_metrics"]
+__all__ = ["linear_plant", "linear_speed_loop", "margins", "run_metrics"]
 
 
 def linear_plant(p: Params):
@@ -37,6 +39,26 @@ def linear_speed_loop(p: Params, *, kp: float | None = None, ki: float | None = 
                       notch=(b, a) if use_notch else None)
 
 
+@functools.lru_cache(maxsize=256)
+def _margins(drive, harmonic_drive, motor, gimbal, bearing_viscous, control, sensors, filters, compensation):
+    """Margins of the configured loop, cached: a Monte Carlo over friction shares one linear loop."""
+    from ..params import preset, with_overrides
+    from ..studies.resonance import worst_margins
+
+    p = preset("seed-harmonic").replace(drive=drive, harmonic_drive=harmonic_drive, motor=motor, gimbal=gimbal,
+                                        control=control, sensors=sensors, filters=filters,
+                                        compensation=compensation)
+    p = with_overrides(p, {"bearing.viscous_coeff": bearing_viscous})
+    m = worst_margins(p)
+    return m["gain_margin_db"], m["phase_margin_deg"]
+
+
+def margins(p: Params) -> tuple[float | None, float | None]:
+    """Gain (dB) and phase (deg) margins of the speed loop as configured (notch, observer, schedule)."""
+    return _margins(p.drive, p.harmonic_drive, p.motor, p.gimbal, p.bearing.viscous_coeff, p.control,
+                    p.sensors, p.filters, p.compensation)
+
+
 def run_metrics(result, linear: bool = True) -> dict:
     """The spec's metrics of a run, plus its counters (saturation, clamping, sticking).
 
@@ -47,8 +69,7 @@ def run_metrics(result, linear: bool = True) -> dict:
     start = p.metrics.start if p.metrics.start < 0.9 * float(result.t[-1]) else 0.5 * float(result.t[-1])
     gm = pm = None
     if linear:
-        loop = linear_speed_loop(p)
-        gm, pm = margin_to_json(loop.gain_margin_db), margin_to_json(loop.phase_margin_deg)
+        gm, pm = margins(p)
     m = compute_metrics(result.t, result["gimbal_rate_cmd"], result["gimbal_rate"], result["output_torque"],
                         d.angular_momentum, drive=p.drive.kind, scenario=p.scenario.name, metrics_start=start,
                         split_frequency=p.metrics.split_frequency,

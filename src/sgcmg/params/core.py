@@ -7,7 +7,7 @@ import math
 from dataclasses import dataclass, field
 
 from .schema import (
-    SECTIONS, BearingParams, ControlParams, DriveParams, FilterParams, GimbalParams,
+    SECTIONS, BearingParams, CompensationParams, ControlParams, DriveParams, FilterParams, GimbalParams,
     HarmonicDriveParams, MetricsParams, MotorParams, ParameterError, ScenarioParams,
     SensorParams, SolverParams,
 )
@@ -76,6 +76,7 @@ class Params:
     control: ControlParams = field(default_factory=ControlParams)
     sensors: SensorParams = field(default_factory=SensorParams)
     filters: FilterParams = field(default_factory=FilterParams)
+    compensation: CompensationParams = field(default_factory=CompensationParams)
     solver: SolverParams = field(default_factory=SolverParams)
     scenario: ScenarioParams = field(default_factory=ScenarioParams)
     metrics: MetricsParams = field(default_factory=MetricsParams)
@@ -169,10 +170,28 @@ def _check_consistency(p: Params) -> None:
         raise ParameterError(
             f"key 'filters.notch_frequency' = {f.notch_frequency:g}: must be below the speed loop's "
             f"Nyquist frequency ({c.speed_loop_rate / 2:g} Hz)")
+    if f.notch_schedule and not f.notch:
+        raise ParameterError("key 'filters.notch_schedule' = true needs filters.notch = true (it schedules the notch)")
+    if f.notch and f.notch_frequency == 0.0 and not p.harmonic:
+        # 0 means "the predicted two-inertia resonance", which a direct drive does not have.
+        raise ParameterError(
+            "key 'filters.notch_frequency' = 0: a direct drive has no predicted resonance to centre the "
+            "notch on; allowed: a frequency > 0 below the speed loop's Nyquist frequency "
+            f"({c.speed_loop_rate / 2:g} Hz), or filters.notch = false")
+    comp = p.compensation
+    if comp.strategy == "dob" and comp.observer_bandwidth >= c.speed_loop_rate / 2:
+        raise ParameterError(
+            f"key 'compensation.observer_bandwidth' = {comp.observer_bandwidth:g}: must be below the speed "
+            f"loop's Nyquist frequency (control.speed_loop_rate / 2 = {c.speed_loop_rate / 2:g} Hz)")
     if p.scenario.name == "table" and not p.scenario.table:
         raise ParameterError("key 'scenario.table' is empty: scenario 'table' needs a CSV file 't,gimbal_rate_cmd'")
     if p.metrics.split_frequency >= s.save_rate / 2:
         raise ParameterError(
             f"key 'metrics.split_frequency' = {p.metrics.split_frequency:g}: must be below the Nyquist "
-            f"frequency of the saved series ({s.save_rate / 2:g} Hz)")
+            f"frequency of the saved series (solver.save_rate / 2 = {s.save_rate / 2:g} Hz)")
+    sc = p.scenario
+    if sc.name == "sine" and sc.period < 2.0 / c.speed_loop_rate:
+        raise ParameterError(
+            f"key 'scenario.period' = {sc.period:g}: a sine faster than the speed loop's Nyquist frequency "
+            f"cannot be followed; allowed: a period >= 2 / control.speed_loop_rate = {2.0 / c.speed_loop_rate:g} s")
 

@@ -19,11 +19,18 @@ __all__ = [
 ]
 
 _E_1B = "E: parameters.md 1b (frameless direct-drive torque motor)"
+_E_COG = ("E: slotted PMSMs cog at about 0.5-2 % of rated torque; the seed names motor nonlinearities "
+          "as a cause of the direct drive's error but gives no number, so both motors get the same "
+          "relative level, 1 % of rated torque;")
 
 #: Values that differ from the dataclass defaults (which are the seed-harmonic
 #: preset), with the provenance of each.
 PRESETS: dict[str, dict[str, tuple[Any, str]]] = {
-    "seed-harmonic": {},
+    "seed-harmonic": {
+        "motor.cogging_torque": (0.006, _E_COG + " geared motor: 1 % of its 0.6 N·m rating (parameters.md 1a)"),
+        "motor.cogging_periods": (24, "E: 8 poles in 12 slots, the common servo-motor pairing: lcm(8, 12) = 24 "
+                                      "cogging periods per revolution"),
+    },
     "seed-direct": {
         "drive.kind": ("direct", "seed: the case without harmonic drive"),
         "motor.pole_pairs": (16, _E_1B),
@@ -36,6 +43,9 @@ PRESETS: dict[str, dict[str, tuple[Any, str]]] = {
         "motor.viscous_coeff": (0.0, "E: as motor.coulomb_torque"),
         "motor.current_limit": (12.5, "E: 30 N·m peak (1.5 x the 20 N·m rating of 1b) / K_t"),
         "control.feedback": ("gimbal", "E: the motor sits on the gimbal axis, so the gimbal encoder is its encoder"),
+        "motor.cogging_torque": (0.2, _E_COG + " torque motor: 1 % of its 20 N·m rating (parameters.md 1b)"),
+        "motor.cogging_periods": (288, "E: 32 poles in 36 slots (a usual frameless torque-motor pairing): "
+                                       "lcm(32, 36) = 288 cogging periods per revolution"),
     },
 }
 
@@ -129,17 +139,26 @@ def load_file(path: str | Path, _seen: tuple = ()) -> Params:
     path = Path(path)
     where = str(path)
     try:
-        text = path.read_bytes().decode("utf-8")
+        # utf-8-sig: a byte-order mark written by some editors is not part of the TOML.
+        text = path.read_bytes().decode("utf-8-sig")
     except FileNotFoundError:
         raise ParameterError(f"{where}: no such parameter file") from None
     except IsADirectoryError:
         raise ParameterError(f"{where}: is a directory, expected a TOML parameter file") from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except UnicodeDecodeError as exc:
+        line = path.read_bytes()[:exc.start].count(b"\n") + 1
+        raise ParameterError(f"{where}: line {line}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x}); "
+                             f"expected a TOML parameter file") from None
+    except (OSError, ValueError) as exc:
         raise ParameterError(f"{where}: cannot read the file ({exc})") from None
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"{where}: not valid TOML: {exc}") from None
+    if not doc:
+        # An empty file would silently mean "the seed preset"; a truncated or wrong file is likelier.
+        raise ParameterError(f"{where}: no keys (empty file); expected at least 'base = \"seed-harmonic\"' "
+                             f"or a section such as [motor]")
     base_name = doc.get("base", "seed-harmonic")
     if not isinstance(base_name, str) or not base_name:
         raise ParameterError(f"{where}: key 'base' = {base_name!r}: expected a preset name "
@@ -147,14 +166,20 @@ def load_file(path: str | Path, _seen: tuple = ()) -> Params:
     flat = _flatten(doc, where)
     for key in ("scenario.table", "scenario.base_rate_table"):
         if isinstance(flat.get(key), str) and flat[key]:
+            if "\0" in flat[key]:
+                raise ParameterError(f"{where}: key '{key}' = {flat[key]!r}: a path cannot contain a NUL character")
             flat[key] = str((path.parent / flat[key]).resolve())
     try:
         if base_name in PRESETS:
             base = preset(base_name)
         elif base_name.endswith(".toml") or "/" in base_name:
+            if "\0" in base_name:
+                raise ParameterError(f"key 'base' = {base_name!r}: a path cannot contain a NUL character")
             base_path = (path.parent / base_name).resolve()
-            if base_path in _seen:
-                raise ParameterError(f"key 'base' = {base_name!r}: files include each other in a cycle")
+            chain = _seen + (path.resolve(),)
+            if base_path in chain:
+                names = " -> ".join(q.name for q in chain[chain.index(base_path):] + (base_path,))
+                raise ParameterError(f"key 'base' = {base_name!r}: files include each other in a cycle ({names})")
             base = load_file(base_path, _seen + (path.resolve(),))
         else:
             raise ParameterError(f"key 'base' = {base_name!r}: unknown preset{_suggest(base_name, PRESETS)}; "

@@ -13,6 +13,7 @@ reasoning given in that file's section).
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -28,6 +29,7 @@ __all__ = [
     "ControlParams",
     "SensorParams",
     "FilterParams",
+    "CompensationParams",
     "SolverParams",
     "ScenarioParams",
     "MetricsParams",
@@ -87,7 +89,11 @@ def _check_number(section: str, name: str, value: Any, info: FieldInfo) -> None:
     key = f"{section}.{name}"
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ParameterError(f"key '{key}' = {value!r}: expected {info.allowed()} [{info.unit}]")
-    if not math.isfinite(value):
+    try:
+        finite = math.isfinite(value)
+    except OverflowError:  # a TOML integer beyond the float range
+        raise ParameterError(f"key '{key}' = {value!r}: out of range; allowed {info.allowed()} [{info.unit}]") from None
+    if not finite:
         raise ParameterError(f"key '{key}' = {value!r}: must be finite; allowed {info.allowed()}")
     too_low = info.lo is not None and (value <= info.lo if info.lo_open else value < info.lo)
     too_high = info.hi is not None and value > info.hi
@@ -108,8 +114,11 @@ class _Section:
             if value is None and info.optional:
                 continue
             if info.choices is not None:
-                if value not in info.choices:
-                    raise ParameterError(f"key '{key}' = {value!r}: allowed {info.allowed()}")
+                if not isinstance(value, str) or value not in info.choices:
+                    close = difflib.get_close_matches(value.lower(), info.choices, n=1, cutoff=0.6) \
+                        if isinstance(value, str) else []
+                    hint = f" (did you mean '{close[0]}'?)" if close else ""
+                    raise ParameterError(f"key '{key}' = {value!r}: allowed {info.allowed()}{hint}")
             elif info.length is not None:
                 if not isinstance(value, (list, tuple)) or len(value) != info.length:
                     raise ParameterError(f"key '{key}' = {value!r}: expected {info.allowed()} [{info.unit}]")
@@ -154,17 +163,17 @@ class HarmonicDriveParams(_Section):
     """Harmonic drive: ratio, flexspline compliance, mesh friction, wave-generator inertia."""
 
     SECTION = "harmonic_drive"
-    ratio: float = _p(120.0, "-", "N_hdt", SEED, "reduction ratio, theta_nwg = N * theta_nfs", lo=1.0)
-    stiffness: float = _p(6340.0, "N·m/rad", "K1", SEED, "flexspline torsional stiffness, output side", lo=0.0, lo_open=True)
+    ratio: float = _p(120.0, "-", "N_hdt", SEED, "reduction ratio, theta_nwg = N * theta_nfs", lo=1.0, hi=1e4)
+    stiffness: float = _p(6340.0, "N·m/rad", "K1", SEED, "flexspline torsional stiffness, output side", lo=0.0, lo_open=True, hi=1e9)
     hysteresis_coeff: float = _p(76.0, "N·m/rad^alpha", "K_st", E_1C,
-                                 "structural damping term K_st·|Δθ|^α·sign(Δθ̇); 76 gives a ~1 arcmin hysteresis loop", lo=0.0)
+                                 "structural damping term K_st·|Δθ|^α·sign(Δθ̇); 76 gives a ~1 arcmin hysteresis loop", lo=0.0, hi=1e8)
     hysteresis_exp: float = _p(0.5, "-", "alpha", E_1C, "exponent of the hysteresis term", lo=0.0, hi=2.0, lo_open=True)
-    wave_generator_inertia: float = _p(1e-4, "kg·m²", "J_hw", SEED, "wave-generator inertia (motor side)", lo=0.0)
-    coulomb_torque: float = _p(0.046, "N·m", "T_c", SEED, "mesh Coulomb friction, wave-generator side", lo=0.0)
-    stribeck_torque: float = _p(0.03, "N·m", "T_s", SEED, "mesh friction at zero speed (seed: below T_c)", lo=0.0)
-    stribeck_speed: float = _p(0.1, "rad/s", "θ̇_s", SEED, "Stribeck speed, wave-generator side", lo=0.0, lo_open=True)
+    wave_generator_inertia: float = _p(1e-4, "kg·m²", "J_hw", SEED, "wave-generator inertia (motor side)", lo=0.0, hi=10.0)
+    coulomb_torque: float = _p(0.046, "N·m", "T_c", SEED, "mesh Coulomb friction, wave-generator side", lo=0.0, hi=1e3)
+    stribeck_torque: float = _p(0.03, "N·m", "T_s", SEED, "mesh friction at zero speed (seed: below T_c)", lo=0.0, hi=1e3)
+    stribeck_speed: float = _p(0.1, "rad/s", "θ̇_s", SEED, "Stribeck speed, wave-generator side", lo=0.0, lo_open=True, hi=1e5)
     stribeck_exp: float = _p(1.0, "-", "ε", SEED, "Stribeck exponent", lo=0.0, lo_open=True, hi=10.0)
-    viscous_coeff: float = _p(2e-4, "N·m·s/rad", "K_vh", E_1C, "mesh viscous friction, wave-generator side", lo=0.0)
+    viscous_coeff: float = _p(2e-4, "N·m·s/rad", "K_vh", E_1C, "mesh viscous friction, wave-generator side", lo=0.0, hi=1e3)
 
 
 @dataclass(frozen=True, slots=True)
@@ -173,20 +182,20 @@ class MotorParams(_Section):
 
     SECTION = "motor"
     pole_pairs: int = _p(4, "-", "p_n", E_1A, "pole pairs", lo=1, hi=200)
-    resistance: float = _p(1.0, "Ω", "R_s", E_1A, "phase resistance", lo=0.0, lo_open=True)
-    inductance_d: float = _p(2e-3, "H", "L_d", E_1A, "d-axis inductance", lo=0.0, lo_open=True)
-    inductance_q: float = _p(2e-3, "H", "L_q", E_1A, "q-axis inductance", lo=0.0, lo_open=True)
-    flux_linkage: float = _p(0.05, "Wb", "ψ_f", E_1A, "permanent-magnet flux linkage (in the chosen dq convention)", lo=0.0, lo_open=True)
-    rotor_inertia: float = _p(5e-5, "kg·m²", "J_pw", E_1A, "motor rotor inertia", lo=0.0, lo_open=True)
-    coulomb_torque: float = _p(2e-3, "N·m", "T_fp", "S (order): parameters.md 1a [S27]", "motor Coulomb friction (part of T_fp)", lo=0.0)
-    viscous_coeff: float = _p(1e-5, "N·m·s/rad", "T_fp", "S (order): parameters.md 1a [S27]", "motor viscous friction (part of T_fp)", lo=0.0)
-    current_limit: float = _p(6.0, "A", "", E_1A, "peak phase current limit (1.8 N·m peak torque / K_t)", lo=0.0, lo_open=True)
-    dc_bus_voltage: float = _p(28.0, "V", "V_dc", "E/S: parameters.md 1a (28 V satellite bus)", "DC bus; SVPWM linear limit V_dc/√3", lo=0.0, lo_open=True)
+    resistance: float = _p(1.0, "Ω", "R_s", E_1A, "phase resistance", lo=0.0, lo_open=True, hi=1e4)
+    inductance_d: float = _p(2e-3, "H", "L_d", E_1A, "d-axis inductance", lo=0.0, lo_open=True, hi=100.0)
+    inductance_q: float = _p(2e-3, "H", "L_q", E_1A, "q-axis inductance", lo=0.0, lo_open=True, hi=100.0)
+    flux_linkage: float = _p(0.05, "Wb", "ψ_f", E_1A, "permanent-magnet flux linkage (in the chosen dq convention)", lo=0.0, lo_open=True, hi=1e3)
+    rotor_inertia: float = _p(5e-5, "kg·m²", "J_pw", E_1A, "motor rotor inertia", lo=0.0, lo_open=True, hi=1e4)
+    coulomb_torque: float = _p(2e-3, "N·m", "T_fp", "S (order): parameters.md 1a [S27]", "motor Coulomb friction (part of T_fp)", lo=0.0, hi=1e4)
+    viscous_coeff: float = _p(1e-5, "N·m·s/rad", "T_fp", "S (order): parameters.md 1a [S27]", "motor viscous friction (part of T_fp)", lo=0.0, hi=1e4)
+    current_limit: float = _p(6.0, "A", "", E_1A, "peak phase current limit (1.8 N·m peak torque / K_t)", lo=0.0, lo_open=True, hi=1e5)
+    dc_bus_voltage: float = _p(28.0, "V", "V_dc", "E/S: parameters.md 1a (28 V satellite bus)", "DC bus; SVPWM linear limit V_dc/√3", lo=0.0, lo_open=True, hi=1e5)
     dq_convention: str = _p("amplitude-invariant", "-", "", "E: parameters.md V7 flag",
                             "Park transform: 'amplitude-invariant' (T = 1.5·p_n·(ψ_d i_q − ψ_q i_d)) or "
                             "'power-invariant' (T = p_n·(ψ_d i_q − ψ_q i_d), the seed's form)",
                             choices=("amplitude-invariant", "power-invariant"))
-    cogging_torque: float = _p(0.0, "N·m", "", "E: off in the seed", "cogging torque amplitude, T = A·sin(n·θ_m)", lo=0.0)
+    cogging_torque: float = _p(0.0, "N·m", "", "E: off in the seed", "cogging torque amplitude, T = A·sin(n·θ_m)", lo=0.0, hi=1e4)
     cogging_periods: int = _p(24, "-", "", "E", "cogging periods per mechanical revolution n", lo=1, hi=10000)
     ripple_fraction: float = _p(0.0, "-", "", "E: off in the seed", "torque ripple amplitude as a fraction of T_e", lo=0.0, hi=1.0)
     ripple_order: int = _p(6, "-", "", "E: 6th electrical harmonic is typical", "ripple harmonic order per electrical revolution", lo=1, hi=1000)
@@ -197,10 +206,10 @@ class GimbalParams(_Section):
     """Rotor and gimbal: inertias, rotor spin; the gimbal axis is the third axis."""
 
     SECTION = "gimbal"
-    rotor_inertia: tuple = _p((2.0, 0.5, 0.5), "kg·m²", "I_w", SEED, "rotor principal inertias, spin axis first", lo=0.0, lo_open=True, length=3)
-    gimbal_inertia: tuple = _p((0.5, 0.4, 0.4), "kg·m²", "I_g", SEED, "gimbal principal inertias (spin, transverse, gimbal axis)", lo=0.0, lo_open=True, length=3)
-    rotor_mass: float = _p(120.0, "kg", "m_w", SEED, "rotor mass (recorded; no gravity or imbalance model uses it)", lo=0.0, lo_open=True)
-    rotor_spin_rate: float = _p(200.0 * math.pi, "rad/s", "Ω", SEED, "rotor spin rate relative to the gimbal", lo=0.0)
+    rotor_inertia: tuple = _p((2.0, 0.5, 0.5), "kg·m²", "I_w", SEED, "rotor principal inertias, spin axis first", lo=0.0, lo_open=True, hi=1e6, length=3)
+    gimbal_inertia: tuple = _p((0.5, 0.4, 0.4), "kg·m²", "I_g", SEED, "gimbal principal inertias (spin, transverse, gimbal axis)", lo=0.0, lo_open=True, hi=1e6, length=3)
+    rotor_mass: float = _p(120.0, "kg", "m_w", SEED, "rotor mass (recorded; no gravity or imbalance model uses it)", lo=0.0, lo_open=True, hi=1e6)
+    rotor_spin_rate: float = _p(200.0 * math.pi, "rad/s", "Ω", SEED, "rotor spin rate relative to the gimbal", lo=0.0, hi=1e5)
 
 
 @dataclass(frozen=True, slots=True)
@@ -208,9 +217,9 @@ class BearingParams(_Section):
     """Gimbal support bearings: Coulomb + viscous + Dahl."""
 
     SECTION = "bearing"
-    coulomb_torque: float = _p(0.3, "N·m", "K_c", E_1D, "Coulomb level (also the Dahl saturation level)", lo=0.0)
-    viscous_coeff: float = _p(0.05, "N·m·s/rad", "K_v", E_1D, "viscous coefficient", lo=0.0)
-    dahl_stiffness: float = _p(3000.0, "N·m/rad", "σ", E_1D, "Dahl rest stiffness", lo=0.0, lo_open=True)
+    coulomb_torque: float = _p(0.3, "N·m", "K_c", E_1D, "Coulomb level (also the Dahl saturation level)", lo=0.0, hi=1e5)
+    viscous_coeff: float = _p(0.05, "N·m·s/rad", "K_v", E_1D, "viscous coefficient", lo=0.0, hi=1e5)
+    dahl_stiffness: float = _p(3000.0, "N·m/rad", "σ", E_1D, "Dahl rest stiffness", lo=0.0, lo_open=True, hi=1e10)
     dahl_exp: float = _p(1.0, "-", "λ", "S: [S19]", "Dahl exponent", lo=0.0, lo_open=True, hi=10.0)
     friction_model: str = _p("sum", "-", "", "seed (literal reading, parameters.md 1d (a))",
                              "'sum': T_fg = T_cou + T_vis + T_dah as the seed writes it (sliding friction 2·K_c); "
@@ -225,14 +234,14 @@ class ControlParams(_Section):
     SECTION = "control"
     current_loop_rate: float = _p(20000.0, "Hz", "", E_1E, "current-loop sample rate (the tick clock)", lo=100.0, hi=1e6)
     speed_loop_rate: float = _p(2000.0, "Hz", "", E_1E, "speed-loop sample rate; current_loop_rate must be a whole multiple", lo=1.0, hi=1e6)
-    current_bandwidth: float = _p(1000.0, "Hz", "", E_1E, "current-loop bandwidth (gains by pole-zero cancellation)", lo=0.0, lo_open=True)
-    speed_bandwidth: float = _p(5.0, "Hz", "", E_1E, "speed-loop crossover (rigid-body gains, parameters.md V8)", lo=0.0, lo_open=True)
-    speed_integral_ratio: float = _p(4.0, "-", "", "E: parameters.md V8", "ki = kp·ω_c/ratio", lo=0.0, lo_open=True)
+    current_bandwidth: float = _p(1000.0, "Hz", "", E_1E, "current-loop bandwidth (gains by pole-zero cancellation)", lo=0.0, lo_open=True, hi=1e6)
+    speed_bandwidth: float = _p(5.0, "Hz", "", E_1E, "speed-loop crossover (rigid-body gains, parameters.md V8)", lo=0.0, lo_open=True, hi=1e6)
+    speed_integral_ratio: float = _p(4.0, "-", "", "E: parameters.md V8", "ki = kp·ω_c/ratio", lo=0.0, lo_open=True, hi=1e6)
     feedback: str = _p("motor", "-", "", E_1E, "speed feedback from the 'motor' encoder or the 'gimbal' encoder", choices=("motor", "gimbal"))
-    current_kp: float | None = _p(None, "V/A", "", "derived", "explicit current PI proportional gain (else L·ω_ci)", lo=0.0, lo_open=True, optional=True)
-    current_ki: float | None = _p(None, "V/(A·s)", "", "derived", "explicit current PI integral gain (else R·ω_ci)", lo=0.0, optional=True)
-    speed_kp: float | None = _p(None, "A·s/rad", "", "derived", "explicit speed PI proportional gain, motor units (else J·ω_c/K_t)", lo=0.0, lo_open=True, optional=True)
-    speed_ki: float | None = _p(None, "A/rad", "", "derived", "explicit speed PI integral gain, motor units (else kp·ω_c/ratio)", lo=0.0, optional=True)
+    current_kp: float | None = _p(None, "V/A", "", "derived", "explicit current PI proportional gain (else L·ω_ci)", lo=0.0, lo_open=True, hi=1e6, optional=True)
+    current_ki: float | None = _p(None, "V/(A·s)", "", "derived", "explicit current PI integral gain (else R·ω_ci)", lo=0.0, hi=1e9, optional=True)
+    speed_kp: float | None = _p(None, "A·s/rad", "", "derived", "explicit speed PI proportional gain, motor units (else J·ω_c/K_t)", lo=0.0, lo_open=True, hi=1e6, optional=True)
+    speed_ki: float | None = _p(None, "A/rad", "", "derived", "explicit speed PI integral gain, motor units (else kp·ω_c/ratio)", lo=0.0, hi=1e9, optional=True)
 
 
 @dataclass(frozen=True, slots=True)
@@ -242,7 +251,7 @@ class SensorParams(_Section):
     SECTION = "sensors"
     motor_encoder_bits: int = _p(17, "bit", "", E_1E, "motor encoder resolution, 2^bits counts per revolution; 0 = ideal", lo=0, hi=40)
     gimbal_encoder_bits: int = _p(23, "bit", "", E_1E, "gimbal encoder resolution, 2^bits counts per revolution; 0 = ideal", lo=0, hi=40)
-    rate_filter_cutoff: float = _p(100.0, "Hz", "", "E", "first-order low-pass on the backward-difference rate estimate", lo=0.0, lo_open=True)
+    rate_filter_cutoff: float = _p(100.0, "Hz", "", "E", "first-order low-pass on the backward-difference rate estimate", lo=0.0, lo_open=True, hi=1e6)
 
 
 @dataclass(frozen=True, slots=True)
@@ -251,9 +260,37 @@ class FilterParams(_Section):
 
     SECTION = "filters"
     notch: bool = _p(False, "-", "", "E", "enable the biquad notch on the speed-loop output i_q*")
-    notch_frequency: float = _p(0.0, "Hz", "", "E", "notch centre; 0 = the predicted two-inertia resonance", lo=0.0)
+    notch_frequency: float = _p(0.0, "Hz", "", "E", "notch centre; 0 = the predicted two-inertia resonance", lo=0.0, hi=1e6)
     notch_depth: float = _p(20.0, "dB", "", "E: parameters.md 1e", "attenuation at the centre", lo=0.0, lo_open=True, hi=80.0)
     notch_width: float = _p(0.5, "-", "", "E: parameters.md 1e", "notch width (2·ζ of the notch poles)", lo=0.0, lo_open=True, hi=4.0)
+    notch_schedule: bool = _p(False, "-", "", "E: docs/resonance.md",
+                              "schedule the notch centre on the estimated flexspline torque: f_r of the tangent "
+                              "stiffness K1 + α·K_st·|Δθ|^(α−1) of the loading curve at that torque (runs the "
+                              "disturbance observer of [compensation] for the estimate)")
+    schedule_filter: float = _p(2.0, "Hz", "", "E: docs/resonance.md",
+                                "low-pass corner of the load-torque estimate that drives the schedule", lo=0.0,
+                                lo_open=True, hi=1e4)
+
+
+E_RES = "E: docs/resonance.md"
+
+
+@dataclass(frozen=True, slots=True)
+class CompensationParams(_Section):
+    """Resonance compensation beyond the notch: the motor-side disturbance observer."""
+
+    SECTION = "compensation"
+    strategy: str = _p("none", "-", "", E_RES,
+                       "'none', or 'dob': a disturbance observer on the motor inertia whose estimate (friction, "
+                       "cogging, ripple, flexspline reaction) is added to i_q*", choices=("none", "dob"))
+    observer_bandwidth: float = _p(0.0, "Hz", "f_q", E_RES,
+                                   "observer low-pass corner; 0 = automatic, min(f_s/10, 10·f_r) (f_s: speed-loop "
+                                   "rate, f_r: predicted resonance)", lo=0.0, hi=1e5)
+    observer_inertia: str = _p("motor", "-", "J_n", E_RES,
+                               "nominal inertia of the observer: 'motor' = J_pw + J_hw (the flexspline torque is "
+                               "estimated and cancelled) or 'total' = J_pw + J_hw + J_gwz/N² (rigid body)",
+                               choices=("motor", "total"))
+    observer_gain: float = _p(1.0, "-", "β", E_RES, "fraction of the estimate fed back to i_q*", lo=0.0, hi=1.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -263,11 +300,11 @@ class SolverParams(_Section):
     SECTION = "solver"
     method: str = _p("rk4", "-", "", "E", "plant integrator: 'rk4' (4th order) or 'rk2' (Heun, 2nd order)", choices=("rk4", "rk2"))
     substeps: int = _p(1, "-", "", "E", "plant steps per current-loop tick (inputs held over the tick)", lo=1, hi=1000)
-    save_rate: float = _p(1000.0, "Hz", "", "E", "rate of the saved time series; must divide the current-loop rate", lo=0.0, lo_open=True)
-    bearing_speed_band: float = _p(1e-4, "rad/s", "", "E", "sign(δ̇) is linear inside ±band (Coulomb term)", lo=0.0, lo_open=True)
-    motor_speed_band: float = _p(1e-2, "rad/s", "", "E", "sign(ω_m) is linear inside ±band (motor and mesh friction)", lo=0.0, lo_open=True)
-    twist_rate_band: float = _p(1e-4, "rad/s", "", "E", "sign(Δθ̇) is linear inside ±band (hysteresis term)", lo=0.0, lo_open=True)
-    divergence_current_factor: float = _p(5.0, "-", "", "E", "stop when |i| exceeds this many current limits", lo=1.0)
+    save_rate: float = _p(1000.0, "Hz", "", "E", "rate of the saved time series; must divide the current-loop rate", lo=0.0, lo_open=True, hi=1e6)
+    bearing_speed_band: float = _p(1e-4, "rad/s", "", "E", "sign(δ̇) is linear inside ±band (Coulomb term)", lo=0.0, lo_open=True, hi=1e3)
+    motor_speed_band: float = _p(1e-2, "rad/s", "", "E", "sign(ω_m) is linear inside ±band (motor and mesh friction)", lo=0.0, lo_open=True, hi=1e3)
+    twist_rate_band: float = _p(1e-4, "rad/s", "", "E", "sign(Δθ̇) is linear inside ±band (hysteresis term)", lo=0.0, lo_open=True, hi=1e3)
+    divergence_current_factor: float = _p(5.0, "-", "", "E", "stop when |i| exceeds this many current limits", lo=1.0, hi=1e6)
 
 
 @dataclass(frozen=True, slots=True)
@@ -280,8 +317,8 @@ class ScenarioParams(_Section):
     rate_deg_s: float | None = _p(None, "deg/s", "", SEED,
                                   "constant/step: the rate; sine: the amplitude; unset = the seed's "
                                   "(2 deg/s constant and step, 10 deg/s sine)", lo=-1e4, hi=1e4, optional=True)
-    period: float = _p(10.0, "s", "", SEED, "sine period (the seed's 10·sin(πt/5) has 10 s)", lo=0.0, lo_open=True)
-    step_time: float = _p(0.0, "s", "", "E", "step: time of the step from 0 to rate_deg_s", lo=0.0)
+    period: float = _p(10.0, "s", "", SEED, "sine period (the seed's 10·sin(πt/5) has 10 s)", lo=0.0, lo_open=True, hi=1e7)
+    step_time: float = _p(0.0, "s", "", "E", "step: time of the step from 0 to rate_deg_s", lo=0.0, hi=1e6)
     table: str = _p("", "-", "", "", "table: CSV 't,gimbal_rate_cmd' (s, rad/s), relative to the parameter file")
     base_rate: tuple = _p((0.0, 0.0, 0.0), "rad/s", "ω", "E: zero by default",
                           "spacecraft angular velocity in {g0}; rotor spin on axis 1, gimbal axis 3", lo=-10.0, hi=10.0, length=3)
@@ -303,9 +340,9 @@ class MetricsParams(_Section):
     """Where and how the metrics are computed."""
 
     SECTION = "metrics"
-    start: float = _p(5.0, "s", "", "E", "first time included in the metrics (steady part)", lo=0.0)
+    start: float = _p(5.0, "s", "", "E", "first time included in the metrics (steady part)", lo=0.0, hi=1e6)
     split_frequency: float = _p(5.0, "Hz", "", "E", "low/high split of the rate error", lo=0.0, lo_open=True)
-    zero_crossing_window: float = _p(0.25, "s", "", "E", "half-width of the window around command zero crossings", lo=0.0, lo_open=True)
+    zero_crossing_window: float = _p(0.25, "s", "", "E", "half-width of the window around command zero crossings", lo=0.0, lo_open=True, hi=1e6)
 
 
 SECTIONS: dict[str, type] = {
@@ -317,6 +354,7 @@ SECTIONS: dict[str, type] = {
     "control": ControlParams,
     "sensors": SensorParams,
     "filters": FilterParams,
+    "compensation": CompensationParams,
     "solver": SolverParams,
     "scenario": ScenarioParams,
     "metrics": MetricsParams,

@@ -38,21 +38,49 @@ def schedule(p: Params, duration: float) -> dict:
 
 
 def _likely_cause(p: Params) -> str:
+    """The most likely reason a run of ``p`` blew up, naming the keys to look at (first match wins).
+
+    Bounds used: a discrete proportional current loop with plant L_q/s is
+    stable for kp·T < 2·L_q (T the current-loop period); a speed loop is safe
+    below a crossover of a tenth of its sample rate; the harmonic drive's
+    resonance is excited above half the anti-resonance without a notch.
+    """
     d = p.derived()
-    if p.harmonic and not p.filters.notch and p.control.speed_bandwidth > d.antiresonance_frequency / 2:
-        return (f"speed-loop bandwidth {p.control.speed_bandwidth:g} Hz above half the anti-resonance "
-                f"({d.antiresonance_frequency:.1f} Hz) without a notch")
-    if p.control.speed_kp is not None or p.control.current_kp is not None:
-        return "explicit PI gains (control.*_kp/ki) too high for the plant and sample rate"
-    if p.control.current_bandwidth > p.control.current_loop_rate / 10:
-        return "current-loop bandwidth close to the current-loop sample rate"
-    return "unstable loop gains, or a plant step too long for the stiffest dynamics (raise solver.substeps)"
+    c = p.control
+    causes = []
+    t_cur = 1.0 / c.current_loop_rate
+    kp_bound = 2.0 * min(p.motor.inductance_d, p.motor.inductance_q) / t_cur
+    if d.current_kp > kp_bound:
+        causes.append(f"control.current_kp = {d.current_kp:.4g} V/A above the discrete current loop's stability "
+                      f"bound 2·L/T = {kp_bound:.4g} V/A")
+    if c.current_ki is not None and d.current_ki * t_cur > d.current_kp:
+        causes.append(f"control.current_ki = {d.current_ki:.4g} V/(A·s): integral action faster than the "
+                      f"current-loop sample rate allows (ki·T > kp)")
+    w_c = d.speed_kp * d.torque_constant / d.total_inertia_at_motor
+    if c.speed_kp is not None and w_c / (2 * math.pi) > c.speed_loop_rate / 10:
+        causes.append(f"control.speed_kp = {d.speed_kp:.4g} A·s/rad gives a speed-loop crossover of about "
+                      f"{w_c / (2 * math.pi):.4g} Hz, above a tenth of control.speed_loop_rate ({c.speed_loop_rate:g} Hz)")
+    f_c = max(c.speed_bandwidth, w_c / (2 * math.pi))
+    if p.harmonic and not p.filters.notch and f_c > d.antiresonance_frequency / 2:
+        causes.append(f"speed-loop bandwidth {f_c:.3g} Hz above half the anti-resonance "
+                      f"({d.antiresonance_frequency:.1f} Hz) without a notch")
+    if c.current_bandwidth > c.current_loop_rate / 10:
+        causes.append("current-loop bandwidth close to the current-loop sample rate")
+    if not causes and (c.speed_kp is not None or c.current_kp is not None or c.current_ki is not None
+                       or c.speed_ki is not None):
+        causes.append("explicit PI gains (control.*_kp/ki) too high for the plant and sample rate")
+    if not causes:
+        causes.append("unstable loop gains, or a plant step too long for the stiffest dynamics (raise solver.substeps)")
+    return "; or ".join(causes)
 
 
 def _failure_message(p: Params, code: int, tick: int, x: np.ndarray, dt: float) -> str:
     what = "a state became non-finite" if code == L.STATUS_NONFINITE else (
         f"the current left ±{p.solver.divergence_current_factor:g} x the current limit")
     state = ", ".join(f"{n}={v:.4g}" for n, v in zip(L.STATE_NAMES, x))
+    if code == L.STATUS_NONFINITE:
+        speed_div = round(p.control.current_loop_rate / p.control.speed_loop_rate)
+        state = f"last finite state (t = {max(tick - speed_div, 0) * dt:.4f} s): {state}"
     return f"simulation stopped at t = {tick * dt:.4f} s: {what}; state: {state}; likely cause: {_likely_cause(p)}"
 
 
@@ -71,15 +99,15 @@ def _stats(c: np.ndarray, p: Params, sched: dict, wall: float) -> dict:
     }
 
 
-def _run_threads(P, X, C, cmd, base, n, out, status, threads):
+def _run_threads(P, X, C, cmd, base, inj, n, out, status, threads):
     """Run one chunk, the cases cut into one contiguous slice per thread (the kernel releases the GIL)."""
     n_cases = P.shape[0]
     if threads <= 1:
-        run_cases(P, X, C, cmd, base, n, out, status, 0, n_cases)
+        run_cases(P, X, C, cmd, base, inj, n, out, status, 0, n_cases)
         return
     bounds = np.linspace(0, n_cases, threads + 1).astype(int)
     with ThreadPoolExecutor(threads) as pool:
-        jobs = [pool.submit(run_cases, P, X, C, cmd, base, n, out, status, int(a), int(b))
+        jobs = [pool.submit(run_cases, P, X, C, cmd, base, inj, n, out, status, int(a), int(b))
                 for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
         for job in jobs:
             job.result()
@@ -87,7 +115,7 @@ def _run_threads(P, X, C, cmd, base, n, out, status, threads):
 
 def simulate_batch(params: Sequence[Params], duration: float | None = None, *, signals: Sequence[str] | None = None,
                    chunk_seconds: float = 1.0, progress: bool = False,
-                   threads: int | None = None) -> list[SimulationResult]:
+                   threads: int | None = None, current_injection=None) -> list[SimulationResult]:
     """Simulate many parameter sets in one kernel call per chunk (threads across cases).
 
     Parameters
@@ -104,6 +132,11 @@ def simulate_batch(params: Sequence[Params], duration: float | None = None, *, s
         Show a progress bar over the chunks.
     threads : int, optional
         Threads across cases (default: one per core).
+    current_injection : callable or sequence of (callable or None), optional
+        Test current added to the speed loop's i_q* after the notch, before
+        the current limit: ``f(t) -> A`` evaluated at the speed samples
+        (t in s, an array), one for every case or one per case (None: none).
+        For frequency-response tests; the default runs no injection.
 
     Returns
     -------
@@ -132,6 +165,13 @@ def simulate_batch(params: Sequence[Params], duration: float | None = None, *, s
     P = np.empty((len(params), L.NP))
     X = np.empty((len(params), L.NX))
     C = np.empty((len(params), L.NC))
+    if current_injection is None or callable(current_injection):
+        injections = [current_injection] * len(params)
+    else:
+        injections = list(current_injection)
+        if len(injections) != len(params):
+            raise ValueError(f"current_injection: {len(injections)} entries for {len(params)} cases")
+    inj_funcs = [f for f in dict.fromkeys(injections) if f is not None]
     for i, p in enumerate(params):
         if p.scenario not in scen_rows:
             scen_rows[p.scenario] = len(scenarios)
@@ -143,7 +183,8 @@ def simulate_batch(params: Sequence[Params], duration: float | None = None, *, s
                 base_rows[p.scenario] = len(base_scenarios)
                 base_scenarios.append(sc)
             base_row = base_rows[p.scenario]
-        P[i] = pack_params(p, scen_rows[p.scenario], base_row)
+        inj_row = -1 if injections[i] is None else inj_funcs.index(injections[i])
+        P[i] = pack_params(p, scen_rows[p.scenario], base_row, inj_row)
         X[i] = initial_state(p)
         C[i] = initial_controller(p, X[i])
 
@@ -168,9 +209,11 @@ def simulate_batch(params: Sequence[Params], duration: float | None = None, *, s
         cmd = np.stack([sc.command(t_spd) for sc in scenarios])
         base = (np.stack([sc.base(t_spd) for sc in base_scenarios]) if base_scenarios
                 else np.zeros((0, t_spd.size, 4)))
+        inj = (np.stack([np.broadcast_to(np.asarray(f(t_spd), float), t_spd.shape) for f in inj_funcs])
+               if inj_funcs else np.zeros((0, t_spd.size)))
         out = buf if n == chunk else np.empty((len(params), n // save_div, L.NS))
         out[:] = np.nan
-        _run_threads(P, X, C, cmd, base, n, out, status, threads)
+        _run_threads(P, X, C, cmd, base, inj, n, out, status, threads)
         s0 = tick0 // save_div
         saved[:, s0:s0 + n // save_div, :] = out[:, :, keep_idx]
         if bar is not None:
@@ -245,8 +288,9 @@ def run_batch(base: str, scenario: dict, cases: list) -> list[dict]:
     for case_id, p in good:
         groups.setdefault((p.control.current_loop_rate, p.control.speed_loop_rate, p.solver.save_rate), []).append((case_id, p))
     for group in groups.values():
+        # One thread: the sweep already runs one worker process per core.
         results = simulate_batch([p for _, p in group],
-                                 signals=["gimbal_rate_cmd", "gimbal_rate", "output_torque"])
+                                 signals=["gimbal_rate_cmd", "gimbal_rate", "output_torque"], threads=1)
         for (case_id, _), res in zip(group, results):
             if res.success:
                 try:

@@ -5,8 +5,11 @@ diagram:
 
 1. every ``speed_div`` ticks, the speed loop: quantised encoder angle →
    backward-difference rate → first-order low-pass → PI (anti-windup by
-   conditional integration) → optional notch → current limit → ``i_q*``; the
-   command and the base-coupling torque are sampled here and held;
+   conditional integration) → optional motor-side disturbance observer
+   (added to the PI output) → optional notch (its centre optionally
+   scheduled on the observer's load-torque estimate) → optional injected
+   test current → current limit → ``i_q*``; the command and the
+   base-coupling torque are sampled here and held;
 2. the current loop: PI on i_d (reference 0) and i_q with ω_e decoupling,
    SVPWM voltage limit |u| ≤ V_lim by scaling, conditional integration when
    limited;
@@ -117,7 +120,7 @@ def rk4_step(x, u_d, u_q, t_gw, p, h):
             x[6] + h6 * (k1[6] + 2.0 * (k2[6] + k3[6]) + k4[6]))
 
 
-@block
+@law
 def heun_step(x, u_d, u_q, t_gw, p, h):
     """One Heun (explicit trapezoidal, 2nd order) step of length h (s)."""
     k1 = plant_rhs(x, u_d, u_q, t_gw, p)
@@ -136,9 +139,66 @@ def quantise(angle, lsb):
     return math.floor(angle / lsb) * lsb
 
 
+@law
+def notch_biquad(f0, zeta_z, zeta_p, ts):
+    """Biquad (b0, b1, b2, a1, a2) of the notch at f0 (Hz): Tustin, pre-warped at f0.
+
+    The same design as :func:`sgcmg.control.filters.notch_coefficients`, here
+    for the notch whose centre is scheduled during the run.
+    """
+    w0 = 2.0 * math.pi * f0
+    k = w0 / math.tan(0.5 * w0 * ts)
+    kk = k * k
+    ww = w0 * w0
+    inv = 1.0 / (kk + 2.0 * zeta_p * w0 * k + ww)
+    b1 = 2.0 * (ww - kk) * inv
+    return ((kk + 2.0 * zeta_z * w0 * k + ww) * inv, b1, (kk - 2.0 * zeta_z * w0 * k + ww) * inv,
+            b1, (kk - 2.0 * zeta_p * w0 * k + ww) * inv)
+
+
+@law
+def schedule_lookup(v, p):
+    """Notch centre (Hz) at load torque |v| (N·m): linear in the table ns_t*/ns_f*, clamped at its ends."""
+    a = abs(v)
+    t0 = L.P_NS_T0
+    f0 = L.P_NS_F0
+    if a <= p[t0]:
+        return p[f0]
+    for i in range(1, L.NS_POINTS):
+        if a < p[t0 + i]:
+            w = (a - p[t0 + i - 1]) / (p[t0 + i] - p[t0 + i - 1])
+            return p[f0 + i - 1] + w * (p[f0 + i] - p[f0 + i - 1])
+    return p[f0 + L.NS_POINTS - 1]
+
+
+@law
+def disturbance_observer(c, x, p, ts):
+    """Motor-side disturbance estimate d̂ (N·m) at one speed sample; updates the observer states in c.
+
+    ``d_raw = K_t·(i*[k−1] + i*[k−2])/2 − J_n·(r[k] − r[k−1])/T_s`` with r the
+    raw backward-difference motor rate, then ``d̂ += a_q·(d_raw − d̂)``
+    (see :mod:`sgcmg.control.compensation`).
+    """
+    if p[L.P_DIRECT] == 0.0:
+        angle = quantise(x[2], p[L.P_LSB_M])
+    else:
+        angle = quantise(x[4], p[L.P_LSB_G])
+    r = (angle - c[L.C_DOB_ANGLE_PREV]) / ts
+    c[L.C_DOB_ANGLE_PREV] = angle
+    d_raw = p[L.P_DOB_KT] * 0.5 * (c[L.C_IQ_REF] + c[L.C_IQ_PREV]) - p[L.P_DOB_J_TS] * (r - c[L.C_DOB_RAW_PREV])
+    c[L.C_DOB_RAW_PREV] = r
+    d = c[L.C_DOB_EST] + p[L.P_DOB_A] * (d_raw - c[L.C_DOB_EST])
+    c[L.C_DOB_EST] = d
+    return d
+
+
 @block
-def speed_loop(c, x, p, cmd):
-    """One speed-loop sample: rate estimate, PI, notch and current limit; updates c in place."""
+def speed_loop(c, x, p, cmd, inj):
+    """One speed-loop sample: rate estimate, PI, observer, notch and current limit; updates c in place.
+
+    ``inj`` (A) is added to i_q* after the notch, before the current limit
+    (the input of a frequency-response test; 0 in normal runs).
+    """
     n = p[L.P_RATIO]
     ts = p[L.P_DT] * p[L.P_SPEED_DIV]
     if p[L.P_GIMBAL_FEEDBACK] == 0.0:
@@ -153,10 +213,27 @@ def speed_loop(c, x, p, cmd):
     c[L.C_RATE_EST] = rate
     err = n * cmd - rate
     u = p[L.P_SPD_KP] * err + c[L.C_SPEED_INT]
+    nb0, nb1, nb2, na1, na2 = p[L.P_NB0], p[L.P_NB1], p[L.P_NB2], p[L.P_NA1], p[L.P_NA2]
+    if p[L.P_DOB_EST_ON] != 0.0:
+        d_hat = disturbance_observer(c, x, p, ts)
+        if p[L.P_DOB_ON] != 0.0:
+            u += p[L.P_DOB_GAIN] * d_hat
+        if p[L.P_NS_ON] != 0.0:
+            # Flexspline torque: what the observer sees beyond the nominal motor and mesh friction, times N.
+            t_f = (stribeck_torque(rate, p[L.P_T_C], p[L.P_T_S], p[L.P_INV_W_S], p[L.P_EPS], p[L.P_K_VH],
+                                   p[L.P_INV_BAND_MOTOR])
+                   + coulomb_viscous(rate, p[L.P_TFP_C], p[L.P_TFP_V], p[L.P_INV_BAND_MOTOR]))
+            load = c[L.C_LOAD_EST] + p[L.P_NS_LOAD_A] * (n * (d_hat - t_f) - c[L.C_LOAD_EST])
+            c[L.C_LOAD_EST] = load
+            f0 = schedule_lookup(load, p)
+            c[L.C_NOTCH_F0] = f0
+            nb0, nb1, nb2, na1, na2 = notch_biquad(f0, p[L.P_NS_ZZ], p[L.P_NS_ZP], ts)
     # Notch as a transposed direct-form-II biquad (identity when off).
-    y = p[L.P_NB0] * u + c[L.C_NOTCH_S1]
-    c[L.C_NOTCH_S1] = p[L.P_NB1] * u - p[L.P_NA1] * y + c[L.C_NOTCH_S2]
-    c[L.C_NOTCH_S2] = p[L.P_NB2] * u - p[L.P_NA2] * y
+    y = nb0 * u + c[L.C_NOTCH_S1]
+    c[L.C_NOTCH_S1] = nb1 * u - na1 * y + c[L.C_NOTCH_S2]
+    c[L.C_NOTCH_S2] = nb2 * u - na2 * y
+    if inj != 0.0:
+        y += inj
     i_lim = p[L.P_I_LIM]
     if y > i_lim or y < -i_lim:
         y = i_lim if y > 0.0 else -i_lim
@@ -168,6 +245,7 @@ def speed_loop(c, x, p, cmd):
             c[L.C_SPEED_INT] += p[L.P_SPD_KI] * ts * err
     else:
         c[L.C_SPEED_INT] += p[L.P_SPD_KI] * ts * err
+    c[L.C_IQ_PREV] = c[L.C_IQ_REF]
     c[L.C_IQ_REF] = y
     # Stick bookkeeping: the gimbal nearly at rest while commanded to move.
     band = 1.0 / p[L.P_INV_BAND_BEAR]
@@ -179,7 +257,7 @@ def speed_loop(c, x, p, cmd):
     c[L.C_STUCK] = 1.0 if stuck else 0.0
 
 
-@block
+@law
 def current_loop(c, x, p):
     """One current-loop tick: dq PI with ω_e decoupling and the SVPWM voltage limit."""
     dt = p[L.P_DT]
@@ -227,6 +305,9 @@ def save_sample(o, x, c, p, t):
     o[L.S_RATE_ESTIMATE] = c[L.C_RATE_EST] / p[L.P_RATIO]
     o[L.S_MOTOR_FRICTION] = t_fp
     o[L.S_BASE_TORQUE] = c[L.C_T_GW]
+    o[L.S_DISTURBANCE_ESTIMATE] = c[L.C_DOB_EST]
+    o[L.S_LOAD_TORQUE_ESTIMATE] = c[L.C_LOAD_EST]
+    o[L.S_NOTCH_FREQUENCY] = c[L.C_NOTCH_F0]
 
 
 @law
@@ -236,7 +317,7 @@ def _finite(x):
 
 
 @block
-def run_case(p, xs, c, cmd, base, n_ticks, out, status):
+def run_case(p, xs, c, cmd, base, inj, n_ticks, out, status):
     """Advance one case by n_ticks; xs (state) and c (controller) are updated in place.
 
     Parameters
@@ -252,6 +333,9 @@ def run_case(p, xs, c, cmd, base, n_ticks, out, status):
     base : float[n_speed, 4]
         Base rate (ω_x, ω_y, ω_z rad/s) and ω̇_z (rad/s²) at each speed sample,
         or an empty array when the base does not move.
+    inj : float[n_speed]
+        Current added to i_q* at each speed sample, A (frequency-response
+        tests), or an empty array for none.
     n_ticks : int
         Ticks in this chunk (a multiple of speed_div and save_div).
     out : float[n_ticks // save_div, NS]
@@ -267,8 +351,10 @@ def run_case(p, xs, c, cmd, base, n_ticks, out, status):
     rk4 = p[L.P_RK_ORDER] == 4.0
     i_bound = p[L.P_I_BOUND]
     moving_base = base.shape[0] > 0
+    injecting = inj.shape[0] > 0
     tick0 = int(c[L.C_TICK])
     x = (xs[0], xs[1], xs[2], xs[3], xs[4], xs[5], xs[6])
+    x_good = x
     done = n_ticks
     j = 0          # speed sample within the chunk
     to_speed = 0   # ticks until the next speed sample
@@ -287,8 +373,11 @@ def run_case(p, xs, c, cmd, base, n_ticks, out, status):
                 status[0] = L.STATUS_BOUND if finite else L.STATUS_NONFINITE
                 status[1] = tick0 + k
                 done = k
+                if not finite:
+                    x = x_good  # report the last finite state, one speed period earlier
                 break
-            speed_loop(c, x, p, c[L.C_CMD])
+            x_good = x
+            speed_loop(c, x, p, c[L.C_CMD], inj[j] if injecting else 0.0)
             j += 1
         to_speed -= 1
         current_loop(c, x, p)
@@ -313,7 +402,7 @@ def run_case(p, xs, c, cmd, base, n_ticks, out, status):
 
 
 @batch_kernel
-def run_cases(P, X, C, cmd, base, n_ticks, out, status, first, last):
+def run_cases(P, X, C, cmd, base, inj, n_ticks, out, status, first, last):
     """Advance cases first..last-1 by n_ticks (see :func:`run_case`); one thread runs one slice.
 
     Parameters
@@ -325,6 +414,8 @@ def run_cases(P, X, C, cmd, base, n_ticks, out, status, first, last):
         Command tables; case i uses row ``P[i, cmd_row]``.
     base : float[n_rows_b, n_speed, 4]
         Base-motion tables; case i uses row ``P[i, base_row]`` (−1: none).
+    inj : float[n_rows_i, n_speed]
+        Injected current-reference tables; case i uses row ``P[i, inj_row]`` (−1: none).
     n_ticks : int
     out : float[n_cases, n_ticks // save_div, NS]
     status : int64[n_cases, 2]
@@ -332,10 +423,13 @@ def run_cases(P, X, C, cmd, base, n_ticks, out, status, first, last):
         The slice of cases.
     """
     empty = np.zeros((0, 4))
+    no_inj = np.zeros(0)
     for i in range(first, last):
         if status[i, 0] != 0:
             continue
         row = int(P[i, L.P_BASE_ROW])
         b = base[row] if row >= 0 else empty
-        run_case(P[i], X[i], C[i], cmd[int(P[i, L.P_CMD_ROW])], b, n_ticks, out[i], status[i])
+        row_i = int(P[i, L.P_INJ_ROW])
+        r = inj[row_i] if row_i >= 0 else no_inj
+        run_case(P[i], X[i], C[i], cmd[int(P[i, L.P_CMD_ROW])], b, r, n_ticks, out[i], status[i])
 

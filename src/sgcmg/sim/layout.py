@@ -28,7 +28,23 @@ PARAM_NAMES = (
     "inv_band_bear", "inv_band_motor", "inv_band_twist",
     "i_bound",
     "cmd_row", "base_row",
+    # Resonance compensation (sgcmg.control.compensation); all zero = off.
+    "dob_est_on",        # 1: run the motor-side disturbance observer
+    "dob_on",            # 1: add its estimate to i_q* (friction/cogging/ripple compensation)
+    "dob_a",             # observer low-pass coefficient a_q = 1 − exp(−2π f_q T_s)
+    "dob_kt",            # K_t of the observer's torque model, N·m/A
+    "dob_j_ts",          # J_n / T_s, nominal inertia over the speed period, kg·m²/s
+    "dob_gain",          # β / K_t, A/(N·m)
+    "ns_on",             # 1: notch centre scheduled on the estimated load torque
+    "ns_zz", "ns_zp",    # notch zero and pole damping ratios
+    "ns_load_a",         # low-pass coefficient of the load-torque estimate
+    "ns_t0", "ns_t1", "ns_t2", "ns_t3", "ns_t4", "ns_t5", "ns_t6", "ns_t7",  # |T_cfs| breakpoints, N·m
+    "ns_f0", "ns_f1", "ns_f2", "ns_f3", "ns_f4", "ns_f5", "ns_f6", "ns_f7",  # notch centre there, Hz
+    "inj_row",           # row of the injected current-reference table (−1: none)
 )
+
+#: Breakpoints of the notch schedule (ns_t*, ns_f*).
+NS_POINTS = 8
 
 #: Plant state X[case, :].
 STATE_NAMES = ("i_d", "i_q", "motor_angle", "motor_speed", "gimbal_angle", "gimbal_rate", "dahl_torque")
@@ -48,6 +64,12 @@ CTRL_NAMES = (
     "cmd",               # gimbal-rate command held over the speed period, rad/s
     "volt_sat_ticks", "cur_sat_samples", "int_clamp_samples",
     "stick_events", "stick_samples", "stuck",
+    "dob_angle_prev",    # previous quantised motor angle seen by the observer, rad
+    "dob_raw_prev",      # previous raw motor rate, rad/s
+    "dob_est",           # disturbance estimate d̂ (motor side), N·m
+    "iq_prev",           # current reference of the sample before the last, A
+    "load_est",          # low-passed flexspline-torque estimate, N·m (output side)
+    "notch_f0",          # notch centre in use, Hz (0 when not scheduled)
 )
 
 #: Saved signals out[case, sample, :], SI; the spec's columns first.
@@ -56,6 +78,7 @@ SIGNAL_NAMES = (
     "i_d", "i_q", "u_d", "u_q", "torque_em", "flexspline_torque", "twist",
     "bearing_friction", "mesh_friction", "dahl_torque", "output_torque",
     "iq_ref", "rate_estimate", "motor_friction", "base_torque",
+    "disturbance_estimate", "load_torque_estimate", "notch_frequency",
 )
 
 #: Status codes of a case, status[case, 0]; status[case, 1] holds the tick.

@@ -29,7 +29,38 @@ def notch_coefficients_for(p: Params) -> tuple[np.ndarray, np.ndarray]:
     return notch_coefficients(f0, p.filters.notch_depth, p.filters.notch_width, p.control.speed_loop_rate)
 
 
-def pack_params(p: Params, cmd_row: int = 0, base_row: int = -1) -> np.ndarray:
+def _compensation_values(p: Params) -> dict:
+    """Packed values of the disturbance observer and the scheduled notch (all zero when both are off)."""
+    from ..control import compensation as comp
+    from ..control.filters import lowpass_coefficient
+
+    names = ["dob_est_on", "dob_on", "dob_a", "dob_kt", "dob_j_ts", "dob_gain", "ns_on", "ns_zz", "ns_zp",
+             "ns_load_a"] + [f"ns_t{i}" for i in range(L.NS_POINTS)] + [f"ns_f{i}" for i in range(L.NS_POINTS)]
+    values = dict.fromkeys(names, 0.0)
+    dob = p.compensation.strategy == "dob"
+    schedule = p.harmonic and p.filters.notch and p.filters.notch_schedule
+    if not (dob or schedule):
+        return values
+    d = p.derived()
+    fs = p.control.speed_loop_rate
+    values.update({
+        "dob_est_on": 1.0, "dob_on": 1.0 if dob else 0.0,
+        "dob_a": lowpass_coefficient(comp.observer_bandwidth(p), fs),
+        "dob_kt": d.torque_constant,
+        "dob_j_ts": comp.observer_nominal_inertia(p) * fs,
+        "dob_gain": p.compensation.observer_gain / d.torque_constant,
+    })
+    if schedule:
+        torques, freqs = comp.notch_schedule_table(p, L.NS_POINTS)
+        zeta_p = 0.5 * p.filters.notch_width
+        values.update({"ns_on": 1.0, "ns_zp": zeta_p, "ns_zz": zeta_p * 10.0 ** (-p.filters.notch_depth / 20.0),
+                       "ns_load_a": lowpass_coefficient(p.filters.schedule_filter, fs)})
+        values.update({f"ns_t{i}": float(t) for i, t in enumerate(torques)})
+        values.update({f"ns_f{i}": float(f) for i, f in enumerate(freqs)})
+    return values
+
+
+def pack_params(p: Params, cmd_row: int = 0, base_row: int = -1, inj_row: int = -1) -> np.ndarray:
     """The packed parameter row float[NP] of one case (layout ``PARAM_NAMES``)."""
     d = p.derived()
     hd, m, g, br, c, s, sv = p.harmonic_drive, p.motor, p.gimbal, p.bearing, p.control, p.sensors, p.solver
@@ -69,7 +100,8 @@ def pack_params(p: Params, cmd_row: int = 0, base_row: int = -1) -> np.ndarray:
         "inv_band_motor": 1.0 / sv.motor_speed_band,
         "inv_band_twist": 1.0 / sv.twist_rate_band,
         "i_bound": sv.divergence_current_factor * d.current_limit,
-        "cmd_row": float(cmd_row), "base_row": float(base_row),
+        "cmd_row": float(cmd_row), "base_row": float(base_row), "inj_row": float(inj_row),
+        **_compensation_values(p),
     }
     row = np.empty(L.NP)
     for i, name in enumerate(L.PARAM_NAMES):
@@ -91,4 +123,10 @@ def initial_controller(p: Params, x0: np.ndarray) -> np.ndarray:
     else:
         lsb, angle = encoder_lsb(s.gimbal_encoder_bits), x0[L.X_GIMBAL_ANGLE]
     c[L.C_ENC_PREV] = angle if lsb == 0.0 else math.floor(angle / lsb) * lsb
+    # The disturbance observer reads the motor encoder (the gimbal encoder for direct drive).
+    if p.harmonic:
+        lsb, angle = encoder_lsb(s.motor_encoder_bits), x0[L.X_MOTOR_ANGLE]
+    else:
+        lsb, angle = encoder_lsb(s.gimbal_encoder_bits), x0[L.X_GIMBAL_ANGLE]
+    c[L.C_DOB_ANGLE_PREV] = angle if lsb == 0.0 else math.floor(angle / lsb) * lsb
     return c

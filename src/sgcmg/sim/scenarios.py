@@ -17,27 +17,44 @@ __all__ = ["Scenario", "read_table"]
 def read_table(path: str | Path, columns: tuple[str, ...], key: str) -> np.ndarray:
     """Read a CSV table with the given header; float[n_rows, len(columns)].
 
-    Times (the first column) must be finite and strictly increasing.  Errors
-    name the file, the line and what is allowed.
+    Accepted: a UTF-8 byte-order mark, spaces around cells, blank lines and
+    comment lines starting with ``#`` (before or after the header), numbers
+    in any form Python's ``float`` reads (``1e-3``, ``.5``, ``+2``).  Times
+    (the first column) must be finite and strictly increasing, and there must
+    be at least 2 data rows.  Errors name the file, the line (as an editor
+    counts it), the column, the value and what is allowed.
     """
     path = Path(path)
     want = ",".join(columns)
     try:
-        with path.open(newline="", encoding="utf-8") as fh:
-            rows = list(csv.reader(fh))
+        with path.open(newline="", encoding="utf-8-sig") as fh:
+            reader = csv.reader(fh)
+            rows = []
+            for row in reader:
+                if not row or not any(cell.strip() for cell in row) or row[0].lstrip().startswith("#"):
+                    continue
+                rows.append((reader.line_num, row))
     except FileNotFoundError:
         raise ParameterError(f"key '{key}' = '{path}': no such file (a CSV with header '{want}')") from None
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f"{path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start}); "
+                             f"expected a CSV table with header '{want}' for '{key}'") from None
+    except (OSError, ValueError, csv.Error) as exc:
         raise ParameterError(f"{path}: cannot read the CSV table for '{key}' ({exc})") from None
-    rows = [r for r in rows if r and any(cell.strip() for cell in r)]
     if not rows:
         raise ParameterError(f"{path}: empty table; expected a header line '{want}' and at least 2 rows")
-    header = tuple(cell.strip() for cell in rows[0])
+    head_line, head = rows[0]
+    header = tuple(cell.strip() for cell in head)
     if header != columns:
-        raise ParameterError(f"{path}: line 1: header {','.join(header)!r}: expected '{want}'")
+        extra = [c for c in header if c not in columns]
+        missing = [c for c in columns if c not in header]
+        detail = "; ".join(([f"unexpected column(s) {', '.join(map(repr, extra))}"] if extra else [])
+                           + ([f"missing {', '.join(map(repr, missing))}"] if missing else []))
+        raise ParameterError(f"{path}: line {head_line}: header {','.join(header)!r}: expected '{want}'"
+                             + (f" ({detail})" if detail else " (in this order)"))
     data = np.empty((len(rows) - 1, len(columns)))
-    for i, row in enumerate(rows[1:]):
-        line = i + 2
+    lines = [line for line, _ in rows[1:]]
+    for i, (line, row) in enumerate(rows[1:]):
         if len(row) != len(columns):
             raise ParameterError(f"{path}: line {line}: {len(row)} fields, expected {len(columns)} ({want})")
         for j, cell in enumerate(row):
@@ -49,13 +66,13 @@ def read_table(path: str | Path, columns: tuple[str, ...], key: str) -> np.ndarr
                 raise ParameterError(f"{path}: line {line}: '{columns[j]}' = {cell.strip()!r} must be finite")
             data[i, j] = v
     if data.shape[0] < 2:
-        raise ParameterError(f"{path}: {data.shape[0]} data rows; at least 2 are needed")
+        raise ParameterError(f"{path}: {data.shape[0]} data row(s); at least 2 are needed ({want})")
     dt = np.diff(data[:, 0])
-    bad = np.flatnonzero(dt <= 0)
+    bad = np.flatnonzero(~(dt > 0))
     if bad.size:
-        line = int(bad[0]) + 3
-        raise ParameterError(f"{path}: line {line}: t = {data[bad[0] + 1, 0]:g} s is not after the previous "
-                             f"time {data[bad[0], 0]:g} s; times must increase strictly")
+        k = int(bad[0])
+        raise ParameterError(f"{path}: line {lines[k + 1]}: t = {data[k + 1, 0]:g} s is not after the previous "
+                             f"time {data[k, 0]:g} s; times must increase strictly")
     return data
 
 

@@ -10,9 +10,9 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from ..params import Params, preset
+from ..params import Params, preset, with_overrides
 
-__all__ = ["Variant", "paper_variants"]
+__all__ = ["Variant", "paper_variants", "compensation_variants", "with_notch", "with_observer"]
 
 
 @dataclass(frozen=True)
@@ -33,9 +33,35 @@ def _same(p: Params) -> Params:
     return p
 
 
+def with_notch(p: Params) -> Params:
+    """``[filters]`` notch = true, notch_schedule = true: the notch centred on the predicted f_r
+    (filters.notch_frequency = 0) and scheduled on the estimated flexspline torque, because the
+    load moves f_r out of the notch width (docs/resonance.md)."""
+    return with_overrides(p, {"filters.notch": True, "filters.notch_frequency": 0.0, "filters.notch_schedule": True},
+                          origin="variant harmonic+notch")
+
+
+def with_observer(p: Params) -> Params:
+    """``[compensation]`` strategy = 'dob': the motor-side disturbance observer, bandwidth and
+    nominal inertia automatic from the plant (docs/resonance.md)."""
+    return with_overrides(p, {"compensation.strategy": "dob", "compensation.observer_bandwidth": 0.0},
+                          origin="variant harmonic+dob")
+
+
+def compensation_variants() -> list[tuple[str, Callable[[Params], Params]]]:
+    """(label, transform) of the resonance-suppression configurations of issue 5."""
+    return [("harmonic+notch", with_notch), ("harmonic+dob", with_observer)]
+
+
 def paper_variants() -> list[Variant]:
     """Every configuration of the study, the seed's two first."""
     return [
         Variant("harmonic", "seed-harmonic", _same, "motor → harmonic drive (N = 120) → gimbal, the seed's geared servo"),
         Variant("direct", "seed-direct", _same, "frameless torque motor on the gimbal axis, the seed's case without gear"),
+        Variant("harmonic+notch", "seed-harmonic", with_notch,
+                "geared servo with a biquad notch on i_q* at the two-inertia resonance, its centre scheduled on "
+                "the estimated flexspline torque"),
+        Variant("harmonic+dob", "seed-harmonic", with_observer,
+                "geared servo with a motor-side disturbance observer (friction, cogging and ripple "
+                "compensation) in the speed loop"),
     ]

@@ -1,0 +1,267 @@
+"""Steady-state torque balance and the feasibility checks made before a run.
+
+At a constant gimbal rate δ̇ (no acceleration) the seed's equations reduce to
+(parameters.md V6)::
+
+    T_cfs = T_fg(δ̇) + T_gw                       (gimbal side)
+    T_e   = T_fp(N·δ̇) + T_fh(N·δ̇) + T_cfs / N    (motor side, harmonic drive)
+    T_e   = T_fp(δ̇) + T_fg(δ̇) + T_gw             (direct drive)
+
+with the friction laws of :mod:`sgcmg.models.friction` at their sliding
+values: T_fp = T_c,m·sgn + B_m·ω_m, T_fh the Stribeck curve, and the bearing
+T_fg = 2·K_c·sgn + K_v·δ̇ when ``bearing.friction_model = 'sum'`` (Coulomb plus
+a saturated Dahl state) or K_c·sgn + K_v·δ̇ for ``'dahl'``.
+
+A run whose steady torque exceeds K_t·current_limit, or whose steady voltage
+exceeds the inverter's linear range, cannot follow its command however the
+loops are tuned; :func:`check_feasible` rejects it before any work starts,
+naming the key to change.  :func:`check_case_limits` adds the limits of a
+sweep case (its duration and the memory its saved series need).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..params import ParameterError, Params
+
+__all__ = [
+    "steady_motor_torque", "base_torque_along", "scenario_demand", "check_feasible", "check_step",
+    "check_case_limits",
+    "SWEEP_MAX_DURATION", "MAX_SAVED_VALUES",
+]
+
+#: Longest simulated duration of one sweep case, s (a guard against a typo such as 36000 for 3600).
+SWEEP_MAX_DURATION = 3600.0
+#: Most saved values (samples x signals) of one run kept in memory: 2e9 values = 16 GB of float64.
+MAX_SAVED_VALUES = 2.0e9
+_MIN_SAVED = 4  # saved samples a run needs for its metrics (at least 2 in the window after metrics_start)
+_N_SIGNALS_RUN = 21  # signals a full run keeps (sgcmg.sim.layout.SIGNAL_NAMES), for the memory estimate
+
+
+def _sign(v):
+    return np.sign(v)
+
+
+def steady_motor_torque(p: Params, gimbal_rate, base_torque=0.0):
+    """Motor torque T_e that holds a constant gimbal rate, N·m (parameters.md V6).
+
+    Parameters
+    ----------
+    p : Params
+        The parameter set.
+    gimbal_rate : float or array
+        Gimbal rate δ̇, rad/s.
+    base_torque : float or array
+        Base-coupling torque T_gw on the gimbal axis (gyroscopic and base
+        motion, :func:`sgcmg.models.gimbal.base_coupling_torque`), N·m; the
+        gimbal side must supply T_fg + T_gw.
+
+    Returns
+    -------
+    float or array
+        T_e, N·m, signed like the friction it overcomes.  At δ̇ = 0 every
+        sign() is 0, as in the regularised model, so only ``base_torque`` remains.
+    """
+    w = np.asarray(gimbal_rate, dtype=float)
+    s = _sign(w)
+    m, b = p.motor, p.bearing
+    coulomb_g = b.coulomb_torque * (2.0 if b.friction_model == "sum" else 1.0)
+    t_fg = coulomb_g * s + b.viscous_coeff * w
+    t_load = t_fg + np.asarray(base_torque, dtype=float)
+    if not p.harmonic:
+        t = m.coulomb_torque * s + m.viscous_coeff * w + t_load
+    else:
+        hd = p.harmonic_drive
+        n = hd.ratio
+        w_m = n * w
+        shape = np.exp(-np.minimum((np.abs(w_m) / hd.stribeck_speed) ** hd.stribeck_exp, 700.0))
+        t_fh = (hd.coulomb_torque + (hd.stribeck_torque - hd.coulomb_torque) * shape) * s + hd.viscous_coeff * w_m
+        t_fp = m.coulomb_torque * s + m.viscous_coeff * w_m
+        t = t_fp + t_fh + t_load / n
+    return float(t) if t.ndim == 0 else t
+
+
+def base_torque_along(p: Params, t, base, delta):
+    """T_gw along a trajectory, N·m.
+
+    Parameters
+    ----------
+    t : float[n]
+        Times, s (unused except for shape checks; ω̇_z comes in ``base``).
+    base : float[n, 4]
+        (ω_x, ω_y, ω_z, ω̇_z) of the base in {g0} (rad/s, rad/s²), as
+        :meth:`sgcmg.sim.scenarios.Scenario.base` returns.
+    delta : float[n]
+        Gimbal angle δ, rad.
+    """
+    g = p.gimbal
+    h = g.rotor_inertia[0] * g.rotor_spin_rate
+    j_g = g.rotor_inertia[2] + g.gimbal_inertia[2]
+    js_jt = (g.rotor_inertia[0] + g.gimbal_inertia[0]) - (g.rotor_inertia[1] + g.gimbal_inertia[1])
+    c, s = np.cos(delta), np.sin(delta)
+    w_s = base[:, 0] * c + base[:, 1] * s
+    w_t = -base[:, 0] * s + base[:, 1] * c
+    return j_g * base[:, 3] - js_jt * w_s * w_t - h * w_t
+
+
+def scenario_demand(p: Params, scenario=None, n_points: int = 20001) -> dict:
+    """Largest steady motor torque and voltage the scenario asks for.
+
+    The command is sampled on ``n_points`` times over the run (and at every
+    row of a command table), the gimbal angle is its integral, and the base
+    torque follows from the base motion along that angle.  Acceleration
+    torque is left out: this is the steady demand, a lower bound.
+
+    Returns
+    -------
+    dict
+        ``torque`` (N·m), ``rate`` (rad/s, where the torque peaks), ``time`` (s),
+        ``voltage`` (V, the largest steady |u_dq|) and ``voltage_rate`` (rad/s).
+    """
+    from ..sim.scenarios import Scenario
+
+    sc = scenario if scenario is not None else Scenario.from_params(p.scenario)
+    duration = p.scenario.duration
+    t = np.linspace(0.0, duration, n_points)
+    extra = []
+    if sc.rate_table is not None:
+        extra.append(sc.rate_table[:, 0])
+    if sc.base_table is not None:
+        extra.append(sc.base_table[:, 0])
+    if extra:
+        e = np.concatenate(extra)
+        t = np.union1d(t, e[(e >= 0.0) & (e <= duration)])
+    rate = sc.command(t)
+    delta = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))])
+    t_gw = base_torque_along(p, t, sc.base(t), delta) if sc.moving_base else 0.0
+    with np.errstate(over="ignore", invalid="ignore"):
+        torque = np.abs(steady_motor_torque(p, rate, t_gw)) * np.ones_like(rate)
+        d = p.derived()
+        i_q = torque / d.torque_constant
+        w_e = p.motor.pole_pairs * d.ratio * np.abs(rate)
+        u_q = p.motor.resistance * i_q + w_e * p.motor.flux_linkage
+        u_d = w_e * p.motor.inductance_q * i_q
+        volt = np.hypot(u_q, u_d)
+    k = int(np.nanargmax(torque)) if np.any(np.isfinite(torque)) else 0
+    kv = int(np.nanargmax(volt)) if np.any(np.isfinite(volt)) else 0
+    return {"torque": float(torque[k]), "rate": float(rate[k]), "time": float(t[k]),
+            "voltage": float(volt[kv]), "voltage_rate": float(rate[kv])}
+
+
+def check_feasible(p: Params, scenario=None) -> dict:
+    """Raise :class:`ParameterError` when the servo cannot hold its command in steady state.
+
+    Checks the steady torque against K_t·``motor.current_limit`` and the
+    steady dq voltage against the inverter's linear range (``motor.dc_bus_voltage``/√3).
+    Returns the demand (see :func:`scenario_demand`) when it fits.
+    """
+    d = p.derived()
+    dem = scenario_demand(p, scenario)
+    t_max = d.torque_constant * d.current_limit
+    where = f"{p.source}: " if p.source and not p.source.startswith("preset") else ""
+    sp = p.scenario
+    src = (f"the command of scenario.table '{sp.table}'" if sp.name == "table"
+           else f"scenario '{sp.name}', scenario.rate_deg_s = {math.degrees(sp.rate):g}")
+    if sc_base := (sp.base_rate_table or (any(sp.base_rate) and "scenario.base_rate")):
+        src += f", base motion {sc_base}"
+    if not math.isfinite(dem["torque"]) or dem["torque"] > t_max:
+        need = dem["torque"] / d.torque_constant / (d.current_limit / p.motor.current_limit)
+        raise ParameterError(
+            f"{where}key 'motor.current_limit' = {p.motor.current_limit:g}: cannot hold the steady load torque "
+            f"{dem['torque']:.4g} N·m (at {math.degrees(dem['rate']):.4g} deg/s, t = {dem['time']:.4g} s); "
+            f"K_t·current_limit = {t_max:.4g} N·m; allowed: a current limit >= {need:.4g} A "
+            f"(or a smaller command or less friction); {src}")
+    if not math.isfinite(dem["voltage"]) or dem["voltage"] > d.voltage_limit:
+        raise ParameterError(
+            f"{where}key 'motor.dc_bus_voltage' = {p.motor.dc_bus_voltage:g}: the steady voltage "
+            f"{dem['voltage']:.4g} V at {math.degrees(dem['voltage_rate']):.4g} deg/s exceeds the inverter's "
+            f"linear range {d.voltage_limit:.4g} V (V_dc/√3); allowed: a bus voltage >= "
+            f"{dem['voltage'] * p.motor.dc_bus_voltage / d.voltage_limit:.4g} V (or a smaller command); {src}")
+    return dem
+
+
+#: Largest h·|λ| of the explicit plant integrators on the linear modes checked by :func:`check_step`
+#: (RK4's stability region reaches 2.79 on the real and 2.83 on the imaginary axis; Heun's 2.0 on the real one).
+_STEP_LIMIT = {"rk4": 2.5, "rk2": 1.8}
+
+
+def check_step(p: Params) -> None:
+    """Raise :class:`ParameterError` when the plant step is too long for a linear mode of the plant.
+
+    Two modes are checked, both linear so an explicit integrator surely blows
+    up past its stability limit: the electrical pole R_s/L (the stiffer of
+    the d and q axes) and the two-inertia resonance ω_r of the harmonic drive.
+    Friction regularisation bands are nonlinear (they saturate) and are not checked.
+    """
+    d = p.derived()
+    h = 1.0 / (p.control.current_loop_rate * p.solver.substeps)
+    limit = _STEP_LIMIT[p.solver.method]
+    lq = min(p.motor.inductance_d, p.motor.inductance_q)
+    l_key = "motor.inductance_d" if p.motor.inductance_d <= p.motor.inductance_q else "motor.inductance_q"
+    modes = [(l_key, lq, "the electrical pole R_s/L", p.motor.resistance / lq)]
+    if p.harmonic and d.resonance_frequency is not None:
+        modes.append(("harmonic_drive.stiffness", p.harmonic_drive.stiffness, "the harmonic-drive resonance",
+                      2 * math.pi * d.resonance_frequency))
+    where = f"{p.source}: " if p.source and not p.source.startswith("preset") else ""
+    for key, value, what, lam in modes:
+        if h * lam <= limit:
+            continue
+        need = math.ceil(p.solver.substeps * h * lam / limit)
+        detail = (f"the plant step {h:.3g} s is too long for {what} (rate {lam:.4g} 1/s, "
+                  f"h·rate = {h * lam:.3g} > {limit:g} for solver.method = '{p.solver.method}')")
+        if need <= 1000:
+            raise ParameterError(f"{where}key 'solver.substeps' = {p.solver.substeps}: {detail}; "
+                                 f"allowed: substeps >= {need}")
+        raise ParameterError(f"{where}key '{key}' = {value:g}: {detail} even at the most solver.substeps (1000); "
+                             f"allowed: a value that keeps the rate below {limit * 1000 / h / p.solver.substeps:.4g} 1/s")
+
+
+def check_case_limits(p: Params, *, max_duration: float | None = SWEEP_MAX_DURATION,
+                      n_signals: int = _N_SIGNALS_RUN, scenario=None) -> dict:
+    """All checks a case must pass before it is run (CLI ``run``/``validate`` and sweep cases).
+
+    Parameters
+    ----------
+    p : Params
+    max_duration : float or None
+        Longest allowed ``scenario.duration``, s (None: no limit beyond the
+        schema's); the sweep uses :data:`SWEEP_MAX_DURATION`.
+    n_signals : int
+        Signals kept per saved sample (for the memory estimate).
+    scenario : Scenario, optional
+        Already built from ``p.scenario`` (tables read once).
+
+    Raises
+    ------
+    ParameterError
+        Naming the key, its value and what is allowed.
+    """
+    from ..sim.engine import schedule
+
+    dur = p.scenario.duration
+    where = f"{p.source}: " if p.source and not p.source.startswith("preset") else ""
+    if max_duration is not None and dur > max_duration:
+        raise ParameterError(f"{where}key 'scenario.duration' = {dur:g}: longer than the {max_duration:g} s "
+                             f"a sweep case may last; allowed: a number > 0 and <= {max_duration:g} [s]")
+    try:
+        sched = schedule(p, dur)
+    except ParameterError as exc:
+        raise ParameterError(f"{where}{exc}") from None
+    n_saved = sched["n_ticks"] // sched["save_div"]
+    if n_saved < _MIN_SAVED:
+        need = _MIN_SAVED * sched["save_div"] * sched["dt"]
+        need = math.ceil(need / (sched["unit"] * sched["dt"]) - 1e-9) * sched["unit"] * sched["dt"]
+        raise ParameterError(f"{where}key 'scenario.duration' = {dur:g}: gives {n_saved} saved sample(s), too few "
+                             f"for the metrics; allowed: a duration >= {need:g} s at solver.save_rate = "
+                             f"{p.solver.save_rate:g} Hz")
+    values = n_saved * n_signals
+    if values > MAX_SAVED_VALUES:
+        most = MAX_SAVED_VALUES / n_signals / p.solver.save_rate
+        raise ParameterError(f"{where}key 'scenario.duration' = {dur:g}: {values:.3g} saved values at "
+                             f"solver.save_rate = {p.solver.save_rate:g} Hz do not fit in memory; allowed: "
+                             f"a duration <= {most:.4g} s at this save rate (or lower solver.save_rate)")
+    check_step(p)
+    return check_feasible(p, scenario)

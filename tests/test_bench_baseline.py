@@ -1,0 +1,59 @@
+"""The plain-Python baseline of ``sgcmg bench`` simulates the same model as the kernel.
+
+Not timed: only agreement is checked.  On these cases the two agree to about
+1e-5 of each signal's peak with the kernel at its preset step (RK4, 50 µs),
+and to about 1e-6 at a quarter of it; the tolerances below leave a factor of
+about 100 for platform and solver differences.
+"""
+
+import numpy as np
+import pytest
+
+import sgcmg
+from sgcmg.bench_baseline import simulate_baseline
+
+#: Largest |kernel − baseline| allowed, as a fraction of the signal's peak |value|.
+TOL = {"gimbal_rate": 1e-3, "motor_speed": 5e-3, "i_q": 1e-3, "u_q": 1e-3, "iq_ref": 1e-3, "dahl_torque": 1e-3}
+
+IDEAL = {"sensors.motor_encoder_bits": 0, "sensors.gimbal_encoder_bits": 0, "solver.save_rate": 20000.0}
+
+
+def _compare(p, duration, tol):
+    kernel = sgcmg.simulate(p, duration)
+    base = simulate_baseline(p, duration)
+    assert base["ticks"] == kernel.stats["ticks"]
+    for name, rel in tol.items():
+        a, b = kernel[name], base["signals"][name]
+        assert a.shape == b.shape, name
+        scale = np.max(np.abs(a))
+        assert scale > 0, name
+        err = np.max(np.abs(a - b))
+        assert err <= rel * scale, f"{name}: max |kernel - baseline| = {err:.3g}, peak {scale:.3g}"
+    # i_d stays near 0 (i_d* = 0): compare it on the scale of i_q.
+    assert np.max(np.abs(kernel["i_d"] - base["signals"]["i_d"])) <= 1e-3 * np.max(np.abs(kernel["i_q"]))
+    return kernel, base
+
+
+@pytest.mark.parametrize("preset", ["seed-harmonic", "seed-direct"])
+def test_baseline_matches_kernel_constant_ideal_encoders(preset):
+    p = sgcmg.with_overrides(sgcmg.preset(preset), {"scenario.name": "constant", **IDEAL})
+    _compare(p, 0.05, TOL)
+
+
+def test_baseline_matches_kernel_at_quarter_step_closer():
+    """With the kernel's step cut to a quarter both converge on the same solution."""
+    p = sgcmg.with_overrides(sgcmg.preset("seed-harmonic"), {"scenario.name": "constant", **IDEAL})
+    _compare(sgcmg.with_overrides(p, {"solver.substeps": 4}), 0.05, {k: v / 10 for k, v in TOL.items()})
+
+
+def test_baseline_matches_kernel_sine_quantised_encoders():
+    """Sine command with the preset's quantised encoders: the same counts, the same controller path."""
+    p = sgcmg.with_overrides(sgcmg.preset("seed-harmonic"), {"scenario.name": "sine", "solver.save_rate": 20000.0})
+    _compare(p, 0.05, TOL)
+
+
+def test_baseline_does_not_use_the_kernel():
+    import sgcmg.bench_baseline as b
+
+    src = open(b.__file__, encoding="utf-8").read()
+    assert "kernel" not in "".join(line for line in src.splitlines() if line.startswith(("import", "from")))
