@@ -244,6 +244,9 @@ _INT_KEYS = {f"{s}.{f.name}" for s, cls in SECTIONS.items() for f in dataclasses
     ("[motor]\ndc_bus_voltage = 1.0\n", ["motor.dc_bus_voltage", "steady voltage"]),
     ("[motor]\ninductance_q = 1e-9\n", ["motor.inductance_q", "electrical pole"]),
     ("[motor]\ninductance_q = 1e-6\n", ["solver.substeps", "allowed: substeps >= "]),
+    ("[bearing]\ndahl_stiffness = 1e10\n", ["solver.substeps", "Dahl"]),
+    ("[metrics]\nsplit_frequency = 1e-6\n", ["metrics.split_frequency", ">= 0.001"]),
+    ("[drive]\nkind = \"Harmonik\"\n", ["drive.kind", "did you mean 'harmonic'"]),
 ])
 def test_named_bad_files(text, names, tmp_path, capsys):
     path = tmp_path / "bad.toml"

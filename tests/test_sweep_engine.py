@@ -55,3 +55,12 @@ def test_case_validator_rejects_bad_values_before_work():
     validate({"motor.resistance": 1.0})
     with pytest.raises(ValueError, match="motor.resistance"):
         validate({"motor.resistance": -1.0})
+
+
+def test_case_validator_rejects_a_case_that_cannot_hold_its_load():
+    spec = parse_sweep({"base": "seed-harmonic", "scenario": "constant", "duration": 1.0,
+                        "grid": {"motor.current_limit": {"values": [6.0, 0.01]}}})
+    validate = case_validator(spec)
+    validate({"motor.current_limit": 6.0})
+    with pytest.raises(ValueError, match="motor.current_limit"):
+        validate({"motor.current_limit": 0.01})

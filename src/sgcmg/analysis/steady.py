@@ -191,9 +191,10 @@ _STEP_LIMIT = {"rk4": 2.5, "rk2": 1.8}
 def check_step(p: Params) -> None:
     """Raise :class:`ParameterError` when the plant step is too long for a linear mode of the plant.
 
-    Two modes are checked, both linear so an explicit integrator surely blows
-    up past its stability limit: the electrical pole R_s/L (the stiffer of
-    the d and q axes) and the two-inertia resonance ω_r of the harmonic drive.
+    Three modes are checked, each linear (near rest) so an explicit integrator
+    surely blows up past its stability limit: the electrical pole R_s/L (the
+    stiffer of the d and q axes), the two-inertia resonance ω_r of the harmonic
+    drive and the Dahl bristle mode sqrt(σ/J) of the bearing.
     Friction regularisation bands are nonlinear (they saturate) and are not checked.
     """
     d = p.derived()
@@ -205,6 +206,11 @@ def check_step(p: Params) -> None:
     if p.harmonic and d.resonance_frequency is not None:
         modes.append(("harmonic_drive.stiffness", p.harmonic_drive.stiffness, "the harmonic-drive resonance",
                       2 * math.pi * d.resonance_frequency))
+    if p.bearing.coulomb_torque > 0.0:
+        # Near rest the Dahl state is a spring σ on the gimbal: dT/dt = σ·δ̇.
+        j = d.load_inertia if p.harmonic else d.motor_side_inertia
+        modes.append(("bearing.dahl_stiffness", p.bearing.dahl_stiffness, "the Dahl bristle mode sqrt(σ/J_gwz)",
+                      math.sqrt(p.bearing.dahl_stiffness / j)))
     where = f"{p.source}: " if p.source and not p.source.startswith("preset") else ""
     for key, value, what, lam in modes:
         if h * lam <= limit:

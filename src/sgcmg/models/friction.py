@@ -24,12 +24,9 @@ def sat_sign(v, inv_band):
     inv_band : float
         1 / regularisation band, s/rad.
     """
-    x = v * inv_band
-    if x > 1.0:
-        return 1.0
-    if x < -1.0:
-        return -1.0
-    return x
+    # min/max rather than branches: near zero speed the sign flips unpredictably,
+    # and a mispredicted branch costs more than the whole law.
+    return min(1.0, max(-1.0, v * inv_band))
 
 
 @law

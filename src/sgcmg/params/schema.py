@@ -341,7 +341,7 @@ class MetricsParams(_Section):
 
     SECTION = "metrics"
     start: float = _p(5.0, "s", "", "E", "first time included in the metrics (steady part)", lo=0.0, hi=1e6)
-    split_frequency: float = _p(5.0, "Hz", "", "E", "low/high split of the rate error", lo=0.0, lo_open=True)
+    split_frequency: float = _p(5.0, "Hz", "", "E", "low/high split of the rate error (>= 1 mHz: below it the filter design is singular)", lo=1e-3)
     zero_crossing_window: float = _p(0.25, "s", "", "E", "half-width of the window around command zero crossings", lo=0.0, lo_open=True, hi=1e6)
 
 

@@ -24,7 +24,9 @@ pre-computed arrays, one chunk of ticks per call, so long runs stream.
 
 import math
 
+import numba
 import numpy as np
+from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from .._jit import batch_kernel, block, law
 from ..models.friction import coulomb_viscous, dahl_rate, stribeck_torque
@@ -32,6 +34,10 @@ from ..models.gimbal import base_coupling_torque, output_torque
 from ..models.harmonic_drive import flexspline_torque
 from ..models.pmsm import current_rates, electromagnetic_torque, torque_disturbance
 from . import layout as L
+
+# to_fixed_tuple needs its length as a literal in the source; it must equal the layout's.
+_NP_LITERAL = 89
+assert _NP_LITERAL == L.NP, "update _NP_LITERAL in sim/kernel.py to len(layout.PARAM_NAMES)"
 
 
 @law
@@ -80,7 +86,7 @@ def plant_rhs(x, u_d, u_q, t_gw, p):
         Applied dq voltages, V.
     t_gw : float
         Base-coupling torque T_gw, N·m.
-    p : 1-D float array
+    p : 1-D float array or tuple
         Packed parameters (layout ``PARAM_NAMES``).
     """
     w_m = x[3]
@@ -103,7 +109,7 @@ def _axpy(x, k, h):
             x[4] + h * k[4], x[5] + h * k[5], x[6] + h * k[6])
 
 
-@block
+@law
 def rk4_step(x, u_d, u_q, t_gw, p, h):
     """One classical Runge–Kutta step of length h (s) with inputs held."""
     k1 = plant_rhs(x, u_d, u_q, t_gw, p)
@@ -310,6 +316,17 @@ def save_sample(o, x, c, p, t):
     o[L.S_NOTCH_FREQUENCY] = c[L.C_NOTCH_F0]
 
 
+if numba.config.DISABLE_JIT:
+    def _as_tuple(p):
+        return tuple(p)
+else:
+    @law
+    def _as_tuple(p):
+        """The packed parameters as a tuple: a value the compiler keeps out of reach of the
+        stores to the controller state (no aliasing, no reference counting in the RK stages)."""
+        return to_fixed_tuple(p, _NP_LITERAL)
+
+
 @law
 def _finite(x):
     return (math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2]) and math.isfinite(x[3])
@@ -355,6 +372,7 @@ def run_case(p, xs, c, cmd, base, inj, n_ticks, out, status):
     tick0 = int(c[L.C_TICK])
     x = (xs[0], xs[1], xs[2], xs[3], xs[4], xs[5], xs[6])
     x_good = x
+    q = _as_tuple(p)
     done = n_ticks
     j = 0          # speed sample within the chunk
     to_speed = 0   # ticks until the next speed sample
@@ -380,7 +398,7 @@ def run_case(p, xs, c, cmd, base, inj, n_ticks, out, status):
             speed_loop(c, x, p, c[L.C_CMD], inj[j] if injecting else 0.0)
             j += 1
         to_speed -= 1
-        current_loop(c, x, p)
+        current_loop(c, x, q)
         if to_save == 0:
             to_save = save_div
             save_sample(out[n_saved], x, c, p, (tick0 + k) * dt)
@@ -391,9 +409,9 @@ def run_case(p, xs, c, cmd, base, inj, n_ticks, out, status):
         t_gw = c[L.C_T_GW]
         for _ in range(substeps):
             if rk4:
-                x = rk4_step(x, u_d, u_q, t_gw, p, h)
+                x = rk4_step(x, u_d, u_q, t_gw, q, h)
             else:
-                x = heun_step(x, u_d, u_q, t_gw, p, h)
+                x = heun_step(x, u_d, u_q, t_gw, q, h)
         if p[L.P_DIRECT] != 0.0:
             x = (x[0], x[1], x[4], x[5], x[4], x[5], x[6])
     for i in range(7):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from ..analysis.steady import check_case_limits
 from ..params import ParameterError, dotted_keys, load, with_overrides
 from .sweep import SweepError, load_results, load_sweep, run_sweep
 
@@ -22,11 +23,10 @@ def case_validator(spec):
     def validate(overrides: dict) -> None:
         try:
             p = with_overrides(base, {**scenario, **overrides}, origin="sweep")
+            # Feasibility (current and voltage limits against the steady load, plant step, duration).
+            check_case_limits(p, max_duration=MAX_CASE_DURATION)
         except ParameterError as exc:
             raise SweepError(str(exc)) from None
-        if p.scenario.duration > MAX_CASE_DURATION:
-            raise SweepError(f"key 'scenario.duration' = {p.scenario.duration:g}: a sweep case may last at most "
-                             f"{MAX_CASE_DURATION:g} s")
 
     return validate
 
