@@ -31,9 +31,6 @@ def notch_coefficients_for(p: Params) -> tuple[np.ndarray, np.ndarray]:
 
 def _compensation_values(p: Params) -> dict:
     """Packed values of the disturbance observer and the scheduled notch (all zero when both are off)."""
-    from ..control import compensation as comp
-    from ..control.filters import lowpass_coefficient
-
     names = ["dob_est_on", "dob_on", "dob_a", "dob_kt", "dob_j_ts", "dob_gain", "ns_on", "ns_zz", "ns_zp",
              "ns_load_a"] + [f"ns_t{i}" for i in range(L.NS_POINTS)] + [f"ns_f{i}" for i in range(L.NS_POINTS)]
     values = dict.fromkeys(names, 0.0)
@@ -41,6 +38,10 @@ def _compensation_values(p: Params) -> dict:
     schedule = p.harmonic and p.filters.notch and p.filters.notch_schedule
     if not (dob or schedule):
         return values
+    # Imported here: compensation pulls in python-control, which a plain run does not need.
+    from ..control import compensation as comp
+    from ..control.filters import lowpass_coefficient
+
     d = p.derived()
     fs = p.control.speed_loop_rate
     values.update({
