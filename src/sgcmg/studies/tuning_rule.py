@@ -4,8 +4,9 @@ The rule (stated once, used for the harmonic drive, the direct drive and
 every variant):
 
     the highest speed-loop design bandwidth f_c in [F_LO, F_HI] such that
-    1. the linearised discrete speed loop (:func:`sgcmg.analysis.evaluate.linear_speed_loop`)
-       is stable with gain margin >= GM_MIN_DB and phase margin >= PM_MIN_DEG, and
+    1. the linearised discrete speed loop as configured, notch and observer included
+       (:func:`sgcmg.studies.resonance.loop_for`; for a scheduled notch, at every centre
+       of the schedule), is stable with gain margin >= GM_MIN_DB and phase margin >= PM_MIN_DEG, and
     2. the gimbal-rate noise that the encoder quantisation injects through
        the closed loop is below NOISE_LIMIT (rad/s RMS).
 
@@ -33,11 +34,11 @@ import math
 
 import numpy as np
 
-from ..analysis.evaluate import linear_speed_loop
 from ..analysis.linear import SpeedLoop, bandwidth_for_margins
 from ..control.filters import lowpass_coefficient
 from ..params import Params, with_overrides
 from ..sim.pack import encoder_lsb
+from .resonance import loop_for, schedule_loops, worst_margins
 
 __all__ = ["GM_MIN_DB", "PM_MIN_DEG", "NOISE_LIMIT", "F_LO", "F_HI", "rule_text", "encoder_noise_rms",
            "tune", "with_bandwidth"]
@@ -83,7 +84,7 @@ def encoder_noise_rms(p: Params, loop: SpeedLoop | None = None, n_points: int = 
     lsb = _fed_back_lsb(p)
     if lsb == 0.0:
         return 0.0
-    loop = loop if loop is not None else linear_speed_loop(p)
+    loop = loop if loop is not None else _ConfiguredLoop(p)
     cl = loop.closed_loop
     out = list(cl.output_labels).index("gimbal_rate")
     A, B, C, D = (np.asarray(m, float) for m in (cl.A, cl.B, cl.C, cl.D))
@@ -113,7 +114,7 @@ def tune(p: Params, n_grid: int = 30) -> dict:
         ``noise_limit`` (rad/s), ``gm_min_db``, ``pm_min_deg``.
     """
     def make(f):
-        return linear_speed_loop(with_bandwidth(p, f))
+        return _ConfiguredLoop(with_bandwidth(p, f))
 
     f_m = bandwidth_for_margins(make, GM_MIN_DB, PM_MIN_DEG, F_LO, F_HI, n_grid=n_grid)
     info = {"margin_bandwidth": f_m, "gm_min_db": GM_MIN_DB, "pm_min_deg": PM_MIN_DEG,
@@ -134,8 +135,20 @@ def tune(p: Params, n_grid: int = 30) -> dict:
                 hi = mid
         f, limited = lo, "encoder noise"
         noise = encoder_noise_rms(with_bandwidth(p, f))
-    loop = make(f)
-    m = loop.margins_json()
+    m = worst_margins(with_bandwidth(p, f))
     return {**info, "bandwidth": f, "limited_by": limited, "gain_margin_db": m["gain_margin_db"],
             "phase_margin_deg": m["phase_margin_deg"], "crossover_hz": m["crossover_hz"],
             "encoder_noise_rms": noise}
+
+
+class _ConfiguredLoop:
+    """The loop of ``p`` as configured (notch, observer); a scheduled notch must meet the
+    margins at every centre of its schedule, so ``meets`` asks all of them."""
+
+    def __init__(self, p: Params):
+        self.loops = schedule_loops(p) if (p.filters.notch and p.filters.notch_schedule) else [loop_for(p)]
+        self.closed_loop = self.loops[0].closed_loop
+        self.Ts = self.loops[0].Ts
+
+    def meets(self, gm_min_db: float, pm_min_deg: float) -> bool:
+        return all(loop.meets(gm_min_db, pm_min_deg) for loop in self.loops)
