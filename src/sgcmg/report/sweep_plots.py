@@ -39,6 +39,7 @@ _MAX_DISCRETE = 25  # more distinct values than this: a continuous (random) key
 _MAX_LINES = 6
 _MAX_PAIRS = 6
 _RESERVED = ("case_id", "status", "error")
+_SETTINGS = ("metrics_start", "split_frequency", "sample_rate", "ticks", "plant_steps")
 
 
 def _safe(name: str) -> str:
@@ -82,8 +83,10 @@ def plot_sweep(df: pd.DataFrame, varied_keys: Sequence[str], metrics: Sequence[s
     varied_keys : sequence of str
         The varied columns (``SweepSpec.varied_keys``).
     metrics : sequence of str or None
-        Metric columns to plot; None: every numeric column that is not a
-        varied key, ``case_id``, ``status`` or ``error``.
+        Metric columns to plot; None: every numeric column that varies across the
+        cases and is not a varied key, ``case_id``, ``status``, ``error`` or a
+        setting echoed into the table (``metrics_start``, ``split_frequency``,
+        ``sample_rate``, ``ticks``, ``plant_steps``).
     out_dir : path-like
         Folder for the PNG files (created).
     random_keys : sequence of str, optional
@@ -103,7 +106,10 @@ def plot_sweep(df: pd.DataFrame, varied_keys: Sequence[str], metrics: Sequence[s
         raise ValueError(f"varied keys {missing} are not columns of the table")
     ok = df[df["status"] == "ok"] if "status" in df.columns else df
     if metrics is None:
-        metrics = [c for c in df.columns if c not in varied and c not in _RESERVED and _is_numeric(df[c])]
+        # Every numeric result that varies across the cases; settings echoed into the table
+        # (metrics_start, split_frequency, sample_rate, ticks, ...) are constant and left out.
+        metrics = [c for c in df.columns if c not in varied and c not in _RESERVED and _is_numeric(df[c])
+                   and ok[c].nunique(dropna=True) > 1 and c not in _SETTINGS]
     metrics = [m for m in metrics if m in ok.columns and _is_numeric(ok[m]) and ok[m].notna().any()]
     if random_keys is None:
         random_keys = [k for k in varied if _is_numeric(df[k]) and df[k].nunique() > _MAX_DISCRETE]

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 from ..params import Params, preset, with_overrides
 
-__all__ = ["Variant", "paper_variants", "compensation_variants", "with_notch", "with_observer"]
+__all__ = ["Variant", "paper_variants", "compensation_variants", "with_fixed_notch", "with_notch", "with_observer"]
 
 
 @dataclass(frozen=True)
@@ -41,6 +41,18 @@ def with_notch(p: Params) -> Params:
                           origin="variant harmonic+notch")
 
 
+def with_fixed_notch(p: Params) -> Params:
+    """``[filters]`` notch = true at the predicted two-inertia resonance, not scheduled.
+
+    The study uses this one: tuned by the study's rule it allows twice the bandwidth
+    of the scheduled notch (12.1 against 6.0 Hz) and avoids the scheduled notch's
+    start-up transient (the schedule starts from the no-load centre and the loop rings
+    to 95 deg/s before the load estimate settles).
+    """
+    return with_overrides(p, {"filters.notch": True, "filters.notch_frequency": 0.0, "filters.notch_schedule": False},
+                          origin="variant harmonic+notch")
+
+
 def with_observer(p: Params) -> Params:
     """``[compensation]`` strategy = 'dob': the motor-side disturbance observer, bandwidth and
     nominal inertia automatic from the plant (docs/resonance.md)."""
@@ -50,7 +62,8 @@ def with_observer(p: Params) -> Params:
 
 def compensation_variants() -> list[tuple[str, Callable[[Params], Params]]]:
     """(label, transform) of the resonance-suppression configurations of issue 5."""
-    return [("harmonic+notch", with_notch), ("harmonic+dob", with_observer)]
+    return [("harmonic+notch", with_fixed_notch), ("harmonic+scheduled-notch", with_notch),
+            ("harmonic+dob", with_observer)]
 
 
 def paper_variants() -> list[Variant]:
@@ -58,9 +71,8 @@ def paper_variants() -> list[Variant]:
     return [
         Variant("harmonic", "seed-harmonic", _same, "motor → harmonic drive (N = 120) → gimbal, the seed's geared servo"),
         Variant("direct", "seed-direct", _same, "frameless torque motor on the gimbal axis, the seed's case without gear"),
-        Variant("harmonic+notch", "seed-harmonic", with_notch,
-                "geared servo with a biquad notch on i_q* at the two-inertia resonance, its centre scheduled on "
-                "the estimated flexspline torque"),
+        Variant("harmonic+notch", "seed-harmonic", with_fixed_notch,
+                "geared servo with a biquad notch on i_q* at the predicted two-inertia resonance"),
         Variant("harmonic+dob", "seed-harmonic", with_observer,
                 "geared servo with a motor-side disturbance observer (friction, cogging and ripple "
                 "compensation) in the speed loop"),
