@@ -27,8 +27,17 @@ def linear_plant(p: Params):
 
 def linear_speed_loop(p: Params, *, kp: float | None = None, ki: float | None = None,
                       notch=None) -> SpeedLoop:
-    """The discrete speed loop of ``p`` (gains and notch from the parameter set unless given)."""
+    """The discrete speed loop of ``p`` (gains and notch from the parameter set unless given).
+
+    With a compensation strategy on, the loop is the compensated one of
+    :func:`sgcmg.studies.resonance.loop_for`, so margins and Bode plots show the observer too.
+    """
     from ..sim.pack import notch_coefficients_for
+
+    if kp is None and ki is None and notch is None and p.compensation.strategy != "none":
+        from ..studies.resonance import loop_for
+
+        return loop_for(p)
 
     d = p.derived()
     b, a = notch_coefficients_for(p) if notch is None else notch
