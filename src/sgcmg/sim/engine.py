@@ -99,6 +99,17 @@ def _stats(c: np.ndarray, p: Params, sched: dict, wall: float) -> dict:
     }
 
 
+_POOL: ThreadPoolExecutor | None = None
+
+
+def _pool() -> ThreadPoolExecutor:
+    """One process-wide pool, created on first use: starting threads for every chunk costs ~1 ms each."""
+    global _POOL
+    if _POOL is None:
+        _POOL = ThreadPoolExecutor(max_workers=os.cpu_count() or 1, thread_name_prefix="sgcmg-kernel")
+    return _POOL
+
+
 def _run_threads(P, X, C, cmd, base, inj, n, out, status, threads):
     """Run one chunk, the cases cut into one contiguous slice per thread (the kernel releases the GIL)."""
     n_cases = P.shape[0]
@@ -106,11 +117,10 @@ def _run_threads(P, X, C, cmd, base, inj, n, out, status, threads):
         run_cases(P, X, C, cmd, base, inj, n, out, status, 0, n_cases)
         return
     bounds = np.linspace(0, n_cases, threads + 1).astype(int)
-    with ThreadPoolExecutor(threads) as pool:
-        jobs = [pool.submit(run_cases, P, X, C, cmd, base, inj, n, out, status, int(a), int(b))
-                for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
-        for job in jobs:
-            job.result()
+    jobs = [_pool().submit(run_cases, P, X, C, cmd, base, inj, n, out, status, int(a), int(b))
+            for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+    for job in jobs:
+        job.result()
 
 
 def simulate_batch(params: Sequence[Params], duration: float | None = None, *, signals: Sequence[str] | None = None,
@@ -212,10 +222,10 @@ def simulate_batch(params: Sequence[Params], duration: float | None = None, *, s
         inj = (np.stack([np.broadcast_to(np.asarray(f(t_spd), float), t_spd.shape) for f in inj_funcs])
                if inj_funcs else np.zeros((0, t_spd.size)))
         out = buf if n == chunk else np.empty((len(params), n // save_div, L.NS))
-        out[:] = np.nan
         _run_threads(P, X, C, cmd, base, inj, n, out, status, threads)
         s0 = tick0 // save_div
-        saved[:, s0:s0 + n // save_div, :] = out[:, :, keep_idx]
+        for j, idx in enumerate(keep_idx):  # column by column: no temporary copy of the whole chunk
+            saved[:, s0:s0 + n // save_div, j] = out[:, :, idx]
         if bar is not None:
             bar.update(n * dt)
         if np.all(status[:, 0] != 0):
