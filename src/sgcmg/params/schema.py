@@ -291,6 +291,13 @@ class CompensationParams(_Section):
                                "estimated and cancelled) or 'total' = J_pw + J_hw + J_gwz/N² (rigid body)",
                                choices=("motor", "total"))
     observer_gain: float = _p(1.0, "-", "β", E_RES, "fraction of the estimate fed back to i_q*", lo=0.0, hi=1.0)
+    friction_feedforward: float = _p(0.0, "-", "", "E: model-based friction feedforward (Olsson et al. 1998, §6)",
+                                     "fraction of the nominal friction model (motor + mesh Stribeck + bearing/N at "
+                                     "the commanded rate) added to i_q*; 0 = off, 1 = the model as calibrated",
+                                     lo=0.0, hi=2.0)
+    cogging_feedforward: float = _p(0.0, "-", "", "E: anti-cogging table from a calibration run",
+                                    "fraction of the nominal cogging torque A·sin(n·θ), θ from the encoder, "
+                                    "cancelled through i_q*; 0 = off", lo=0.0, hi=2.0)
 
 
 @dataclass(frozen=True, slots=True)

@@ -36,7 +36,7 @@ from ..models.pmsm import current_rates, electromagnetic_torque, torque_disturba
 from . import layout as L
 
 # to_fixed_tuple needs its length as a literal in the source; it must equal the layout's.
-_NP_LITERAL = 89
+_NP_LITERAL = 92
 assert _NP_LITERAL == L.NP, "update _NP_LITERAL in sim/kernel.py to len(layout.PARAM_NAMES)"
 
 
@@ -198,6 +198,33 @@ def disturbance_observer(c, x, p, ts):
     return d
 
 
+@law
+def feedforward_current(x, p, cmd):
+    """Model-based feedforward, A: nominal friction at the commanded rate and cogging at the encoder angle.
+
+    Friction: motor Coulomb + viscous and mesh Stribeck at the commanded motor
+    speed N·δ̇_cmd, plus the bearing's sliding friction (Coulomb, counted twice
+    in the seed's 'sum' reading, + viscous) at δ̇_cmd reflected by 1/N; scaled
+    by ``ff_fric``.  Cogging: ``ff_cog``·A·sin(n·θ_enc), cancelled.  Both use
+    the parameter set's own values, so ``ff_* < 1`` models a calibration error.
+    """
+    i_ff = 0.0
+    if p[L.P_FF_FRIC] != 0.0:
+        n = p[L.P_RATIO]
+        w = n * cmd
+        t = coulomb_viscous(w, p[L.P_TFP_C], p[L.P_TFP_V], p[L.P_INV_BAND_MOTOR])
+        if p[L.P_DIRECT] == 0.0:
+            t += stribeck_torque(w, p[L.P_T_C], p[L.P_T_S], p[L.P_INV_W_S], p[L.P_EPS], p[L.P_K_VH],
+                                 p[L.P_INV_BAND_MOTOR])
+        t += coulomb_viscous(cmd, p[L.P_K_C] * (1.0 + p[L.P_COULOMB_ON]), p[L.P_K_V],
+                             p[L.P_INV_BAND_BEAR]) * p[L.P_INV_RATIO]
+        i_ff += p[L.P_FF_FRIC] * t * p[L.P_INV_K_T]
+    if p[L.P_FF_COG] != 0.0 and p[L.P_COG_AMP] != 0.0:
+        angle = quantise(x[2], p[L.P_LSB_M]) if p[L.P_DIRECT] == 0.0 else quantise(x[4], p[L.P_LSB_G])
+        i_ff -= p[L.P_FF_COG] * p[L.P_COG_AMP] * math.sin(p[L.P_COG_PERIODS] * angle) * p[L.P_INV_K_T]
+    return i_ff
+
+
 @block
 def speed_loop(c, x, p, cmd, inj):
     """One speed-loop sample: rate estimate, PI, observer, notch and current limit; updates c in place.
@@ -240,6 +267,8 @@ def speed_loop(c, x, p, cmd, inj):
     c[L.C_NOTCH_S2] = nb2 * u - na2 * y
     if inj != 0.0:
         y += inj
+    if p[L.P_FF_FRIC] != 0.0 or p[L.P_FF_COG] != 0.0:
+        y += feedforward_current(x, p, cmd)
     i_lim = p[L.P_I_LIM]
     if y > i_lim or y < -i_lim:
         y = i_lim if y > 0.0 else -i_lim

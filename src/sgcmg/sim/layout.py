@@ -41,6 +41,9 @@ PARAM_NAMES = (
     "ns_t0", "ns_t1", "ns_t2", "ns_t3", "ns_t4", "ns_t5", "ns_t6", "ns_t7",  # |T_cfs| breakpoints, N·m
     "ns_f0", "ns_f1", "ns_f2", "ns_f3", "ns_f4", "ns_f5", "ns_f6", "ns_f7",  # notch centre there, Hz
     "inj_row",           # row of the injected current-reference table (−1: none)
+    "ff_fric",           # friction feedforward fraction (0: off)
+    "ff_cog",            # cogging feedforward fraction (0: off)
+    "inv_k_t",           # 1/K_t, A/(N·m)
 )
 
 #: Breakpoints of the notch schedule (ns_t*, ns_f*).

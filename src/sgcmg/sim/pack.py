@@ -101,7 +101,9 @@ def pack_params(p: Params, cmd_row: int = 0, base_row: int = -1, inj_row: int = 
         "inv_band_motor": 1.0 / sv.motor_speed_band,
         "inv_band_twist": 1.0 / sv.twist_rate_band,
         "i_bound": sv.divergence_current_factor * d.current_limit,
-        "cmd_row": float(cmd_row), "base_row": float(base_row), "inj_row": float(inj_row),
+        "cmd_row": float(cmd_row), "base_row": float(base_row),
+        "ff_fric": p.compensation.friction_feedforward, "ff_cog": p.compensation.cogging_feedforward,
+        "inv_k_t": 1.0 / d.torque_constant, "inj_row": float(inj_row),
         **_compensation_values(p),
     }
     row = np.empty(L.NP)

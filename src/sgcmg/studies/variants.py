@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 from ..params import Params, preset, with_overrides
 
-__all__ = ["Variant", "paper_variants", "compensation_variants", "with_fixed_notch", "with_notch", "with_observer"]
+__all__ = ["Variant", "paper_variants", "compensation_variants", "with_anticogging", "with_fixed_notch", "with_notch", "with_observer"]
 
 
 @dataclass(frozen=True)
@@ -60,10 +60,16 @@ def with_observer(p: Params) -> Params:
                           origin="variant harmonic+dob")
 
 
+def with_anticogging(p: Params) -> Params:
+    """``[compensation]`` cogging_feedforward = 0.9: an anti-cogging table from a calibration run,
+    10 % short in amplitude (a calibration error, so the study does not assume perfect knowledge)."""
+    return with_overrides(p, {"compensation.cogging_feedforward": 0.9}, origin="variant harmonic+anticog")
+
+
 def compensation_variants() -> list[tuple[str, Callable[[Params], Params]]]:
     """(label, transform) of the resonance-suppression configurations of issue 5."""
     return [("harmonic+notch", with_fixed_notch), ("harmonic+scheduled-notch", with_notch),
-            ("harmonic+dob", with_observer)]
+            ("harmonic+anticog", with_anticogging), ("harmonic+dob", with_observer)]
 
 
 def paper_variants() -> list[Variant]:
@@ -73,6 +79,9 @@ def paper_variants() -> list[Variant]:
         Variant("direct", "seed-direct", _same, "frameless torque motor on the gimbal axis, the seed's case without gear"),
         Variant("harmonic+notch", "seed-harmonic", with_fixed_notch,
                 "geared servo with a biquad notch on i_q* at the predicted two-inertia resonance"),
+        Variant("harmonic+anticog", "seed-harmonic", with_anticogging,
+                "geared servo with anti-cogging feedforward (calibration table 10 % short), removing the "
+                "motor-side excitation of the resonance"),
         Variant("harmonic+dob", "seed-harmonic", with_observer,
                 "geared servo with a motor-side disturbance observer (friction, cogging and ripple "
                 "compensation) in the speed loop"),
