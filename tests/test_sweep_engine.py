@@ -64,3 +64,15 @@ def test_case_validator_rejects_a_case_that_cannot_hold_its_load():
     validate({"motor.current_limit": 6.0})
     with pytest.raises(ValueError, match="motor.current_limit"):
         validate({"motor.current_limit": 0.01})
+
+
+def test_checked_batch_adds_convergence_columns_that_can_fail():
+    from sgcmg.sim.engine import run_batch_checked
+
+    rows = run_batch_checked("seed-harmonic", {"name": "sine", "duration": 3.0},
+                             [(0, {}), (1, {"solver.method": "rk2", "solver.twist_rate_band": 1e-9})])
+    assert rows[0]["converged"] is True and rows[0]["convergence_max_change"] < 1e-4
+    # A regularisation band far too narrow for the step makes the hysteresis term chatter
+    # (h·K_st·|Δθ|^α/band far beyond Heun's stability limit): halving the step moves the
+    # metrics by more than 1 % (1.16 % here, 3e5 times the default case's change), and the row is flagged.
+    assert rows[1]["converged"] is False and rows[1]["convergence_max_change"] > 1e4 * rows[0]["convergence_max_change"]

@@ -330,6 +330,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786")
     sp.add_argument("--chunk-size", type=int, help="cases per task")
     sp.add_argument("--no-progress", action="store_true")
+    sp.add_argument("--check-convergence", action="store_true",
+                    help="rerun every case at half the plant step and flag metrics that move more than 1 %%")
     sp.set_defaults(func=cmd_sweep)
 
     sp = sub.add_parser("plot-sweep", help="design curves from a sweep folder")

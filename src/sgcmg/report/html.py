@@ -121,7 +121,8 @@ CASE_COLUMNS = [("rate_error_mean", "rad/s"), ("rate_error_rms", "rad/s"), ("rat
                 ("zero_crossing_error_max", "rad/s"), ("resonance_peak_frequency", "Hz"),
                 ("resonance_band_peak_frequency", "Hz"), ("predicted_resonance_frequency", "Hz"),
                 ("output_torque_error_rms", "N·m"), ("gain_margin_db", "dB"), ("phase_margin_deg", "deg"),
-                ("startup_overshoot", "-"), ("settling_time", "s")]
+                ("startup_overshoot", "-"), ("settling_time", "s"),
+                ("convergence_max_change", "- (half step)"), ("converged", "")]
 
 
 def _cases_table(data, key="cases") -> str:

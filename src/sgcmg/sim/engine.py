@@ -17,7 +17,7 @@ from .pack import initial_controller, initial_state, pack_params
 from .result import SimulationResult
 from .scenarios import Scenario
 
-__all__ = ["SimulationError", "simulate", "simulate_batch", "run_batch", "schedule"]
+__all__ = ["SimulationError", "simulate", "simulate_batch", "run_batch", "run_batch_checked", "schedule"]
 
 
 class SimulationError(RuntimeError):
@@ -273,7 +273,17 @@ def simulate(params: Params | str | None = None, duration: float | None = None, 
     return result
 
 
-def run_batch(base: str, scenario: dict, cases: list) -> list[dict]:
+def run_batch_checked(base: str, scenario: dict, cases: list) -> list[dict]:
+    """:func:`run_batch` plus a rerun of every case at half the plant step (``sgcmg sweep --check-convergence``).
+
+    Each row gains ``converged`` (every metric within 1 %, see
+    :func:`sgcmg.analysis.convergence.compare_metrics`), ``convergence_max_change``
+    and ``convergence_worst_metric``.
+    """
+    return run_batch(base, scenario, cases, check_convergence=True)
+
+
+def run_batch(base: str, scenario: dict, cases: list, *, check_convergence: bool = False) -> list[dict]:
     """Run sweep cases and return one row of metrics each (the sweep engine's worker function).
 
     Parameters
@@ -309,4 +319,11 @@ def run_batch(base: str, scenario: dict, cases: list) -> list[dict]:
                     rows[case_id] = {"case_id": case_id, "status": "failed", "error": f"metrics: {exc}"}
             else:
                 rows[case_id] = {"case_id": case_id, "status": "failed", "error": res.message}
+        if check_convergence:
+            from ..analysis.convergence import convergence_check_batch, convergence_columns
+
+            ok = [(case_id, p) for case_id, p in group if rows[case_id]["status"] == "ok"]
+            reports = convergence_check_batch([p for _, p in ok], [rows[case_id] for case_id, _ in ok])
+            for (case_id, _), rep in zip(ok, reports):
+                rows[case_id].update(convergence_columns(rep))
     return [rows[case_id] for case_id, _ in cases]

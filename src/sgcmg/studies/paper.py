@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..analysis.convergence import convergence_check_batch, convergence_columns
 from ..analysis.evaluate import linear_plant, linear_speed_loop
 from ..analysis.linear import modal_damping, resonance_frequencies
 from ..analysis.spectrum import amplitude_spectrum, find_peak
@@ -87,6 +88,8 @@ CURVE_SIGNALS = ["gimbal_rate_cmd", "gimbal_rate", "output_torque"]
 LOWFREQ_RATIO = 5.0
 ZERO_CROSSING_RATIO = 3.0
 RESONANCE_TOLERANCE = 0.05
+#: Largest relative change of a metric between the run and its rerun at half the plant step.
+CONVERGENCE_TOLERANCE = 0.01
 
 
 class Progress:
@@ -323,7 +326,7 @@ def _curve(base: dict[str, Params], key_values: list, make, cfg) -> list[dict]:
 def run_study(quick: bool = False, progress: Progress | None = None) -> tuple[dict, dict]:
     """Run the whole study; returns (the ``metrics.json`` object, main-run results for the figures)."""
     cfg = CONFIG["quick" if quick else "full"]
-    prog = progress or Progress(8, stream=open("/dev/null", "w"))
+    prog = progress or Progress(9, stream=open("/dev/null", "w"))
     variants = paper_variants()
 
     prog.step(f"tuning {len(variants)} variants by one rule (margins and encoder noise)")
@@ -342,6 +345,12 @@ def run_study(quick: bool = False, progress: Progress | None = None) -> tuple[di
 
     prog.step(f"main runs: {len(tuned)} variants x {len(SCENARIOS)} scenarios at the tuned bandwidths")
     cases, results = _cases_for(tuned, cfg, cfg["durations"], MAIN_SIGNALS)
+
+    prog.step("numerical check: the main runs again at half the plant step")
+    reports = convergence_check_batch([results[(c["label"], c["scenario"])].params for c in cases], cases,
+                                      tolerance=CONVERGENCE_TOLERANCE)
+    for c, rep in zip(cases, reports):
+        c.update(convergence_columns(rep))
 
     prog.step("reference runs: presets' 5 Hz bandwidth, and motors without cogging")
     seed = [(lab, p) for lab, p in tuned if lab in ("harmonic", "direct")]
@@ -419,7 +428,7 @@ def run_paper(args) -> int:
 
     out = Path(args.out)
     stage = _prepare_out(out, bool(getattr(args, "overwrite", False)))
-    prog = Progress(8)
+    prog = Progress(9)
     try:
         data, runs = run_study(bool(getattr(args, "quick", False)), prog)
         prog.step("figures and report")

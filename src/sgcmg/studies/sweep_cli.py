@@ -39,10 +39,16 @@ def run_sweep_cli(args) -> int:
     except ParameterError as exc:
         raise SweepError(f"{args.file}: key 'base': {exc}") from None
     out = Path(args.out) if args.out else Path("out") / f"sweep-{Path(args.file).stem}"
-    df = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, chunk_size=args.chunk_size,
-                   progress=not args.no_progress, validate_case=validate)
+    batch = "sgcmg.sim.engine:run_batch_checked" if args.check_convergence else "sgcmg.sim.engine:run_batch"
+    df = run_sweep(spec, out, run_batch=batch, workers=args.workers, scheduler=args.scheduler,
+                   chunk_size=args.chunk_size, progress=not args.no_progress, validate_case=validate)
     ok = int((df["status"] == "ok").sum())
     print(f"{ok} ok, {len(df) - ok} failed -> {out / 'results.parquet'}", file=sys.stderr)
+    if args.check_convergence and "converged" in df.columns:
+        doubtful = df[(df["status"] == "ok") & (df["converged"] == False)]  # noqa: E712 - a column of bools
+        print(f"{len(doubtful)} case(s) whose metrics move more than 1 % at half the plant step"
+              + (f": case_id {', '.join(str(int(c)) for c in doubtful['case_id'][:10])}" if len(doubtful) else ""),
+              file=sys.stderr)
     return 0
 
 
