@@ -5,7 +5,7 @@ from __future__ import annotations
 import functools
 
 from ..params import Params
-from .linear import SpeedLoop, rigid_plant, speed_loop, two_inertia_plant
+from .linear import SpeedLoop, rigid_plant, two_inertia_plant
 from .metrics import compute_metrics
 
 __all__ = ["linear_plant", "linear_speed_loop", "margins", "run_metrics"]
@@ -25,27 +25,36 @@ def linear_plant(p: Params):
     return rigid_plant(d.motor_side_inertia, p.motor.viscous_coeff + p.bearing.viscous_coeff)
 
 
-def linear_speed_loop(p: Params, *, kp: float | None = None, ki: float | None = None,
-                      notch=None) -> SpeedLoop:
-    """The discrete speed loop of ``p`` (gains and notch from the parameter set unless given).
+def _observer(p: Params):
+    """(nominal inertia, bandwidth, gain) of the disturbance observer, or None when it is off."""
+    if p.compensation.strategy != "dob":
+        return None
+    from ..control import compensation as comp
 
-    With a compensation strategy on, the loop is the compensated one of
-    :func:`sgcmg.studies.resonance.loop_for`, so margins and Bode plots show the observer too.
+    return (comp.observer_nominal_inertia(p), comp.observer_bandwidth(p), p.compensation.observer_gain)
+
+
+def linear_speed_loop(p: Params, notch_frequency: float | None = None, *, plant=None) -> SpeedLoop:
+    """The linear discrete speed loop of ``p`` as configured: PI, notch, disturbance observer.
+
+    Parameters
+    ----------
+    p : Params
+    notch_frequency : float, optional
+        Notch centre (Hz) instead of the configured one (a scheduled notch is
+        analysed at each centre of its schedule).
+    plant : control.StateSpace, optional
+        Continuous plant (default :func:`linear_plant`).
     """
+    from ..control.compensation import compensated_speed_loop
     from ..sim.pack import notch_coefficients_for
 
-    if kp is None and ki is None and notch is None and p.compensation.strategy != "none":
-        from ..studies.resonance import loop_for
-
-        return loop_for(p)
-
     d = p.derived()
-    b, a = notch_coefficients_for(p) if notch is None else notch
-    use_notch = p.filters.notch if notch is None else True
-    return speed_loop(linear_plant(p), d.torque_constant, d.speed_kp if kp is None else kp,
-                      d.speed_ki if ki is None else ki, p.control.speed_loop_rate, p.control.current_bandwidth,
-                      p.sensors.rate_filter_cutoff, feedback=p.control.feedback, N=d.ratio,
-                      notch=(b, a) if use_notch else None)
+    notch = notch_coefficients_for(p, notch_frequency) if p.filters.notch else None
+    return compensated_speed_loop(
+        linear_plant(p) if plant is None else plant, d.torque_constant, d.speed_kp, d.speed_ki,
+        p.control.speed_loop_rate, p.control.current_bandwidth, p.sensors.rate_filter_cutoff,
+        feedback=p.control.feedback, N=d.ratio, notch=notch, dob=_observer(p))
 
 
 @functools.lru_cache(maxsize=256)

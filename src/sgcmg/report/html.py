@@ -208,13 +208,6 @@ def _linear_table(data) -> str:
             "<th>GM / PM at tuned f_c</th><th>same loop on the gimbal encoder</th></tr>" + "".join(rows) + "</table>")
 
 
-def _ratio_of(data, metric, sc, key="cases"):
-    h, d = _case(data, "harmonic", sc, key), _case(data, "direct", sc, key)
-    if not h or not d or h.get(metric) in (None, 0) or d.get(metric) is None:
-        return None
-    return d[metric] / h[metric]
-
-
 def _why(data) -> str:
     e = lambda k, u="": _ex(data, k, u)  # noqa: E731
     t = data["tuning"]

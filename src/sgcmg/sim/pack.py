@@ -17,15 +17,18 @@ def encoder_lsb(bits: int) -> float:
     return 0.0 if bits == 0 else 2 * math.pi / 2**bits
 
 
-def notch_coefficients_for(p: Params) -> tuple[np.ndarray, np.ndarray]:
-    """Biquad (b, a) of the speed-loop notch at the speed-loop rate; identity when off."""
+def notch_coefficients_for(p: Params, centre: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Biquad (b, a) of the speed-loop notch at the speed-loop rate; identity when off.
+
+    The centre is ``centre`` (Hz) if given, else ``filters.notch_frequency``, else
+    the predicted two-inertia resonance (a direct drive must name a frequency,
+    which the parameter checks enforce).
+    """
     if not p.filters.notch:
         return np.array([1.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0])
     from ..control.filters import notch_coefficients
 
-    f0 = p.filters.notch_frequency or p.derived().resonance_frequency
-    if f0 is None:
-        f0 = p.filters.notch_frequency
+    f0 = centre or p.filters.notch_frequency or p.derived().resonance_frequency
     return notch_coefficients(f0, p.filters.notch_depth, p.filters.notch_width, p.control.speed_loop_rate)
 
 

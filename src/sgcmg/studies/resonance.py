@@ -12,8 +12,8 @@ What this module answers, each from the parameter set (nothing hand-typed):
   uncorrelated with r, so the feedback does not bias it), coherence, and the
   resonance / anti-resonance with damping fitted by
   :func:`sgcmg.analysis.frf.fit_resonance`;
-* :func:`loop_for` — the linear discrete speed loop of any configuration
-  (notch, scheduled notch, disturbance observer) with its margins;
+* :func:`worst_margins` — the margins of any configuration (notch, scheduled
+  notch, disturbance observer) from :func:`sgcmg.analysis.evaluate.linear_speed_loop`;
 * :func:`load_shift` — how far the tangent-stiffness resonance moves over
   the flexspline-torque range of the seed's two scenarios, against the
   notch width;
@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 from scipy import signal
 
-from ..analysis.evaluate import linear_plant
+from ..analysis.evaluate import linear_plant, linear_speed_loop
 from ..analysis.frf import fit_resonance
 from ..analysis.linear import margin_to_json, modal_damping
 from ..control import compensation as comp
@@ -41,7 +41,6 @@ __all__ = [
     "linearised",
     "predicted_resonance",
     "frf_test",
-    "loop_for",
     "load_shift",
     "resonance_report",
     "FIGURES",
@@ -141,39 +140,6 @@ def frf_test(p: Params, *, f0: float = 2.0, f1: float = 60.0, amplitude: float =
     return {"freq": freq, "H": H, "coherence": coh, **fit}
 
 
-def _dob_args(p: Params):
-    if p.compensation.strategy != "dob":
-        return None
-    return (comp.observer_nominal_inertia(p), comp.observer_bandwidth(p), p.compensation.observer_gain)
-
-
-def loop_for(p: Params, notch_frequency: float | None = None, *, plant=None):
-    """The linear discrete speed loop of ``p`` as configured: PI, notch, observer.
-
-    Parameters
-    ----------
-    p : Params
-    notch_frequency : float, optional
-        Notch centre to use (Hz) instead of the configured one (a scheduled
-        notch is analysed at each centre of its schedule).
-    plant : control.StateSpace, optional
-        Continuous plant (default :func:`sgcmg.analysis.evaluate.linear_plant`).
-
-    Returns
-    -------
-    sgcmg.analysis.linear.SpeedLoop
-    """
-    d = p.derived()
-    notch = None
-    if p.filters.notch:
-        f_n = notch_frequency or p.filters.notch_frequency or d.resonance_frequency
-        notch = notch_coefficients(f_n, p.filters.notch_depth, p.filters.notch_width, p.control.speed_loop_rate)
-    return comp.compensated_speed_loop(
-        linear_plant(p) if plant is None else plant, d.torque_constant, d.speed_kp, d.speed_ki,
-        p.control.speed_loop_rate, p.control.current_bandwidth, p.sensors.rate_filter_cutoff,
-        feedback=p.control.feedback, N=d.ratio, notch=notch, dob=_dob_args(p))
-
-
 def _margins(loop) -> dict:
     return {"gain_margin_db": margin_to_json(loop.gain_margin_db),
             "phase_margin_deg": margin_to_json(loop.phase_margin_deg),
@@ -197,14 +163,14 @@ def schedule_loops(p: Params) -> list:
     """Frozen-parameter loops of a scheduled notch: at each breakpoint of the schedule the plant
     stiffened to the tangent stiffness there and the notch at its centre there."""
     centres = sorted(set(comp.notch_schedule_table(p)[1]))
-    return [loop_for(p, f, plant=plant_at_resonance(p, f)) for f in centres]
+    return [linear_speed_loop(p, f, plant=plant_at_resonance(p, f)) for f in centres]
 
 
 def worst_margins(p: Params) -> dict:
     """Margins of ``p``'s loop on the linear plant; for a scheduled notch the worst over
     :func:`schedule_loops` (each centre with the plant at the load that gives it)."""
     if not (p.filters.notch and p.filters.notch_schedule):
-        return _margins(loop_for(p))
+        return _margins(linear_speed_loop(p))
     loops = schedule_loops(p)
     out = {"gain_margin_db": min(lp.gain_margin_db for lp in loops),
            "phase_margin_deg": min(lp.phase_margin_deg for lp in loops),
@@ -394,7 +360,7 @@ def resonance_report(p: Params | None = None, *, out_dir: str | Path | None = No
                                  origin="resonance report")
     configs["harmonic+notch (static, predicted f_r)"] = notch_pred
     configs["harmonic+notch (static, identified f_r)"] = notch_ident
-    loops = {k: loop_for(v) for k, v in configs.items()}
+    loops = {k: linear_speed_loop(v) for k, v in configs.items()}
     margins = {k: worst_margins(v) for k, v in configs.items()}
     modes = {k: closed_loop_mode(lp) for k, lp in loops.items()}
     fs = p.control.speed_loop_rate

@@ -5,7 +5,7 @@ every variant):
 
     the highest speed-loop design bandwidth f_c in [F_LO, F_HI] such that
     1. the linearised discrete speed loop as configured, notch and observer included
-       (:func:`sgcmg.studies.resonance.loop_for`; for a scheduled notch, at every centre
+       (:func:`sgcmg.analysis.evaluate.linear_speed_loop`; for a scheduled notch, at every centre
        of the schedule), is stable with gain margin >= GM_MIN_DB and phase margin >= PM_MIN_DEG, and
     2. the gimbal-rate noise that the encoder quantisation injects through
        the closed loop is below NOISE_LIMIT (rad/s RMS).
@@ -38,7 +38,8 @@ from ..analysis.linear import SpeedLoop, bandwidth_for_margins
 from ..control.filters import lowpass_coefficient
 from ..params import Params, with_overrides
 from ..sim.pack import encoder_lsb
-from .resonance import loop_for, schedule_loops, worst_margins
+from ..analysis.evaluate import linear_speed_loop
+from .resonance import schedule_loops, worst_margins
 
 __all__ = ["GM_MIN_DB", "PM_MIN_DEG", "NOISE_LIMIT", "F_LO", "F_HI", "rule_text", "encoder_noise_rms",
            "tune", "with_bandwidth"]
@@ -146,7 +147,7 @@ class _ConfiguredLoop:
     margins at every centre of its schedule, so ``meets`` asks all of them."""
 
     def __init__(self, p: Params):
-        self.loops = schedule_loops(p) if (p.filters.notch and p.filters.notch_schedule) else [loop_for(p)]
+        self.loops = schedule_loops(p) if (p.filters.notch and p.filters.notch_schedule) else [linear_speed_loop(p)]
         self.closed_loop = self.loops[0].closed_loop
         self.Ts = self.loops[0].Ts
 
