@@ -576,3 +576,16 @@ def test_stiff_flexspline_approaches_rigid_gear():
     # static wind-up T/K1 (≤ 1.2e-7 rad with |T_cfs| ≤ 0.75 N·m).
     assert d_iq[-1] < 1e-4 * np.max(np.abs(ref["i_q"]))
     assert d_angle[-1] < 1.5e-7
+
+
+@pytest.mark.parametrize("method", ["rk4", "rk2"])
+def test_direct_drive_motor_states_stay_identical_to_the_gimbal_states(method):
+    # The motor sits on the gimbal axis: θ_m ≡ δ and ω_m ≡ δ̇ exactly, with friction, encoders,
+    # cogging and base motion on, and two substeps per tick.
+    p = sgcmg.with_overrides(sgcmg.preset("seed-direct"), {
+        "scenario.name": "sine", "scenario.base_rate": [0.001, 0.002, 0.0],
+        "solver.method": method, "solver.substeps": 2})
+    r = sgcmg.simulate(p, duration=2.0)
+    assert np.array_equal(r["motor_angle"], r["gimbal_angle"])
+    assert np.array_equal(r["motor_speed"], r["gimbal_rate"])
+    assert np.max(np.abs(r["gimbal_rate"])) > 0.1  # it did move

@@ -76,7 +76,9 @@ def plant_rhs(x, u_d, u_q, t_gw, p):
         (J_pw + J_hw)·ω̇_m = T_e − T_fp − T_fh − T_cfs/N
         J_gwz·δ̈          = T_cfs − T_fg − T_gw
 
-    Direct drive: ``(J_pw + J_gwz)·δ̈ = T_e − T_fp − T_fg − T_gw`` and θ_m ≡ δ.
+    Direct drive: ``(J_pw + J_gwz)·δ̈ = T_e − T_fp − T_fg − T_gw`` and θ_m ≡ δ: the motor
+    states get the gimbal's derivatives, so from equal initial values the integrator keeps
+    them bit-for-bit equal without a copy per tick.
 
     Parameters
     ----------
@@ -441,8 +443,6 @@ def run_case(p, xs, c, cmd, base, inj, n_ticks, out, status):
                 x = rk4_step(x, u_d, u_q, t_gw, q, h)
             else:
                 x = heun_step(x, u_d, u_q, t_gw, q, h)
-        if p[L.P_DIRECT] != 0.0:
-            x = (x[0], x[1], x[4], x[5], x[4], x[5], x[6])
     for i in range(7):
         xs[i] = x[i]
     c[L.C_TICK] = tick0 + done
