@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 from ..params import Params
+from ..params.schema import BearingParams, ScenarioParams
 from .linear import SpeedLoop, rigid_plant, two_inertia_plant
 from .metrics import compute_metrics
 
@@ -58,23 +60,22 @@ def linear_speed_loop(p: Params, notch_frequency: float | None = None, *, plant=
 
 
 @functools.lru_cache(maxsize=256)
-def _margins(drive, harmonic_drive, motor, gimbal, bearing_viscous, control, sensors, filters, compensation):
-    """Margins of the configured loop, cached: a Monte Carlo over friction shares one linear loop."""
-    from ..params import preset, with_overrides
+def _margins(p: Params) -> tuple[float | None, float | None]:
     from ..studies.resonance import worst_margins
 
-    p = preset("seed-harmonic").replace(drive=drive, harmonic_drive=harmonic_drive, motor=motor, gimbal=gimbal,
-                                        control=control, sensors=sensors, filters=filters,
-                                        compensation=compensation)
-    p = with_overrides(p, {"bearing.viscous_coeff": bearing_viscous})
     m = worst_margins(p)
     return m["gain_margin_db"], m["phase_margin_deg"]
 
 
 def margins(p: Params) -> tuple[float | None, float | None]:
-    """Gain (dB) and phase (deg) margins of the speed loop as configured (notch, observer, schedule)."""
-    return _margins(p.drive, p.harmonic_drive, p.motor, p.gimbal, p.bearing.viscous_coeff, p.control,
-                    p.sensors, p.filters, p.compensation)
+    """Gain (dB) and phase (deg) margins of the speed loop as configured (notch, observer, schedule).
+
+    Cached on the parameter set with the scenario and the bearing's nonlinear friction reset,
+    since the linear loop does not see them: a Monte Carlo over friction shares one loop.
+    """
+    key = dataclasses.replace(p, scenario=ScenarioParams(),
+                              bearing=BearingParams(viscous_coeff=p.bearing.viscous_coeff))
+    return _margins(key)
 
 
 def run_metrics(result, linear: bool = True) -> dict:
