@@ -15,7 +15,6 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import sgcmg
 from sgcmg.params import load_file, preset, with_overrides
 
 SPEC_COLUMNS = ["t", "gimbal_rate_cmd", "gimbal_rate", "gimbal_angle", "motor_speed", "motor_angle", "i_d", "i_q",

@@ -22,7 +22,6 @@ import numpy as np
 import pytest
 
 import sgcmg
-from sgcmg.sim import layout as L
 from sgcmg.sim.kernel import rk4_step
 from sgcmg.sim.pack import pack_params
 

@@ -7,7 +7,7 @@ import math
 from dataclasses import dataclass, field
 
 from .schema import (
-    SECTIONS, BearingParams, CompensationParams, ControlParams, DriveParams, FilterParams, GimbalParams,
+    BearingParams, CompensationParams, ControlParams, DriveParams, FilterParams, GimbalParams,
     HarmonicDriveParams, MetricsParams, MotorParams, ParameterError, ScenarioParams,
     SensorParams, SolverParams,
 )

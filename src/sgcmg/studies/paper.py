@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.convergence import convergence_check_batch, convergence_columns
-from ..analysis.evaluate import linear_plant, linear_speed_loop
+from ..analysis.evaluate import linear_speed_loop
 from ..analysis.linear import modal_damping, resonance_frequencies
 from ..analysis.spectrum import amplitude_spectrum, find_peak
 from ..params import Params, preset, with_overrides
@@ -422,12 +422,12 @@ def run_study(quick: bool = False, progress: Progress | None = None) -> tuple[di
 
 def run_paper(args) -> int:
     """``sgcmg paper [--out DIR] [--overwrite] [--quick]``: run the study and write DIR; exit code."""
-    from ..cli import _commit_out, _prepare_out, write_json
+    from ..output import commit_output, prepare_output, write_json
     from ..report.html import build_report
     from ..report.paper_plots import make_figures
 
     out = Path(args.out)
-    stage = _prepare_out(out, bool(getattr(args, "overwrite", False)))
+    stage = prepare_output(out, bool(getattr(args, "overwrite", False)))
     prog = Progress(9)
     try:
         data, runs = run_study(bool(getattr(args, "quick", False)), prog)
@@ -437,7 +437,7 @@ def run_paper(args) -> int:
         data["total_time"] = prog.elapsed
         write_json(stage / "metrics.json", data)
         (stage / "report.html").write_text(build_report(data, figures, stage), encoding="utf-8")
-        _commit_out(stage, out)
+        commit_output(stage, out)
     except BaseException:
         import shutil
 
