@@ -18,9 +18,9 @@ import sgcmg
 from sgcmg.models.friction import coulomb_viscous, dahl_rate, sat_sign, stribeck_torque
 from sgcmg.models.gimbal import base_coupling_torque, output_torque
 from sgcmg.models.harmonic_drive import flexspline_torque, twist
-from sgcmg.models.pmsm import current_rates, electromagnetic_torque, torque_disturbance
+from sgcmg.models.pmsm import SERIES_LIMIT, cogging_phase, current_rates, electromagnetic_torque, ripple_torque, sincos_small
 from sgcmg.sim import layout as L
-from sgcmg.sim.kernel import plant_rhs
+from sgcmg.sim.kernel import cogging_reference, plant_rhs
 from sgcmg.sim.pack import pack_params
 
 DEG = math.pi / 180.0
@@ -185,7 +185,7 @@ def test_locked_rotor_torque_through_the_plant_amplitude_and_power_invariant():
         assert p.derived().torque_constant == pytest.approx(expected, rel=1e-14)
         P = pack_params(p)
         x = (0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0)        # i_q = 1 A, everything at rest, no twist
-        dx = plant_rhs(x, 0.0, 0.0, 0.0, P)
+        dx = plant_rhs(x, 0.0, 0.0, 0.0, P, cogging_reference(x, P))
         # At rest all friction terms (regularised signs of 0) and the flexspline torque vanish, so
         # (J_pw + J_hw)·ω̇_m is T_e alone.
         t_e = dx[3] * (p.motor.rotor_inertia + p.harmonic_drive.wave_generator_inertia)
@@ -232,11 +232,31 @@ def test_current_rates_cross_coupling_and_inductances():
     assert q == pytest.approx((u_q - r * i_q - w_e * (l_d * i_d + psi)) / l_q, rel=1e-13)
 
 
-def test_cogging_and_ripple_law():
+def test_ripple_law():
     th = 0.123
-    got = torque_disturbance(0.2, th, 4, 0.006, 24, 0.02, 6)
-    assert got == pytest.approx(0.006 * math.sin(24 * th) + 0.02 * 0.2 * math.sin(6 * 4 * th), rel=1e-13)
-    assert torque_disturbance(0.2, th, 4, 0.0, 24, 0.0, 6) == 0.0
+    assert ripple_torque(0.2, th, 4, 0.02, 6) == pytest.approx(0.02 * 0.2 * math.sin(6 * 4 * th), rel=1e-13)
+    assert ripple_torque(0.2, th, 4, 0.0, 6) == 0.0
+
+
+def test_small_angle_series_against_the_library_sine():
+    d = np.linspace(-SERIES_LIMIT, SERIES_LIMIT, 2001)
+    got = np.array([sincos_small(v) for v in d])
+    assert np.max(np.abs(got[:, 0] - np.sin(d))) < 4e-15
+    assert np.max(np.abs(got[:, 1] - np.cos(d))) < 4e-15
+
+
+def test_cogging_phase_from_a_nearby_reference_equals_the_direct_sine():
+    # Rotor angles up to 1e3 rad (a long run), references a little behind and (fallback) far away.
+    rng = np.random.default_rng(3)
+    n = 24.0
+    for theta in rng.uniform(-1e3, 1e3, 200):
+        for lag in (0.0, 1e-5, -3e-4, 0.9 * SERIES_LIMIT / n, 2.0 * SERIES_LIMIT / n, 0.5):
+            ref = theta - lag
+            s, c = cogging_phase(theta, ref, math.sin(n * ref), math.cos(n * ref), n)
+            # The reference itself carries the rounding of n·θ at |n·θ| ~ 2e4 rad (~4e-12).
+            assert s == pytest.approx(math.sin(n * theta), abs=1e-11)
+            assert c == pytest.approx(math.cos(n * theta), abs=1e-11)
+            assert s * s + c * c == pytest.approx(1.0, abs=1e-14)
 
 
 # ------------------------------------------------------------------ flexspline
@@ -268,7 +288,7 @@ def test_flexspline_torque_reaches_both_inertias_in_the_plant():
     d = p.derived()
     dth = 2e-4
     x = (0.0, 0.0, N * dth, 0.0, 0.0, 0.0, 0.0)
-    dx = plant_rhs(x, 0.0, 0.0, 0.0, P)
+    dx = plant_rhs(x, 0.0, 0.0, 0.0, P, cogging_reference(x, P))
     t_cfs = p.harmonic_drive.stiffness * dth
     assert dx[3] * d.motor_side_inertia == pytest.approx(-t_cfs / N, rel=1e-12)
     assert dx[5] * d.load_inertia == pytest.approx(t_cfs, rel=1e-12)

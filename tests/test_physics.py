@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 import sgcmg
-from sgcmg.sim.kernel import rk4_step
+from sgcmg.sim.kernel import advance_reference, cogging_reference, rk4_step
 from sgcmg.sim.pack import pack_params
 
 DEG = math.pi / 180.0
@@ -52,7 +52,7 @@ def integrate(P, x0, h, n, u=(0.0, 0.0), step=rk4_step):
     x = tuple(float(v) for v in x0)
     xs[0] = x
     for k in range(n):
-        x = step(x, u[0], u[1], 0.0, P, h)
+        x = step(x, u[0], u[1], 0.0, P, h, cogging_reference(x, P))
         xs[k + 1] = x
     return xs
 
@@ -489,6 +489,30 @@ def test_plant_alone_rk4_convergence_order():
         # the reference (8× finer) is 4096× more accurate than the finest run.
         assert np.all((e1 / e2 > 13.6) & (e1 / e2 < 18.4)), e1 / e2
         assert np.all(e2 > 50 * np.finfo(float).eps * np.abs(ref[:4])), e2   # truncation, not rounding
+
+
+def test_cogging_reference_carried_by_the_series_does_not_drift():
+    """The kernel carries sin/cos of the cogging phase from step to step by the small-angle series.
+
+    Open loop at 2000 rad/s² from 20 rad/s (the phase moves up to 0.03 rad a step, the seed's sine
+    peak moves 0.025), 4000 steps without re-anchoring (the kernel re-anchors every 10): the states
+    stay within rounding of stepping with the exact sine at every step.
+    """
+    p = params(extra={"motor.cogging_torque": 0.006})
+    P = pack_params(p)
+    x_exact = x_carried = (0.0, 1.0, 0.0, 20.0, 0.0, 20.0 / 120.0, 0.0)
+    ref = cogging_reference(x_carried, P)
+    h = 5e-5
+    for _ in range(4000):
+        x_exact = rk4_step(x_exact, 0.0, 28.0, 0.0, P, h, cogging_reference(x_exact, P))
+        x_carried = rk4_step(x_carried, 0.0, 28.0, 0.0, P, h, ref)
+        ref = advance_reference(ref, x_carried, P)
+    assert x_carried[3] > 25.0   # the rotor did accelerate
+    for a, b in zip(x_exact, x_carried):
+        assert a == pytest.approx(b, rel=1e-11, abs=1e-13)
+    s, c = ref[1], ref[2]
+    assert s == pytest.approx(math.sin(24 * x_carried[2]), abs=1e-12)
+    assert c == pytest.approx(math.cos(24 * x_carried[2]), abs=1e-12)
 
 
 # ------------------------------------------------------------------ jitted and plain Python agree

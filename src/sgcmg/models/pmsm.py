@@ -44,16 +44,51 @@ def electromagnetic_torque(i_d, i_q, p_n, psi_f, l_d, l_q, k):
 
 
 @law
-def torque_disturbance(t_e, theta_m, p_n, cog_amp, cog_periods, ripple_frac, ripple_order):
-    """Cogging and torque ripple added to T_e, N·m.
+def ripple_torque(t_e, theta_m, p_n, ripple_frac, ripple_order):
+    """Torque ripple ``r·T_e·sin(k·p_n·θ_m)``, N·m: a fraction r of T_e at the k-th electrical harmonic (0 when r = 0)."""
+    if ripple_frac == 0.0:
+        return 0.0
+    return ripple_frac * t_e * math.sin(ripple_order * p_n * theta_m)
 
-    ``A·sin(n·θ_m) + r·T_e·sin(k·p_n·θ_m)``: cogging with n periods per
-    mechanical revolution, ripple as a fraction r of T_e at the k-th
-    electrical harmonic.
+
+#: Largest phase difference |d| (rad) for which :func:`sincos_small` uses its series;
+#: the truncation errors there are below 3e-15.
+SERIES_LIMIT = 0.1
+
+
+@law
+def sincos_small(d):
+    """(sin d, cos d) by their Taylor series to d⁷ and d⁸, for |d| < ``SERIES_LIMIT`` (rad)."""
+    d2 = d * d
+    sin_d = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0))))
+    cos_d = 1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0) * (1.0 - d2 * (1.0 / 56.0))))
+    return sin_d, cos_d
+
+
+@law
+def cogging_phase(theta_m, theta_ref, sin_ref, cos_ref, cog_periods):
+    """(sin φ, cos φ) of the cogging phase φ = n·θ_m from those at a nearby angle θ_ref.
+
+    The cogging torque is ``A·sin φ``: n periods per mechanical revolution.
+
+    ``sin(φ_ref + d) = sin φ_ref·cos d + cos φ_ref·sin d`` (and the cosine
+    alike) with d = n·(θ_m − θ_ref): a few multiply-adds where the rotor
+    turned little since θ_ref, instead of a full sine per RK stage, which
+    is 40 % of an RK4 step otherwise.  Beyond ``SERIES_LIMIT`` the full sine and
+    cosine are taken.
+
+    Parameters
+    ----------
+    theta_m, theta_ref : float
+        Rotor angle and reference angle, rad.
+    sin_ref, cos_ref : float
+        sin and cos of n·θ_ref.
+    cog_periods : float
+        Cogging periods per mechanical revolution n.
     """
-    d = 0.0
-    if cog_amp != 0.0:
-        d += cog_amp * math.sin(cog_periods * theta_m)
-    if ripple_frac != 0.0:
-        d += ripple_frac * t_e * math.sin(ripple_order * p_n * theta_m)
-    return d
+    d = cog_periods * (theta_m - theta_ref)
+    if abs(d) < SERIES_LIMIT:
+        sin_d, cos_d = sincos_small(d)
+        return sin_ref * cos_d + cos_ref * sin_d, cos_ref * cos_d - sin_ref * sin_d
+    phase = cog_periods * theta_m
+    return math.sin(phase), math.cos(phase)

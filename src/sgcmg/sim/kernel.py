@@ -32,7 +32,7 @@ from .._jit import batch_kernel, block, law
 from ..models.friction import coulomb_viscous, dahl_rate, stribeck_torque
 from ..models.gimbal import base_coupling_torque, output_torque
 from ..models.harmonic_drive import flexspline_torque
-from ..models.pmsm import current_rates, electromagnetic_torque, torque_disturbance
+from ..models.pmsm import cogging_phase, current_rates, electromagnetic_torque, ripple_torque
 from . import layout as L
 
 # to_fixed_tuple needs its length as a literal in the source; it must equal the layout's.
@@ -60,15 +60,39 @@ def _load_torques(x, p):
 
 
 @law
-def _motor_torque(x, p):
-    """T_e plus cogging and ripple, N·m."""
+def _motor_torque(x, p, ref):
+    """T_e plus cogging and ripple, N·m.
+
+    ``ref`` = (θ_ref, sin, cos of n·θ_ref): the cogging phase at a nearby angle
+    (see :func:`sgcmg.models.pmsm.cogging_phase`).
+    """
     t_e = electromagnetic_torque(x[0], x[1], p[L.P_P_N], p[L.P_PSI_F], p[L.P_L_D], p[L.P_L_Q], p[L.P_K_TORQUE])
-    return t_e + torque_disturbance(t_e, x[2], p[L.P_P_N], p[L.P_COG_AMP], p[L.P_COG_PERIODS],
-                                    p[L.P_RIPPLE_FRAC], p[L.P_RIPPLE_ORDER])
+    t = t_e + ripple_torque(t_e, x[2], p[L.P_P_N], p[L.P_RIPPLE_FRAC], p[L.P_RIPPLE_ORDER])
+    if p[L.P_COG_AMP] != 0.0:
+        t += p[L.P_COG_AMP] * cogging_phase(x[2], ref[0], ref[1], ref[2], p[L.P_COG_PERIODS])[0]
+    return t
 
 
 @law
-def plant_rhs(x, u_d, u_q, t_gw, p):
+def cogging_reference(x, p):
+    """(θ_m, sin φ, cos φ) of state x, φ = n·θ_m the cogging phase: the reference of a step's stages."""
+    if p[L.P_COG_AMP] == 0.0:
+        return x[2], 0.0, 1.0
+    phase = p[L.P_COG_PERIODS] * x[2]
+    return x[2], math.sin(phase), math.cos(phase)
+
+
+@law
+def advance_reference(ref, x, p):
+    """The cogging reference moved to state x by the series of :func:`sgcmg.models.pmsm.cogging_phase`."""
+    if p[L.P_COG_AMP] == 0.0:
+        return x[2], 0.0, 1.0
+    s, c = cogging_phase(x[2], ref[0], ref[1], ref[2], p[L.P_COG_PERIODS])
+    return x[2], s, c
+
+
+@law
+def plant_rhs(x, u_d, u_q, t_gw, p, ref):
     """Time derivative of the plant state (the seed's motor-side and gimbal-side equations).
 
     Harmonic drive::
@@ -90,11 +114,13 @@ def plant_rhs(x, u_d, u_q, t_gw, p):
         Base-coupling torque T_gw, N·m.
     p : 1-D float array or tuple
         Packed parameters (layout ``PARAM_NAMES``).
+    ref : tuple of 3 floats
+        (θ_ref rad, sin, cos of n·θ_ref): the cogging phase at a nearby rotor angle θ_ref.
     """
     w_m = x[3]
     di_d, di_q = current_rates(x[0], x[1], u_d, u_q, p[L.P_P_N] * w_m, p[L.P_R_S], p[L.P_L_D], p[L.P_L_Q],
                                p[L.P_INV_LD], p[L.P_INV_LQ], p[L.P_PSI_F])
-    t_e = _motor_torque(x, p)
+    t_e = _motor_torque(x, p, ref)
     t_fs, t_fh, t_fp, t_fg = _load_torques(x, p)
     dt_dahl = dahl_rate(x[6], x[5], p[L.P_INV_K_C], p[L.P_SIGMA], p[L.P_LAM])
     if p[L.P_DIRECT] == 0.0:
@@ -112,12 +138,12 @@ def _axpy(x, k, h):
 
 
 @law
-def rk4_step(x, u_d, u_q, t_gw, p, h):
-    """One classical Runge–Kutta step of length h (s) with inputs held."""
-    k1 = plant_rhs(x, u_d, u_q, t_gw, p)
-    k2 = plant_rhs(_axpy(x, k1, 0.5 * h), u_d, u_q, t_gw, p)
-    k3 = plant_rhs(_axpy(x, k2, 0.5 * h), u_d, u_q, t_gw, p)
-    k4 = plant_rhs(_axpy(x, k3, h), u_d, u_q, t_gw, p)
+def rk4_step(x, u_d, u_q, t_gw, p, h, ref):
+    """One classical Runge–Kutta step of length h (s) with inputs held; ref: see :func:`plant_rhs`."""
+    k1 = plant_rhs(x, u_d, u_q, t_gw, p, ref)
+    k2 = plant_rhs(_axpy(x, k1, 0.5 * h), u_d, u_q, t_gw, p, ref)
+    k3 = plant_rhs(_axpy(x, k2, 0.5 * h), u_d, u_q, t_gw, p, ref)
+    k4 = plant_rhs(_axpy(x, k3, h), u_d, u_q, t_gw, p, ref)
     h6 = h / 6.0
     return (x[0] + h6 * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]),
             x[1] + h6 * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1]),
@@ -129,10 +155,10 @@ def rk4_step(x, u_d, u_q, t_gw, p, h):
 
 
 @law
-def heun_step(x, u_d, u_q, t_gw, p, h):
-    """One Heun (explicit trapezoidal, 2nd order) step of length h (s)."""
-    k1 = plant_rhs(x, u_d, u_q, t_gw, p)
-    k2 = plant_rhs(_axpy(x, k1, h), u_d, u_q, t_gw, p)
+def heun_step(x, u_d, u_q, t_gw, p, h, ref):
+    """One Heun (explicit trapezoidal, 2nd order) step of length h (s); ref: see :func:`plant_rhs`."""
+    k1 = plant_rhs(x, u_d, u_q, t_gw, p, ref)
+    k2 = plant_rhs(_axpy(x, k1, h), u_d, u_q, t_gw, p, ref)
     hh = 0.5 * h
     return (x[0] + hh * (k1[0] + k2[0]), x[1] + hh * (k1[1] + k2[1]), x[2] + hh * (k1[2] + k2[2]),
             x[3] + hh * (k1[3] + k2[3]), x[4] + hh * (k1[4] + k2[4]), x[5] + hh * (k1[5] + k2[5]),
@@ -331,7 +357,7 @@ def save_sample(o, x, c, p, t):
     o[L.S_I_Q] = x[1]
     o[L.S_U_D] = c[L.C_U_D]
     o[L.S_U_Q] = c[L.C_U_Q]
-    o[L.S_TORQUE_EM] = _motor_torque(x, p)
+    o[L.S_TORQUE_EM] = _motor_torque(x, p, cogging_reference(x, p))
     o[L.S_FLEXSPLINE_TORQUE] = t_fs
     o[L.S_TWIST] = x[2] * p[L.P_INV_RATIO] - x[4] if p[L.P_DIRECT] == 0.0 else 0.0
     o[L.S_BEARING_FRICTION] = t_fg
@@ -404,6 +430,7 @@ def run_case(p, xs, c, cmd, base, inj, n_ticks, out, status):
     x = (xs[0], xs[1], xs[2], xs[3], xs[4], xs[5], xs[6])
     x_good = x
     q = _as_tuple(p)
+    ref = cogging_reference(x, q)  # (θ_ref, sin, cos) of the cogging phase, see _motor_torque
     done = n_ticks
     j = 0          # speed sample within the chunk
     to_speed = 0   # ticks until the next speed sample
@@ -426,6 +453,7 @@ def run_case(p, xs, c, cmd, base, inj, n_ticks, out, status):
                     x = x_good  # report the last finite state, one speed period earlier
                 break
             x_good = x
+            ref = cogging_reference(x, q)
             speed_loop(c, x, p, c[L.C_CMD], inj[j] if injecting else 0.0)
             j += 1
         to_speed -= 1
@@ -440,9 +468,12 @@ def run_case(p, xs, c, cmd, base, inj, n_ticks, out, status):
         t_gw = c[L.C_T_GW]
         for _ in range(substeps):
             if rk4:
-                x = rk4_step(x, u_d, u_q, t_gw, q, h)
+                x = rk4_step(x, u_d, u_q, t_gw, q, h, ref)
             else:
-                x = heun_step(x, u_d, u_q, t_gw, q, h)
+                x = heun_step(x, u_d, u_q, t_gw, q, h, ref)
+            # Carried from step to step by the series; taken afresh at every speed sample
+            # so that rounding cannot accumulate.
+            ref = advance_reference(ref, x, q)
     for i in range(7):
         xs[i] = x[i]
     c[L.C_TICK] = tick0 + done
