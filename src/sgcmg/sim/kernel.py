@@ -35,6 +35,10 @@ from ..models.harmonic_drive import flexspline_torque
 from ..models.pmsm import cogging_phase, current_rates, electromagnetic_torque, ripple_torque
 from . import layout as L
 
+#: Speed samples between fresh sines of the cogging reference (the series carries it in between;
+#: over 4000 steps it stays within 1e-12 of the full sine, see tests/test_physics.py).
+ANCHOR_SPEED_SAMPLES = 100
+
 # to_fixed_tuple needs its length as a literal in the source; it must equal the layout's.
 _NP_LITERAL = 92
 assert _NP_LITERAL == L.NP, "update _NP_LITERAL in sim/kernel.py to len(layout.PARAM_NAMES)"
@@ -344,8 +348,8 @@ def current_loop(c, x, p):
 
 
 @block
-def save_sample(o, x, c, p, t):
-    """Write the spec's signals of state x at time t (s) into the row o."""
+def save_sample(o, x, c, p, t, ref):
+    """Write the spec's signals of state x at time t (s) into the row o; ref: the cogging reference at x."""
     t_fs, t_fh, t_fp, t_fg = _load_torques(x, p)
     o[L.S_T] = t
     o[L.S_GIMBAL_RATE_CMD] = c[L.C_CMD]
@@ -357,7 +361,7 @@ def save_sample(o, x, c, p, t):
     o[L.S_I_Q] = x[1]
     o[L.S_U_D] = c[L.C_U_D]
     o[L.S_U_Q] = c[L.C_U_Q]
-    o[L.S_TORQUE_EM] = _motor_torque(x, p, cogging_reference(x, p))
+    o[L.S_TORQUE_EM] = _motor_torque(x, p, ref)
     o[L.S_FLEXSPLINE_TORQUE] = t_fs
     o[L.S_TWIST] = x[2] * p[L.P_INV_RATIO] - x[4] if p[L.P_DIRECT] == 0.0 else 0.0
     o[L.S_BEARING_FRICTION] = t_fg
@@ -365,7 +369,7 @@ def save_sample(o, x, c, p, t):
     o[L.S_DAHL_TORQUE] = x[6]
     o[L.S_OUTPUT_TORQUE] = output_torque(p[L.P_H], x[5], c[L.C_W_Z])
     o[L.S_IQ_REF] = c[L.C_IQ_REF]
-    o[L.S_RATE_ESTIMATE] = c[L.C_RATE_EST] / p[L.P_RATIO]
+    o[L.S_RATE_ESTIMATE] = c[L.C_RATE_EST] * p[L.P_INV_RATIO]
     o[L.S_MOTOR_FRICTION] = t_fp
     o[L.S_BASE_TORQUE] = c[L.C_T_GW]
     o[L.S_DISTURBANCE_ESTIMATE] = c[L.C_DOB_EST]
@@ -453,14 +457,15 @@ def run_case(p, xs, c, cmd, base, inj, n_ticks, out, status):
                     x = x_good  # report the last finite state, one speed period earlier
                 break
             x_good = x
-            ref = cogging_reference(x, q)
+            if j % ANCHOR_SPEED_SAMPLES == 0:
+                ref = cogging_reference(x, q)
             speed_loop(c, x, p, c[L.C_CMD], inj[j] if injecting else 0.0)
             j += 1
         to_speed -= 1
         current_loop(c, x, q)
         if to_save == 0:
             to_save = save_div
-            save_sample(out[n_saved], x, c, p, (tick0 + k) * dt)
+            save_sample(out[n_saved], x, c, p, (tick0 + k) * dt, ref)
             n_saved += 1
         to_save -= 1
         u_d = c[L.C_U_D]
@@ -471,8 +476,8 @@ def run_case(p, xs, c, cmd, base, inj, n_ticks, out, status):
                 x = rk4_step(x, u_d, u_q, t_gw, q, h, ref)
             else:
                 x = heun_step(x, u_d, u_q, t_gw, q, h, ref)
-            # Carried from step to step by the series; taken afresh at every speed sample
-            # so that rounding cannot accumulate.
+            # Carried from step to step by the series; taken afresh every ANCHOR_SPEED_SAMPLES
+            # speed samples so that rounding cannot accumulate.
             ref = advance_reference(ref, x, q)
     for i in range(7):
         xs[i] = x[i]
