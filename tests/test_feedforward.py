@@ -1,4 +1,5 @@
-"""Model-based feedforward in the speed loop: friction at the commanded rate, anti-cogging at the encoder angle."""
+"""Model-based feedforward in the speed loop: friction at the commanded rate, anti-cogging at the encoder angle,
+lost-motion (twist) compensation, and the observer that must not count the feedforward twice."""
 
 import math
 
@@ -8,8 +9,9 @@ import pytest
 import sgcmg
 from sgcmg.params import preset, with_overrides
 from sgcmg.sim import layout as L
-from sgcmg.sim.kernel import feedforward_current
-from sgcmg.sim.pack import pack_params
+from sgcmg.params import ParameterError
+from sgcmg.sim.kernel import dahl_at_command, expected_twist, feedforward_current
+from sgcmg.sim.pack import cogging_lead, pack_params
 
 
 def test_friction_feedforward_is_the_v6_torque_balance():
@@ -22,12 +24,36 @@ def test_friction_feedforward_is_the_v6_torque_balance():
     t_fh = 0.046 + (0.03 - 0.046) * math.exp(-w_m / 0.1) + 2e-4 * w_m
     t_fg = 2 * 0.3 + 0.05 * w_g
     expected = (t_fp + t_fh + t_fg / 120.0) / 0.3
-    i_ff = feedforward_current(np.zeros(7), pack_params(p), w_g)
+    c = np.zeros(L.NC)
+    c[L.C_DAHL_CMD] = 0.3   # the Dahl state saturated at K_c after sliding forward
+    i_ff = feedforward_current(np.zeros(7), c, pack_params(p), w_g, 0.0)
     assert i_ff == pytest.approx(expected, rel=1e-12)
-    # Odd in the command, and scaled by the gain.
-    assert feedforward_current(np.zeros(7), pack_params(p), -w_g) == pytest.approx(-expected, rel=1e-12)
+    # Odd in the command (with the Dahl state reversed), and scaled by the gain.
+    c[L.C_DAHL_CMD] = -0.3
+    assert feedforward_current(np.zeros(7), c, pack_params(p), -w_g, 0.0) == pytest.approx(-expected, rel=1e-12)
+    c[L.C_DAHL_CMD] = 0.3
     half = with_overrides(p, {"compensation.friction_feedforward": 0.5})
-    assert feedforward_current(np.zeros(7), pack_params(half), w_g) == pytest.approx(0.5 * expected, rel=1e-12)
+    assert feedforward_current(np.zeros(7), c, pack_params(half), w_g, 0.0) == pytest.approx(0.5 * expected, rel=1e-12)
+
+
+def test_commanded_dahl_state_follows_the_closed_form_rise():
+    # λ = 1 at a constant rate v from 0: T(t) = K_c·(1 − exp(−σ·v·t/K_c)) (parameters.md V9).
+    p = preset("seed-harmonic")
+    P = pack_params(p)
+    v, ts = math.radians(2.0), 1.0 / p.control.speed_loop_rate
+    z = 0.0
+    for k in range(1, 41):
+        z = dahl_at_command(z, v, ts, P)
+        assert z == pytest.approx(0.3 * (1 - math.exp(-3000.0 * v * k * ts / 0.3)), rel=1e-12)
+    assert dahl_at_command(z, 0.0, ts, P) == z                       # at rest it holds
+    assert dahl_at_command(z, -v, ts, P) < z                          # a reversal unloads it
+    # λ = 2: u = 1 − T/K_c obeys u' = −(σ·v/K_c)·u², so T = K_c·(1 − 1/(1 + σ·v·t/K_c)).
+    q = pack_params(with_overrides(p, {"bearing.dahl_exp": 2.0}))
+    z = 0.0
+    for k in range(1, 401):
+        z = dahl_at_command(z, v, ts, q)
+        if k in (10, 100, 400):
+            assert z == pytest.approx(0.3 * (1 - 1 / (1 + 3000.0 * v * k * ts / 0.3)), rel=1e-12)
 
 
 def test_anticogging_cancels_the_cogging_torque_at_the_encoder_angle():
@@ -36,9 +62,29 @@ def test_anticogging_cancels_the_cogging_torque_at_the_encoder_angle():
     theta = 0.0123
     x = np.zeros(7)
     x[L.X_MOTOR_ANGLE] = theta
-    i_ff = feedforward_current(x, pack_params(p), 0.0)
+    c = np.zeros(L.NC)
+    P = pack_params(with_overrides(p, {"compensation.cogging_lead": 0.0}))
+    i_ff = feedforward_current(x, c, P, 0.0, 3.0)
     # −A·sin(n·θ)/K_t with A = 0.006 N·m, n = 24, K_t = 0.30 N·m/A (the preset's cogging).
     assert i_ff == pytest.approx(-0.006 * math.sin(24 * theta) / 0.3, rel=1e-12)
+    # With the lead τ the angle is advanced by τ times the encoder rate (3 rad/s here).
+    tau = cogging_lead(p)
+    assert tau == pytest.approx(0.5 / 2000 + 1 / (2 * math.pi * 1000) + 0.5 / 20000, rel=1e-12)
+    i_lead = feedforward_current(x, c, pack_params(p), 0.0, 3.0)
+    assert i_lead == pytest.approx(-0.006 * math.sin(24 * (theta + 3.0 * tau)) / 0.3, rel=1e-12)
+
+
+def test_expected_twist_is_the_gimbal_torque_over_the_catalogue_stiffness():
+    p = with_overrides(preset("seed-harmonic"), {"compensation.twist_feedforward": 0.8})
+    P = pack_params(p)
+    c = np.zeros(L.NC)
+    v, ts = math.radians(2.0), 1.0 / p.control.speed_loop_rate
+    c[L.C_DAHL_CMD], c[L.C_CMD_PREV], c[L.C_T_GW] = 0.25, v - 1e-4, 0.7
+    # Bearing Coulomb ('sum' reading) + viscous + Dahl state + J_gwz·δ̈_cmd + T_gw, over K1, times 0.8.
+    torque = 0.3 + 0.05 * v + 0.25 + 0.9 * 1e-4 / ts + 0.7
+    assert expected_twist(v, c, P) == pytest.approx(0.8 * torque / 6340.0, rel=1e-12)
+    with pytest.raises(ParameterError, match="twist_feedforward"):
+        with_overrides(preset("seed-direct"), {"compensation.twist_feedforward": 1.0})
 
 
 def _metrics(overrides, scenario, duration):
@@ -60,3 +106,23 @@ def test_friction_feedforward_shrinks_the_zero_crossing_error():
     plain = _metrics({}, "sine", 12.0)
     ff = _metrics({"compensation.friction_feedforward": 1.0}, "sine", 12.0)
     assert ff["zero_crossing_error_max"] < 0.5 * plain["zero_crossing_error_max"]
+
+
+def test_twist_feedforward_cuts_the_high_frequency_error_of_the_reversals():
+    # At the sine's zero crossings the bearing torque reverses and the flexspline unwinds and winds
+    # up again while the motor encoder sees nothing: winding it ahead removes much of that error.
+    # At the study's tuned bandwidth (the preset's 5 Hz loop cannot follow the wind-up pulse).
+    exact = {"compensation.friction_feedforward": 1.0, "compensation.cogging_feedforward": 1.0,
+             "control.speed_bandwidth": 36.7}
+    without = _metrics(exact, "sine", 12.0)
+    with_twist = _metrics({**exact, "compensation.twist_feedforward": 1.0}, "sine", 12.0)
+    assert with_twist["rate_error_highfreq_rms"] < without["rate_error_highfreq_rms"] / 1.3
+    assert with_twist["zero_crossing_error_max"] < without["zero_crossing_error_max"]
+
+
+def test_observer_does_not_count_the_feedforward_twice():
+    # The observer estimates what the feedforward leaves; fed the whole current it would add the
+    # cancelled cogging back (the high-frequency error then rose 8x over the observer alone).
+    dob = _metrics({"compensation.strategy": "dob"}, "constant", 8.0)
+    both = _metrics({"compensation.strategy": "dob", "compensation.cogging_feedforward": 1.0}, "constant", 8.0)
+    assert both["rate_error_highfreq_rms"] < dob["rate_error_highfreq_rms"] / 2

@@ -25,9 +25,11 @@ NOT_PACKED = {
 }
 #: Sections that never enter the packed row: they shape the command arrays or the post-processing.
 NOT_PACKED_SECTIONS = {"scenario", "metrics"}
-#: Keys that cannot matter for a direct drive: the notch schedule follows the flexspline torque, and
-#: the observer's 'motor' and 'total' inertias are the same rigid inertia without a gear.
-DIRECT_INERT = {"filters.notch_schedule", "filters.schedule_filter", "compensation.observer_inertia"}
+#: Keys that cannot matter for a direct drive: the notch schedule follows the flexspline torque,
+#: the observer's 'motor' and 'total' inertias are the same rigid inertia without a gear, and
+#: there is no flexspline twist to feed forward.
+DIRECT_INERT = {"filters.notch_schedule", "filters.schedule_filter", "compensation.observer_inertia",
+                "compensation.twist_feedforward"}
 #: Settings that make a field matter (a notch parameter does nothing while the notch is off).
 CONTEXT = {
     "filters": {"filters.notch": True, "filters.notch_frequency": 15.0},
@@ -126,7 +128,11 @@ def test_core_fields_land_in_their_columns_with_the_kernel_value():
         "bearing.viscous_coeff": ({"k_v"}, {"k_v": lambda v: v}),
         "bearing.dahl_stiffness": ({"sigma"}, {"sigma": lambda v: v}),
         "bearing.dahl_exp": ({"lam"}, {"lam": lambda v: v}),
-        "control.current_loop_rate": ({"dt", "speed_div", "save_div"}, {"dt": lambda v: 1.0 / v}),
+        # The automatic anti-cogging lead holds half a current tick.
+        "control.current_loop_rate": ({"dt", "speed_div", "save_div", "ff_cog_lead"},
+                                      {"dt": lambda v: 1.0 / v,
+                                       "ff_cog_lead": lambda v: 0.5 / p0.control.speed_loop_rate
+                                       + 1.0 / (2 * math.pi * p0.control.current_bandwidth) + 0.5 / v}),
         "sensors.motor_encoder_bits": ({"lsb_m"}, {"lsb_m": lambda v: 2 * math.pi / 2**v}),
         "sensors.gimbal_encoder_bits": ({"lsb_g"}, {"lsb_g": lambda v: 2 * math.pi / 2**v}),
         "solver.substeps": ({"substeps"}, {"substeps": lambda v: v}),

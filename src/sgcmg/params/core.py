@@ -183,6 +183,10 @@ def _check_consistency(p: Params) -> None:
         raise ParameterError(
             f"key 'compensation.observer_bandwidth' = {comp.observer_bandwidth:g}: must be below the speed "
             f"loop's Nyquist frequency (control.speed_loop_rate / 2 = {c.speed_loop_rate / 2:g} Hz)")
+    if comp.twist_feedforward != 0.0 and not p.harmonic:
+        raise ParameterError(
+            f"key 'compensation.twist_feedforward' = {comp.twist_feedforward:g}: a direct drive has no flexspline "
+            "twist to compensate; allowed: 0 with drive.kind = 'direct'")
     if p.scenario.name == "table" and not p.scenario.table:
         raise ParameterError("key 'scenario.table' is empty: scenario 'table' needs a CSV file 't,gimbal_rate_cmd'")
     if p.metrics.split_frequency >= s.save_rate / 2:

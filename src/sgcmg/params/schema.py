@@ -298,6 +298,15 @@ class CompensationParams(_Section):
     cogging_feedforward: float = _p(0.0, "-", "", "E: anti-cogging table from a calibration run",
                                     "fraction of the nominal cogging torque A·sin(n·θ), θ from the encoder, "
                                     "cancelled through i_q*; 0 = off", lo=0.0, hi=2.0)
+    cogging_lead: float | None = _p(None, "s", "τ", "E: delay from the encoder sample to the torque",
+                                    "anti-cogging angle advanced by τ times the encoder rate; unset = automatic "
+                                    "T_s/2 + 1/(2π·f_cc) + T/2 (speed-sample hold, current-loop lag, PWM hold), "
+                                    "0 = none", lo=0.0, hi=1.0, optional=True)
+    twist_feedforward: float = _p(0.0, "-", "", "E: lost-motion compensation of the flexspline",
+                                  "fraction of the expected twist rate added to the motor-speed reference: the "
+                                  "twist T/K1 at the torque T the gimbal needs at the commanded rate (bearing "
+                                  "Coulomb + Dahl state + viscous, J_gwz·δ̈_cmd, base coupling); 0 = off",
+                                  lo=0.0, hi=2.0)
 
 
 @dataclass(frozen=True, slots=True)

@@ -8,8 +8,10 @@ diagram:
    conditional integration) → optional motor-side disturbance observer
    (added to the PI output) → optional notch (its centre optionally
    scheduled on the observer's load-torque estimate) → optional injected
-   test current → current limit → ``i_q*``; the command and the
-   base-coupling torque are sampled here and held;
+   test current → optional model-based feedforward (friction, anti-cogging;
+   the twist feedforward acts on the speed reference instead) → current
+   limit → ``i_q*``; the command and the base-coupling torque are sampled
+   here and held;
 2. the current loop: PI on i_d (reference 0) and i_q with ω_e decoupling,
    SVPWM voltage limit |u| ≤ V_lim by scaling, conditional integration when
    limited;
@@ -40,7 +42,7 @@ from . import layout as L
 ANCHOR_SPEED_SAMPLES = 100
 
 # to_fixed_tuple needs its length as a literal in the source; it must equal the layout's.
-_NP_LITERAL = 92
+_NP_LITERAL = 95
 assert _NP_LITERAL == L.NP, "update _NP_LITERAL in sim/kernel.py to len(layout.PARAM_NAMES)"
 
 
@@ -213,8 +215,9 @@ def schedule_lookup(v, p):
 def disturbance_observer(c, x, p, ts):
     """Motor-side disturbance estimate d̂ (N·m) at one speed sample; updates the observer states in c.
 
-    ``d_raw = K_t·(i*[k−1] + i*[k−2])/2 − J_n·(r[k] − r[k−1])/T_s`` with r the
-    raw backward-difference motor rate, then ``d̂ += a_q·(d_raw − d̂)``
+    ``d_raw = K_t·(i_fb[k−1] + i_fb[k−2])/2 − J_n·(r[k] − r[k−1])/T_s`` with r the
+    raw backward-difference motor rate and i_fb = i* minus its feedforward part,
+    then ``d̂ += a_q·(d_raw − d̂)``
     (see :mod:`sgcmg.control.compensation`).
     """
     if p[L.P_DIRECT] == 0.0:
@@ -223,7 +226,10 @@ def disturbance_observer(c, x, p, ts):
         angle = quantise(x[4], p[L.P_LSB_G])
     r = (angle - c[L.C_DOB_ANGLE_PREV]) / ts
     c[L.C_DOB_ANGLE_PREV] = angle
-    d_raw = p[L.P_DOB_KT] * 0.5 * (c[L.C_IQ_REF] + c[L.C_IQ_PREV]) - p[L.P_DOB_J_TS] * (r - c[L.C_DOB_RAW_PREV])
+    # The feedforward current is left out: it already cancels its share of the disturbance,
+    # and the observer is to estimate what is left.
+    i_fb = c[L.C_IQ_REF] - c[L.C_IFF] + c[L.C_IQ_PREV] - c[L.C_IFF_PREV]
+    d_raw = p[L.P_DOB_KT] * 0.5 * i_fb - p[L.P_DOB_J_TS] * (r - c[L.C_DOB_RAW_PREV])
     c[L.C_DOB_RAW_PREV] = r
     d = c[L.C_DOB_EST] + p[L.P_DOB_A] * (d_raw - c[L.C_DOB_EST])
     c[L.C_DOB_EST] = d
@@ -231,14 +237,56 @@ def disturbance_observer(c, x, p, ts):
 
 
 @law
-def feedforward_current(x, p, cmd):
+def dahl_at_command(z, cmd, ts, p):
+    """The bearing's Dahl torque (N·m) after one speed period T_s (s) at the commanded rate cmd (rad/s).
+
+    The feedforward's model of the Dahl state, exact for a rate held over the period:
+    with u = 1 − z·sgn(v)/K_c the law is u' = −a·u^λ, a = σ·|v|/K_c, so
+    u = u₀·exp(−a·T_s) for λ = 1 and u = (u₀^(1−λ) + (λ−1)·a·T_s)^(1/(1−λ)) otherwise
+    (0 once λ < 1 has reached the saturation).
+    """
+    if p[L.P_INV_K_C] == 0.0 or cmd == 0.0:
+        return z
+    s = 1.0 if cmd > 0.0 else -1.0
+    a = p[L.P_SIGMA] * abs(cmd) * p[L.P_INV_K_C] * ts
+    u0 = max(0.0, 1.0 - z * s * p[L.P_INV_K_C])
+    lam = p[L.P_LAM]
+    if lam == 1.0:
+        u = u0 * math.exp(-a)
+    elif u0 == 0.0:
+        u = 0.0
+    else:
+        base = u0 ** (1.0 - lam) + (lam - 1.0) * a
+        u = base ** (1.0 / (1.0 - lam)) if base > 0.0 else 0.0
+    return s * p[L.P_K_C] * (1.0 - u)
+
+
+@law
+def bearing_torque_at_command(cmd, z, p):
+    """Bearing friction (N·m) the feedforward expects at the commanded rate: Coulomb (the 'sum'
+    reading's sliding term) + viscous + the Dahl state z of :func:`dahl_at_command`."""
+    return coulomb_viscous(cmd, p[L.P_K_C] * p[L.P_COULOMB_ON], p[L.P_K_V], p[L.P_INV_BAND_BEAR]) + z
+
+
+@law
+def expected_twist(cmd, c, p):
+    """Flexspline twist (rad) the commanded motion needs, times ``ff_twist``: T/K1 with T the bearing
+    friction at the command, J_gwz·δ̈_cmd and the base-coupling torque (the gimbal equation at the command)."""
+    t = (bearing_torque_at_command(cmd, c[L.C_DAHL_CMD], p)
+         + p[L.P_J_G] * (cmd - c[L.C_CMD_PREV]) * p[L.P_INV_TS] + c[L.C_T_GW])
+    return p[L.P_FF_TWIST] * t / p[L.P_K1]
+
+
+@law
+def feedforward_current(x, c, p, cmd, w_enc):
     """Model-based feedforward, A: nominal friction at the commanded rate and cogging at the encoder angle.
 
     Friction: motor Coulomb + viscous and mesh Stribeck at the commanded motor
-    speed N·δ̇_cmd, plus the bearing's sliding friction (Coulomb, counted twice
-    in the seed's 'sum' reading, + viscous) at δ̇_cmd reflected by 1/N; scaled
-    by ``ff_fric``.  Cogging: ``ff_cog``·A·sin(n·θ_enc), cancelled.  Both use
-    the parameter set's own values, so ``ff_* < 1`` models a calibration error.
+    speed N·δ̇_cmd, plus the bearing friction at δ̇_cmd (:func:`bearing_torque_at_command`)
+    reflected by 1/N; scaled by ``ff_fric``.  Cogging: ``ff_cog``·A·sin(n·θ), cancelled,
+    with θ the encoder angle advanced by τ·w_enc (τ = ``ff_cog_lead``, w_enc the raw
+    encoder rate in rad/s) for the delay until the current acts.  Both use the parameter
+    set's own values, so ``ff_* < 1`` models a calibration error.
     """
     i_ff = 0.0
     if p[L.P_FF_FRIC] != 0.0:
@@ -248,18 +296,19 @@ def feedforward_current(x, p, cmd):
         if p[L.P_DIRECT] == 0.0:
             t += stribeck_torque(w, p[L.P_T_C], p[L.P_T_S], p[L.P_INV_W_S], p[L.P_EPS], p[L.P_K_VH],
                                  p[L.P_INV_BAND_MOTOR])
-        t += coulomb_viscous(cmd, p[L.P_K_C] * (1.0 + p[L.P_COULOMB_ON]), p[L.P_K_V],
-                             p[L.P_INV_BAND_BEAR]) * p[L.P_INV_RATIO]
+        t += bearing_torque_at_command(cmd, c[L.C_DAHL_CMD], p) * p[L.P_INV_RATIO]
         i_ff += p[L.P_FF_FRIC] * t * p[L.P_INV_K_T]
     if p[L.P_FF_COG] != 0.0 and p[L.P_COG_AMP] != 0.0:
         angle = quantise(x[2], p[L.P_LSB_M]) if p[L.P_DIRECT] == 0.0 else quantise(x[4], p[L.P_LSB_G])
+        angle += p[L.P_FF_COG_LEAD] * w_enc
         i_ff -= p[L.P_FF_COG] * p[L.P_COG_AMP] * math.sin(p[L.P_COG_PERIODS] * angle) * p[L.P_INV_K_T]
     return i_ff
 
 
 @block
 def speed_loop(c, x, p, cmd, inj):
-    """One speed-loop sample: rate estimate, PI, observer, notch and current limit; updates c in place.
+    """One speed-loop sample: rate estimate, feedforward models, PI, observer, notch and current limit;
+    updates c in place.
 
     ``inj`` (A) is added to i_q* after the notch, before the current limit
     (the input of a frequency-response test; 0 in normal runs).
@@ -276,7 +325,21 @@ def speed_loop(c, x, p, cmd, inj):
     c[L.C_ENC_PREV] = angle
     rate = c[L.C_RATE_EST] + p[L.P_LPF_A] * (raw - c[L.C_RATE_EST])
     c[L.C_RATE_EST] = rate
-    err = n * cmd - rate
+    w_ref = n * cmd
+    feedforward = p[L.P_FF_FRIC] != 0.0 or p[L.P_FF_COG] != 0.0 or p[L.P_FF_TWIST] != 0.0
+    if feedforward:
+        if c[L.C_FF_STARTED] == 0.0:  # the models start from the first command, not from a jump to it
+            c[L.C_FF_STARTED] = 1.0
+            c[L.C_CMD_PREV] = cmd
+            c[L.C_TWIST_FF_PREV] = expected_twist(cmd, c, p)
+        c[L.C_DAHL_CMD] = dahl_at_command(c[L.C_DAHL_CMD], cmd, ts, p)
+        if p[L.P_FF_TWIST] != 0.0:
+            # Lost-motion compensation: the motor also winds up the twist the load is expected to need.
+            twist = expected_twist(cmd, c, p)
+            w_ref += n * (twist - c[L.C_TWIST_FF_PREV]) * p[L.P_INV_TS]
+            c[L.C_TWIST_FF_PREV] = twist
+        c[L.C_CMD_PREV] = cmd
+    err = w_ref - rate
     u = p[L.P_SPD_KP] * err + c[L.C_SPEED_INT]
     nb0, nb1, nb2, na1, na2 = p[L.P_NB0], p[L.P_NB1], p[L.P_NB2], p[L.P_NA1], p[L.P_NA2]
     if p[L.P_DOB_EST_ON] != 0.0:
@@ -299,8 +362,10 @@ def speed_loop(c, x, p, cmd, inj):
     c[L.C_NOTCH_S2] = nb2 * u - na2 * y
     if inj != 0.0:
         y += inj
-    if p[L.P_FF_FRIC] != 0.0 or p[L.P_FF_COG] != 0.0:
-        y += feedforward_current(x, p, cmd)
+    i_ff = 0.0
+    if feedforward:
+        i_ff = feedforward_current(x, c, p, cmd, raw)
+        y += i_ff
     i_lim = p[L.P_I_LIM]
     if y > i_lim or y < -i_lim:
         y = i_lim if y > 0.0 else -i_lim
@@ -314,6 +379,8 @@ def speed_loop(c, x, p, cmd, inj):
         c[L.C_SPEED_INT] += p[L.P_SPD_KI] * ts * err
     c[L.C_IQ_PREV] = c[L.C_IQ_REF]
     c[L.C_IQ_REF] = y
+    c[L.C_IFF_PREV] = c[L.C_IFF]
+    c[L.C_IFF] = i_ff
     # Stick bookkeeping: the gimbal nearly at rest while commanded to move.
     band = 1.0 / p[L.P_INV_BAND_BEAR]
     stuck = abs(x[5]) < band and abs(cmd) > 10.0 * band

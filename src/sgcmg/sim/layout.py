@@ -44,6 +44,9 @@ PARAM_NAMES = (
     "ff_fric",           # friction feedforward fraction (0: off)
     "ff_cog",            # cogging feedforward fraction (0: off)
     "inv_k_t",           # 1/K_t, A/(N·m)
+    "ff_cog_lead",       # anti-cogging lead τ, s
+    "ff_twist",          # twist (lost-motion) feedforward fraction (0: off)
+    "inv_ts",            # 1/T_s, speed-loop rate, Hz
 )
 
 #: Breakpoints of the notch schedule (ns_t*, ns_f*).
@@ -73,6 +76,12 @@ CTRL_NAMES = (
     "iq_prev",           # current reference of the sample before the last, A
     "load_est",          # low-passed flexspline-torque estimate, N·m (output side)
     "notch_f0",          # notch centre in use, Hz (0 when not scheduled)
+    "iff",               # feedforward part of iq_ref, A
+    "iff_prev",          # feedforward part of iq_prev, A
+    "dahl_cmd",          # bearing Dahl torque expected at the commanded rate (feedforward model), N·m
+    "ff_started",        # 1 once the feedforward models have seen a command
+    "cmd_prev",          # command of the previous speed sample, rad/s
+    "twist_ff_prev",     # expected twist of the previous speed sample, rad
 )
 
 #: Saved signals out[case, sample, :], SI; the spec's columns first.

@@ -9,7 +9,7 @@ import numpy as np
 from ..params import Params
 from . import layout as L
 
-__all__ = ["pack_params", "initial_state", "initial_controller", "notch_coefficients_for", "encoder_lsb"]
+__all__ = ["pack_params", "initial_state", "initial_controller", "notch_coefficients_for", "encoder_lsb", "cogging_lead"]
 
 
 def encoder_lsb(bits: int) -> float:
@@ -30,6 +30,16 @@ def notch_coefficients_for(p: Params, centre: float | None = None) -> tuple[np.n
 
     f0 = centre or p.filters.notch_frequency or p.derived().resonance_frequency
     return notch_coefficients(f0, p.filters.notch_depth, p.filters.notch_width, p.control.speed_loop_rate)
+
+
+def cogging_lead(p: Params) -> float:
+    """Anti-cogging lead τ, s: ``compensation.cogging_lead``, or when unset the delay from the encoder
+    sample to the motor torque, T_s/2 (i_q* held over the speed period) + 1/(2π·f_cc) (current-loop
+    lag) + T/2 (voltage held over the current tick)."""
+    if p.compensation.cogging_lead is not None:
+        return p.compensation.cogging_lead
+    c = p.control
+    return 0.5 / c.speed_loop_rate + 1.0 / (2 * math.pi * c.current_bandwidth) + 0.5 / c.current_loop_rate
 
 
 def _compensation_values(p: Params) -> dict:
@@ -107,6 +117,8 @@ def pack_params(p: Params, cmd_row: int = 0, base_row: int = -1, inj_row: int = 
         "cmd_row": float(cmd_row), "base_row": float(base_row),
         "ff_fric": p.compensation.friction_feedforward, "ff_cog": p.compensation.cogging_feedforward,
         "inv_k_t": 1.0 / d.torque_constant, "inj_row": float(inj_row),
+        "ff_cog_lead": cogging_lead(p), "ff_twist": p.compensation.twist_feedforward,
+        "inv_ts": c.speed_loop_rate,
         **_compensation_values(p),
     }
     row = np.empty(L.NP)

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 from ..params import Params, preset, with_overrides
 
-__all__ = ["Variant", "paper_variants", "compensation_variants", "with_anticogging", "with_fixed_notch", "with_notch", "with_observer"]
+__all__ = ["Variant", "paper_variants", "compensation_variants", "with_anticogging", "with_feedforward", "with_fixed_notch", "with_notch", "with_observer"]
 
 
 @dataclass(frozen=True)
@@ -62,14 +62,23 @@ def with_observer(p: Params) -> Params:
 
 def with_anticogging(p: Params) -> Params:
     """``[compensation]`` cogging_feedforward = 0.9: an anti-cogging table from a calibration run,
-    10 % short in amplitude (a calibration error, so the study does not assume perfect knowledge)."""
+    10 % short in amplitude (a calibration error, so the study does not assume perfect knowledge),
+    its angle advanced by the automatic lead (compensation.cogging_lead unset)."""
     return with_overrides(p, {"compensation.cogging_feedforward": 0.9}, origin="variant harmonic+anticog")
+
+
+def with_feedforward(p: Params) -> Params:
+    """``[compensation]`` the model-based feedforward: anti-cogging, friction (with the bearing's Dahl
+    state) and lost-motion (twist) compensation, every model 10 % short (cogging_feedforward =
+    friction_feedforward = twist_feedforward = 0.9)."""
+    return with_overrides(p, {"compensation.cogging_feedforward": 0.9, "compensation.friction_feedforward": 0.9,
+                              "compensation.twist_feedforward": 0.9}, origin="variant harmonic+ff")
 
 
 def compensation_variants() -> list[tuple[str, Callable[[Params], Params]]]:
     """(label, transform) of the resonance-suppression configurations of issue 5."""
     return [("harmonic+notch", with_fixed_notch), ("harmonic+scheduled-notch", with_notch),
-            ("harmonic+anticog", with_anticogging), ("harmonic+dob", with_observer)]
+            ("harmonic+anticog", with_anticogging), ("harmonic+ff", with_feedforward), ("harmonic+dob", with_observer)]
 
 
 def paper_variants() -> list[Variant]:
@@ -82,6 +91,9 @@ def paper_variants() -> list[Variant]:
         Variant("harmonic+anticog", "seed-harmonic", with_anticogging,
                 "geared servo with anti-cogging feedforward (calibration table 10 % short), removing the "
                 "motor-side excitation of the resonance"),
+        Variant("harmonic+ff", "seed-harmonic", with_feedforward,
+                "geared servo with model-based feedforward: anti-cogging, friction with the bearing's Dahl "
+                "state and the flexspline's lost motion at reversals (every model 10 % short)"),
         Variant("harmonic+dob", "seed-harmonic", with_observer,
                 "geared servo with a motor-side disturbance observer (friction, cogging and ripple "
                 "compensation) in the speed loop"),
