@@ -547,8 +547,9 @@ def test_jit_and_plain_python_agree(tmp_path):
         for k, v in r.signals.items():
             other = py[name + "/" + k]
             scale = max(np.max(np.abs(v)), 1e-300)
-            # Same IEEE operations in the same order; numba may use a different libm for exp/pow, which
-            # can differ by an ulp.  Measured: bit-identical.  1e-9 of the signal's scale is asserted.
+            # Same IEEE operations in the same order, except that the compiled kernel fuses a·b + c
+            # into one multiply-add (sgcmg._jit.FASTMATH) and may use another libm for exp/pow: they
+            # agree to rounding.  1e-9 of the signal's scale is asserted.
             assert other.shape == v.shape, k
             assert np.max(np.abs(other - v)) <= 1e-9 * scale, (name, k)
 

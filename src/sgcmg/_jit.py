@@ -45,16 +45,23 @@ def _drop_stale(root: Path, max_age_s: float = 7 * 86400) -> None:
 if not os.environ.get("NUMBA_CACHE_DIR"):
     numba.config.CACHE_DIR = _cache_dir()
 
+#: The one floating-point licence the kernels take: a·b + c may become one fused
+#: multiply-add, rounded once instead of twice (at least as accurate, and about
+#: 12 % off an RK4 tick).  Nothing that changes values beyond rounding (no
+#: reassociation, approximate functions or "no NaN" assumptions, which would
+#: break the divergence checks).
+FASTMATH = {"contract"}
+
 #: Small physical laws and the right-hand side, inlined at the numba IR level
 #: into their caller: numba does not inline across separately compiled
 #: functions, and a call per law per RK stage costs more than the law itself.
-law = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+law = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FASTMATH)
 
 #: Blocks of the tick loop (an integrator step, a controller update): called,
 #: not inlined, which keeps compile time to seconds at a call per tick.
-block = numba.njit(cache=True, nogil=True, error_model="numpy")
+block = numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
 
 #: Entry points called from Python.  They release the GIL, so the engine runs
 #: slices of a batch on plain threads, one per core (no numba threading layer,
 #: which keeps the kernels safe inside Dask worker processes).
-batch_kernel = numba.njit(cache=True, nogil=True, error_model="numpy")
+batch_kernel = numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
