@@ -36,10 +36,10 @@ TARGETS = {
 
 #: Settings of the full and the quick benchmark.
 SETTINGS = {
-    "full": {"single_reps": 7, "batch_cases": 256, "batch_duration": 1.0, "batch_reps": 5,
+    "full": {"single_reps": 7, "single_processes": 3, "batch_cases": 256, "batch_duration": 1.0, "batch_reps": 5,
              "cold_reps": 5, "compile_reps": 2, "memory_duration": 3600.0, "baseline_window": 0.2,
              "baseline_reps": 3, "sweep_cases": 32, "sweep_reps": 3},
-    "quick": {"single_reps": 3, "batch_cases": 256, "batch_duration": 0.25, "batch_reps": 2,
+    "quick": {"single_reps": 3, "single_processes": 2, "batch_cases": 256, "batch_duration": 0.25, "batch_reps": 2,
               "cold_reps": 2, "compile_reps": 1, "memory_duration": 360.0, "baseline_window": 0.05,
               "baseline_reps": 1, "sweep_cases": 8, "sweep_reps": 1},
 }
@@ -188,8 +188,30 @@ def _compare_metrics(m: dict, ref: dict) -> tuple[dict, list]:
 
 # --- the figures ------------------------------------------------------------------
 
+_SINGLE_CODE = """
+import json, time
+import sgcmg
+from sgcmg.bench import _bench_params
+p = _bench_params()
+sgcmg.simulate(p, 0.1)
+sgcmg.simulate(p)
+walls, kernel = [], []
+for _ in range({reps}):
+    t0 = time.perf_counter()
+    r = sgcmg.simulate(p)
+    walls.append(time.perf_counter() - t0)
+    kernel.append(r.stats["wall_time"])
+print(json.dumps({{"walls": walls, "kernel": kernel, "ticks": r.stats["ticks"]}}))
+"""
+
+
 def bench_single(s: dict) -> dict:
-    """single_rtf and single_ns_per_tick: one 20 s seed sine run, warm."""
+    """single_rtf and single_ns_per_tick: one 20 s seed sine run, warm, repeated in several processes.
+
+    The same build runs 10-40 % apart from one process to the next on a shared virtual
+    machine, so the repetitions are spread over ``single_processes`` fresh processes (the
+    first is this one) and the figure is the median of all of them.
+    """
     import sgcmg
 
     p = _bench_params()
@@ -202,9 +224,17 @@ def bench_single(s: dict) -> dict:
         walls.append(time.perf_counter() - t0)
         kernel_walls.append(r.stats["wall_time"])
         ticks = r.stats["ticks"]
+    per_process = [statistics.median(walls)]
+    for _ in range(s["single_processes"] - 1):
+        r, _ = _subprocess(_SINGLE_CODE.format(reps=s["single_reps"]))
+        walls += r["walls"]
+        kernel_walls += r["kernel"]
+        per_process.append(statistics.median(r["walls"]))
     d = p.scenario.duration
     detail = {"preset": BENCH_PRESET, "scenario": "sine", "duration_s": d, "ticks": ticks,
               "save_rate_hz": p.solver.save_rate, "method": p.solver.method, "substeps": p.solver.substeps,
+              "processes": s["single_processes"], "reps_per_process": s["single_reps"],
+              "rtf_median_per_process": [d / w for w in per_process],
               "timed": "whole sgcmg.simulate() call (packing, command tables, kernel, result arrays)",
               "kernel_loop_rtf_median": d / statistics.median(kernel_walls)}
     return {"single_rtf": figure([d / w for w in walls], "sim_s/wall_s", **detail),
