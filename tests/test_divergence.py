@@ -223,3 +223,30 @@ def test_convergence_cannot_double_the_maximum_substeps():
     p = _p(solver__substeps=600, scenario__duration=0.01)
     with pytest.raises(ParameterError, match="solver.substeps"):
         convergence_check(p, {})
+
+
+# ------------------------------------------------------------------ friction bands against the plant step
+
+def test_band_stiffness_warning_only_where_the_band_chatters():
+    # The seed's cases are inside RK4's real-axis limit; a 0.01 rad/s base rate puts ~19 N·m through
+    # the flexspline, and its twist-rate band becomes a damper too stiff for one step per tick.
+    from sgcmg.analysis.steady import band_step_warnings, scenario_demand
+
+    for name in ("seed-harmonic", "seed-direct"):
+        for scenario in ("constant", "sine"):
+            p = with_overrides(preset(name), {"scenario.name": scenario})
+            assert band_step_warnings(p, scenario_demand(p)) == {}, (name, scenario)
+    slewing = with_overrides(preset("seed-harmonic"), {"scenario.name": "sine", "scenario.base_rate": (0.0, 0.01, 0.0)})
+    w = band_step_warnings(slewing, scenario_demand(slewing))
+    assert list(w) == ["solver.substeps"]
+    assert "twist-rate band" in w["solver.substeps"] and "substeps >= 2" in w["solver.substeps"]
+    two = with_overrides(slewing, {"solver.substeps": 2})
+    assert band_step_warnings(two, scenario_demand(two)) == {}
+
+
+def test_the_warned_case_really_chatters_and_converges_at_the_advised_substeps():
+    p = with_overrides(preset("seed-harmonic"), {"scenario.name": "sine", "scenario.base_rate": (0.0, 0.01, 0.0)})
+    runs = {n: simulate(with_overrides(p, {"solver.substeps": n}), duration=10.0)["flexspline_torque"]
+            for n in (1, 2, 4)}
+    assert np.max(np.abs(runs[1] - runs[4])) > 0.5      # N·m: chatter inside the band (measured 2.1)
+    assert np.max(np.abs(runs[2] - runs[4])) < 0.05     # converged (measured 0.007)

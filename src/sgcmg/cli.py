@@ -105,12 +105,12 @@ def cmd_params(args) -> int:
 
 def cmd_validate(args) -> int:
     p = load(file=args.file)
-    from .analysis.steady import check_case_limits
+    from .analysis.steady import band_step_warnings, check_case_limits
 
-    check_case_limits(p, max_duration=None, scenario=_scenario(p))
+    demand = check_case_limits(p, max_duration=None, scenario=_scenario(p))
     from .params import sanity_warnings
 
-    for key, text in sanity_warnings(p).items():
+    for key, text in {**sanity_warnings(p), **band_step_warnings(p, demand)}.items():
         print(f"warning: {key}: {text}", file=sys.stderr)
     print(f"{args.file}: valid ({p.drive.kind} drive, scenario '{p.scenario.name}')")
     return EXIT_OK
@@ -119,10 +119,12 @@ def cmd_validate(args) -> int:
 def cmd_run(args) -> int:
     from .sim.engine import SimulationError, simulate
 
-    from .analysis.steady import check_case_limits
+    from .analysis.steady import band_step_warnings, check_case_limits
 
     p = _params_from_args(args)
-    check_case_limits(p, max_duration=None, scenario=_scenario(p))
+    demand = check_case_limits(p, max_duration=None, scenario=_scenario(p))
+    for key, text in band_step_warnings(p, demand).items():
+        print(f"sgcmg: warning: {key} = {text}", file=sys.stderr)
     out = Path(args.out)
     stage = prepare_output(out, args.overwrite)
     try:

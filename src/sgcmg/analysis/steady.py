@@ -29,6 +29,7 @@ from ..params import ParameterError, Params
 
 __all__ = [
     "steady_motor_torque", "base_torque_along", "scenario_demand", "check_feasible", "check_step",
+    "band_rates", "band_step_warnings",
     "check_case_limits",
     "SWEEP_MAX_DURATION", "MAX_SAVED_VALUES",
 ]
@@ -119,7 +120,9 @@ def scenario_demand(p: Params, scenario=None, n_points: int = 20001) -> dict:
     -------
     dict
         ``torque`` (N·m), ``rate`` (rad/s, where the torque peaks), ``time`` (s),
-        ``voltage`` (V, the largest steady |u_dq|) and ``voltage_rate`` (rad/s).
+        ``voltage`` (V, the largest steady |u_dq|), ``voltage_rate`` (rad/s) and
+        ``load_torque`` (N·m, the largest steady |T_fg + T_gw| the gimbal side needs:
+        the flexspline torque of a harmonic drive).
     """
     from ..sim.scenarios import Scenario
 
@@ -137,6 +140,9 @@ def scenario_demand(p: Params, scenario=None, n_points: int = 20001) -> dict:
     rate = sc.command(t)
     delta = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))])
     t_gw = base_torque_along(p, t, sc.base(t), delta) if sc.moving_base else 0.0
+    b = p.bearing
+    load = np.abs((b.coulomb_torque * (2.0 if b.friction_model == "sum" else 1.0) * _sign(rate)
+                   + b.viscous_coeff * rate + t_gw) * np.ones_like(rate))
     with np.errstate(over="ignore", invalid="ignore"):
         torque = np.abs(steady_motor_torque(p, rate, t_gw)) * np.ones_like(rate)
         d = p.derived()
@@ -148,7 +154,7 @@ def scenario_demand(p: Params, scenario=None, n_points: int = 20001) -> dict:
     k = int(np.nanargmax(torque)) if np.any(np.isfinite(torque)) else 0
     kv = int(np.nanargmax(volt)) if np.any(np.isfinite(volt)) else 0
     return {"torque": float(torque[k]), "rate": float(rate[k]), "time": float(t[k]),
-            "voltage": float(volt[kv]), "voltage_rate": float(rate[kv])}
+            "voltage": float(volt[kv]), "voltage_rate": float(rate[kv]), "load_torque": float(np.max(load))}
 
 
 def check_feasible(p: Params, scenario=None) -> dict:
@@ -223,6 +229,69 @@ def check_step(p: Params) -> None:
                                  f"allowed: substeps >= {need}")
         raise ParameterError(f"{where}key '{key}' = {value:g}: {detail} even at the most solver.substeps (1000); "
                              f"allowed: a value that keeps the rate below {limit * 1000 / h / p.solver.substeps:.4g} 1/s")
+
+
+#: Real-axis stability limits h·λ of the plant integrators (RK4 2.785, Heun 2).
+_BAND_LIMIT = {"rk4": 2.785, "rk2": 2.0}
+#: Peak over steady flexspline torque assumed for the twist-rate band (measured 19 against 12.6 N·m
+#: on the seed sine with a 0.01 rad/s base rate).
+PEAK_OVER_STEADY = 1.5
+
+
+def band_rates(p: Params, load_torque: float) -> dict[str, tuple[float, str]]:
+    """Rates λ (1/s) of the friction regularisation bands, where each acts as a stiff damper.
+
+    Inside ±band a regularised sign is linear, so the friction there is a damper of
+    slope T/band on its inertia: motor band (T_fp + the larger of T_c, T_s)/band/J_m,
+    bearing band K_c/band/J_gwz (the Coulomb term of the 'sum' reading), and the
+    twist-rate band K_st·|Δθ|^α/band on the two-inertia mode, with Δθ = T/K1 at
+    ``load_torque`` (N·m, flexspline) and the mode's inverse inertia 1/J_gwz + 1/(N²·J_m).
+    Returns ``{solver key: (λ, what)}``.
+    """
+    d, sv, m, b = p.derived(), p.solver, p.motor, p.bearing
+    j_load = d.load_inertia if p.harmonic else d.motor_side_inertia
+    out = {}
+    motor = m.coulomb_torque
+    if p.harmonic:
+        motor += max(p.harmonic_drive.coulomb_torque, p.harmonic_drive.stribeck_torque)
+    if motor > 0.0:
+        out["solver.motor_speed_band"] = (motor / sv.motor_speed_band / d.motor_side_inertia,
+                                          "the motor-speed friction band")
+    if b.friction_model == "sum" and b.coulomb_torque > 0.0:
+        out["solver.bearing_speed_band"] = (b.coulomb_torque / sv.bearing_speed_band / j_load,
+                                            "the bearing-speed friction band")
+    hd = p.harmonic_drive
+    if p.harmonic and hd.hysteresis_coeff > 0.0:
+        twist = load_torque / hd.stiffness
+        inv_j = 1.0 / d.load_inertia + 1.0 / (d.ratio**2 * d.motor_side_inertia)
+        out["solver.twist_rate_band"] = (hd.hysteresis_coeff * twist**hd.hysteresis_exp / sv.twist_rate_band * inv_j,
+                                         f"the twist-rate band at {load_torque:.3g} N·m through the flexspline")
+    return out
+
+
+def band_step_warnings(p: Params, demand: dict) -> dict[str, str]:
+    """Warnings, keyed ``solver.substeps``, when a friction band is too stiff for the plant step.
+
+    Past its stability limit the integrator overshoots inside the band; the sign function then
+    saturates, so the run does not blow up but chatters there (with a 0.01 rad/s base rate the
+    flexspline torque was 2 N·m off at one substep and converged at two).  The twist band is
+    checked at :data:`PEAK_OVER_STEADY` times the steady load of ``demand``
+    (:func:`scenario_demand`).
+    """
+    h = 1.0 / (p.control.current_loop_rate * p.solver.substeps)
+    limit = _BAND_LIMIT[p.solver.method]
+    worst = None
+    for key, (lam, what) in band_rates(p, PEAK_OVER_STEADY * demand.get("load_torque", 0.0)).items():
+        if h * lam > limit and (worst is None or lam > worst[1]):
+            worst = (key, lam, what)
+    if worst is None:
+        return {}
+    key, lam, what = worst
+    need = math.ceil(p.solver.substeps * h * lam / limit)
+    return {"solver.substeps": (
+        f"{p.solver.substeps}: {what} is a damper of rate {lam:.3g} 1/s, h·rate = {h * lam:.3g} > {limit:g} "
+        f"for solver.method = '{p.solver.method}': the run stays bounded but chatters inside the band; "
+        f"use solver.substeps >= {need} (or a wider {key})")}
 
 
 def check_case_limits(p: Params, *, max_duration: float | None = SWEEP_MAX_DURATION,
