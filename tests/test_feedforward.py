@@ -10,7 +10,7 @@ import sgcmg
 from sgcmg.params import preset, with_overrides
 from sgcmg.sim import layout as L
 from sgcmg.params import ParameterError
-from sgcmg.sim.kernel import dahl_at_command, expected_twist, feedforward_current
+from sgcmg.sim.kernel import adapt_cogging, dahl_at_command, expected_twist, feedforward_current
 from sgcmg.sim.pack import cogging_lead, pack_params
 
 
@@ -63,6 +63,7 @@ def test_anticogging_cancels_the_cogging_torque_at_the_encoder_angle():
     x = np.zeros(7)
     x[L.X_MOTOR_ANGLE] = theta
     c = np.zeros(L.NC)
+    c[L.C_COG_A_S] = 0.006    # the table g·A, as initial_controller sets it
     P = pack_params(with_overrides(p, {"compensation.cogging_lead": 0.0}))
     i_ff = feedforward_current(x, c, P, 0.0, 3.0)
     # −A·sin(n·θ)/K_t with A = 0.006 N·m, n = 24, K_t = 0.30 N·m/A (the preset's cogging).
@@ -85,6 +86,8 @@ def test_expected_twist_is_the_gimbal_torque_over_the_catalogue_stiffness():
     assert expected_twist(v, c, P) == pytest.approx(0.8 * torque / 6340.0, rel=1e-12)
     with pytest.raises(ParameterError, match="twist_feedforward"):
         with_overrides(preset("seed-direct"), {"compensation.twist_feedforward": 1.0})
+    with pytest.raises(ParameterError, match="cogging_adaptation"):
+        with_overrides(preset("seed-harmonic"), {"compensation.cogging_adaptation": 1.0})
 
 
 def _metrics(overrides, scenario, duration):
@@ -126,3 +129,46 @@ def test_observer_does_not_count_the_feedforward_twice():
     dob = _metrics({"compensation.strategy": "dob"}, "constant", 8.0)
     both = _metrics({"compensation.strategy": "dob", "compensation.cogging_feedforward": 1.0}, "constant", 8.0)
     assert both["rate_error_highfreq_rms"] < dob["rate_error_highfreq_rms"] / 2
+
+
+def test_cogging_adaptation_step_moves_the_coefficients_towards_the_true_cogging():
+    # The observer (fed i* without the feedforward) sees −(A − a_s)·sin φ + a_c·cos φ; one LMS step
+    # changes a_s by 2μ·(A − a_s)·sin²φ and a_c by −2μ·a_c·cos²φ (plus the cross terms).
+    p = with_overrides(preset("seed-harmonic"), {"compensation.cogging_feedforward": 0.9,
+                                                  "compensation.cogging_adaptation": 1.0,
+                                                  "sensors.motor_encoder_bits": 0})
+    P = pack_params(p)
+    mu, lag = P[L.P_COG_MU], P[L.P_COG_OBS_LAG]
+    assert mu == pytest.approx(1.0 / 2000.0)
+    x = np.zeros(7)
+    x[L.X_MOTOR_ANGLE] = 0.37
+    w = 4.2                                      # rad/s: 16 Hz cogging, above the 2 Hz freeze
+    phase = 24 * (0.37 - lag * w)
+    a, a_s, a_c = 0.006, 0.0054, 0.0003
+    c = np.zeros(L.NC)
+    c[L.C_COG_A_S], c[L.C_COG_A_C] = a_s, a_c
+    c[L.C_DOB_EST] = -(a - a_s) * math.sin(phase) + a_c * math.cos(phase)
+    adapt_cogging(c, x, P, w)
+    d = c[L.C_DOB_EST] - c[L.C_DOB_SLOW]
+    assert c[L.C_COG_A_S] == pytest.approx(a_s - 2 * mu * d * math.sin(phase), rel=1e-12)
+    assert c[L.C_COG_A_C] == pytest.approx(a_c - 2 * mu * d * math.cos(phase), rel=1e-12)
+    assert abs(c[L.C_COG_A_S] - a) < a - a_s            # closer to A
+    # Below a 2 Hz cogging frequency the coefficients stay (the phase hardly moves).
+    before = (c[L.C_COG_A_S], c[L.C_COG_A_C])
+    adapt_cogging(c, x, P, 0.1)
+    assert (c[L.C_COG_A_S], c[L.C_COG_A_C]) == before
+
+
+def test_adaptive_anticogging_learns_a_table_10_percent_short():
+    # From 90 % of the cogging the estimate converges to the plant's 0.006 N·m within a few seconds,
+    # and the resonance excitation falls below what the exact fixed table leaves.
+    base = {"control.speed_bandwidth": 36.7}
+    fixed = _metrics({**base, "compensation.cogging_feedforward": 1.0}, "constant", 10.0)
+    p = with_overrides(preset("seed-harmonic"), {"scenario.name": "constant", **base,
+                                                  "compensation.cogging_feedforward": 0.9,
+                                                  "compensation.cogging_adaptation": 1.0})
+    r = sgcmg.simulate(p, duration=10.0)
+    est = r["cogging_estimate"]
+    assert est[0] == pytest.approx(0.0054, rel=1e-12)
+    assert np.all(np.abs(est[r.t > 5.0] / 0.006 - 1.0) < 0.03)
+    assert r.metrics(linear=False)["rate_error_highfreq_rms"] < fixed["rate_error_highfreq_rms"]

@@ -35,6 +35,7 @@ CONTEXT = {
     "filters": {"filters.notch": True, "filters.notch_frequency": 15.0},
     "filters.schedule_filter": {"filters.notch": True, "filters.notch_schedule": True},
     "compensation": {"compensation.strategy": "dob"},
+    "compensation.cogging_adaptation": {"compensation.cogging_feedforward": 0.9},
 }
 
 

@@ -183,6 +183,11 @@ def _check_consistency(p: Params) -> None:
         raise ParameterError(
             f"key 'compensation.observer_bandwidth' = {comp.observer_bandwidth:g}: must be below the speed "
             f"loop's Nyquist frequency (control.speed_loop_rate / 2 = {c.speed_loop_rate / 2:g} Hz)")
+    if comp.cogging_adaptation != 0.0 and comp.cogging_feedforward == 0.0:
+        raise ParameterError(
+            f"key 'compensation.cogging_adaptation' = {comp.cogging_adaptation:g}: adapts the anti-cogging table, "
+            "which is off (compensation.cogging_feedforward = 0); allowed: 0, or a cogging_feedforward > 0 "
+            "(the fraction of the nominal table the adaptation starts from)")
     if comp.twist_feedforward != 0.0 and not p.harmonic:
         raise ParameterError(
             f"key 'compensation.twist_feedforward' = {comp.twist_feedforward:g}: a direct drive has no flexspline "

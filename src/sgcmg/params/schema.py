@@ -298,6 +298,10 @@ class CompensationParams(_Section):
     cogging_feedforward: float = _p(0.0, "-", "", "E: anti-cogging table from a calibration run",
                                     "fraction of the nominal cogging torque A·sin(n·θ), θ from the encoder, "
                                     "cancelled through i_q*; 0 = off", lo=0.0, hi=2.0)
+    cogging_adaptation: float = _p(0.0, "s", "τ_a", "E: adaptive feedforward cancellation",
+                                   "time constant of the on-line estimate of the cogging harmonic (its sine and "
+                                   "cosine coefficients, by LMS on the disturbance observer's estimate), starting "
+                                   "from cogging_feedforward × the nominal table; 0 = a fixed table", lo=0.0, hi=1e4)
     cogging_lead: float | None = _p(None, "s", "τ", "E: delay from the encoder sample to the torque",
                                     "anti-cogging angle advanced by τ times the encoder rate; unset = automatic "
                                     "T_s/2 + 1/(2π·f_cc) + T/2 (speed-sample hold, current-loop lag, PWM hold), "

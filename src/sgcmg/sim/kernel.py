@@ -42,7 +42,7 @@ from . import layout as L
 ANCHOR_SPEED_SAMPLES = 100
 
 # to_fixed_tuple needs its length as a literal in the source; it must equal the layout's.
-_NP_LITERAL = 95
+_NP_LITERAL = 98
 assert _NP_LITERAL == L.NP, "update _NP_LITERAL in sim/kernel.py to len(layout.PARAM_NAMES)"
 
 
@@ -278,6 +278,28 @@ def expected_twist(cmd, c, p):
 
 
 @law
+def adapt_cogging(c, x, p, w_enc):
+    """One LMS step of the cogging coefficients (a_s, a_c) from the observer's estimate.
+
+    With the feedforward −(a_s·sin φ + a_c·cos φ)/K_t the observer (fed i* without
+    it) sees −(A − a_s)·sin φ + a_c·cos φ plus slow loads; the slow part is taken out
+    by a low-pass, the rest correlated with sin and cos of the phase the estimate
+    refers to (the encoder angle less the observer's delay), so a_s → A and
+    a_c → 0 with time constant τ_a while the cogging frequency is above 2 Hz.
+    """
+    d = c[L.C_DOB_EST]
+    c[L.C_DOB_SLOW] += p[L.P_COG_HP_A] * (d - c[L.C_DOB_SLOW])
+    w_phase = p[L.P_COG_PERIODS] * w_enc
+    if abs(w_phase) < 2.0 * 2.0 * math.pi:
+        return
+    angle = quantise(x[2], p[L.P_LSB_M]) if p[L.P_DIRECT] == 0.0 else quantise(x[4], p[L.P_LSB_G])
+    phase = p[L.P_COG_PERIODS] * (angle - p[L.P_COG_OBS_LAG] * w_enc)
+    e = 2.0 * p[L.P_COG_MU] * (d - c[L.C_DOB_SLOW])
+    c[L.C_COG_A_S] -= e * math.sin(phase)
+    c[L.C_COG_A_C] -= e * math.cos(phase)
+
+
+@law
 def feedforward_current(x, c, p, cmd, w_enc):
     """Model-based feedforward, A: nominal friction at the commanded rate and cogging at the encoder angle.
 
@@ -300,8 +322,8 @@ def feedforward_current(x, c, p, cmd, w_enc):
         i_ff += p[L.P_FF_FRIC] * t * p[L.P_INV_K_T]
     if p[L.P_FF_COG] != 0.0 and p[L.P_COG_AMP] != 0.0:
         angle = quantise(x[2], p[L.P_LSB_M]) if p[L.P_DIRECT] == 0.0 else quantise(x[4], p[L.P_LSB_G])
-        angle += p[L.P_FF_COG_LEAD] * w_enc
-        i_ff -= p[L.P_FF_COG] * p[L.P_COG_AMP] * math.sin(p[L.P_COG_PERIODS] * angle) * p[L.P_INV_K_T]
+        phase = p[L.P_COG_PERIODS] * (angle + p[L.P_FF_COG_LEAD] * w_enc)
+        i_ff -= (c[L.C_COG_A_S] * math.sin(phase) + c[L.C_COG_A_C] * math.cos(phase)) * p[L.P_INV_K_T]
     return i_ff
 
 
@@ -362,6 +384,8 @@ def speed_loop(c, x, p, cmd, inj):
     c[L.C_NOTCH_S2] = nb2 * u - na2 * y
     if inj != 0.0:
         y += inj
+    if p[L.P_COG_MU] != 0.0:
+        adapt_cogging(c, x, p, raw)
     i_ff = 0.0
     if feedforward:
         i_ff = feedforward_current(x, c, p, cmd, raw)
@@ -442,6 +466,7 @@ def save_sample(o, x, c, p, t, ref):
     o[L.S_DISTURBANCE_ESTIMATE] = c[L.C_DOB_EST]
     o[L.S_LOAD_TORQUE_ESTIMATE] = c[L.C_LOAD_EST]
     o[L.S_NOTCH_FREQUENCY] = c[L.C_NOTCH_F0]
+    o[L.S_COGGING_ESTIMATE] = math.hypot(c[L.C_COG_A_S], c[L.C_COG_A_C])
 
 
 if numba.config.DISABLE_JIT:

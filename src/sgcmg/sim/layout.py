@@ -47,6 +47,9 @@ PARAM_NAMES = (
     "ff_cog_lead",       # anti-cogging lead τ, s
     "ff_twist",          # twist (lost-motion) feedforward fraction (0: off)
     "inv_ts",            # 1/T_s, speed-loop rate, Hz
+    "cog_mu",            # LMS step of the cogging coefficients, 1/(τ_a·f_s) (0: fixed table)
+    "cog_obs_lag",       # delay of the observer estimate behind the encoder angle, s
+    "cog_hp_a",          # low-pass coefficient of the slow part removed from the estimate
 )
 
 #: Breakpoints of the notch schedule (ns_t*, ns_f*).
@@ -82,6 +85,8 @@ CTRL_NAMES = (
     "ff_started",        # 1 once the feedforward models have seen a command
     "cmd_prev",          # command of the previous speed sample, rad/s
     "twist_ff_prev",     # expected twist of the previous speed sample, rad
+    "cog_a_s", "cog_a_c",  # cogging feedforward coefficients of sin and cos n·θ, N·m
+    "dob_slow",          # slow part of the observer estimate, N·m
 )
 
 #: Saved signals out[case, sample, :], SI; the spec's columns first.
@@ -90,7 +95,7 @@ SIGNAL_NAMES = (
     "i_d", "i_q", "u_d", "u_q", "torque_em", "flexspline_torque", "twist",
     "bearing_friction", "mesh_friction", "dahl_torque", "output_torque",
     "iq_ref", "rate_estimate", "motor_friction", "base_torque",
-    "disturbance_estimate", "load_torque_estimate", "notch_frequency",
+    "disturbance_estimate", "load_torque_estimate", "notch_frequency", "cogging_estimate",
 )
 
 #: Status codes of a case, status[case, 0]; status[case, 1] holds the tick.

@@ -42,6 +42,25 @@ def cogging_lead(p: Params) -> float:
     return 0.5 / c.speed_loop_rate + 1.0 / (2 * math.pi * c.current_bandwidth) + 0.5 / c.current_loop_rate
 
 
+def _adaptation_values(p: Params) -> dict:
+    """Packed values of the adaptive anti-cogging (all zero when off)."""
+    comp = p.compensation
+    if comp.cogging_adaptation == 0.0:
+        return {"cog_mu": 0.0, "cog_obs_lag": 0.0, "cog_hp_a": 0.0}
+    from ..control import compensation as cmp
+    from ..control.filters import lowpass_coefficient
+
+    fs = p.control.speed_loop_rate
+    return {"cog_mu": 1.0 / (comp.cogging_adaptation * fs),
+            "cog_obs_lag": 1.0 / fs + 1.0 / (2 * math.pi * cmp.observer_bandwidth(p)),
+            "cog_hp_a": lowpass_coefficient(ADAPTATION_SLOW_HZ, fs)}
+
+
+#: Corner (Hz) of the slow part (friction, load) taken out of the observer estimate before it is
+#: correlated with the cogging phase.
+ADAPTATION_SLOW_HZ = 2.0
+
+
 def _compensation_values(p: Params) -> dict:
     """Packed values of the disturbance observer and the scheduled notch (all zero when both are off)."""
     names = ["dob_est_on", "dob_on", "dob_a", "dob_kt", "dob_j_ts", "dob_gain", "ns_on", "ns_zz", "ns_zp",
@@ -49,7 +68,8 @@ def _compensation_values(p: Params) -> dict:
     values = dict.fromkeys(names, 0.0)
     dob = p.compensation.strategy == "dob"
     schedule = p.harmonic and p.filters.notch and p.filters.notch_schedule
-    if not (dob or schedule):
+    adapt = p.compensation.cogging_adaptation > 0.0
+    if not (dob or schedule or adapt):
         return values
     # Imported here: compensation pulls in python-control, which a plain run does not need.
     from ..control import compensation as comp
@@ -119,6 +139,7 @@ def pack_params(p: Params, cmd_row: int = 0, base_row: int = -1, inj_row: int = 
         "inv_k_t": 1.0 / d.torque_constant, "inj_row": float(inj_row),
         "ff_cog_lead": cogging_lead(p), "ff_twist": p.compensation.twist_feedforward,
         "inv_ts": c.speed_loop_rate,
+        **_adaptation_values(p),
         **_compensation_values(p),
     }
     row = np.empty(L.NP)
@@ -147,4 +168,5 @@ def initial_controller(p: Params, x0: np.ndarray) -> np.ndarray:
     else:
         lsb, angle = encoder_lsb(s.gimbal_encoder_bits), x0[L.X_GIMBAL_ANGLE]
     c[L.C_DOB_ANGLE_PREV] = angle if lsb == 0.0 else math.floor(angle / lsb) * lsb
+    c[L.C_COG_A_S] = p.compensation.cogging_feedforward * p.motor.cogging_torque
     return c

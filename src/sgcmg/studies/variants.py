@@ -68,11 +68,13 @@ def with_anticogging(p: Params) -> Params:
 
 
 def with_feedforward(p: Params) -> Params:
-    """``[compensation]`` the model-based feedforward: anti-cogging, friction (with the bearing's Dahl
-    state) and lost-motion (twist) compensation, every model 10 % short (cogging_feedforward =
-    friction_feedforward = twist_feedforward = 0.9)."""
-    return with_overrides(p, {"compensation.cogging_feedforward": 0.9, "compensation.friction_feedforward": 0.9,
-                              "compensation.twist_feedforward": 0.9}, origin="variant harmonic+ff")
+    """``[compensation]`` the model-based feedforward: anti-cogging learnt on line from a table 10 %
+    short (cogging_feedforward = 0.9, cogging_adaptation = 1 s), friction (with the bearing's Dahl
+    state) and lost-motion (twist) compensation, both models 10 % short (friction_feedforward =
+    twist_feedforward = 0.9)."""
+    return with_overrides(p, {"compensation.cogging_feedforward": 0.9, "compensation.cogging_adaptation": 1.0,
+                              "compensation.friction_feedforward": 0.9, "compensation.twist_feedforward": 0.9},
+                          origin="variant harmonic+ff")
 
 
 def compensation_variants() -> list[tuple[str, Callable[[Params], Params]]]:
@@ -92,8 +94,8 @@ def paper_variants() -> list[Variant]:
                 "geared servo with anti-cogging feedforward (calibration table 10 % short), removing the "
                 "motor-side excitation of the resonance"),
         Variant("harmonic+ff", "seed-harmonic", with_feedforward,
-                "geared servo with model-based feedforward: anti-cogging, friction with the bearing's Dahl "
-                "state and the flexspline's lost motion at reversals (every model 10 % short)"),
+                "geared servo with model-based feedforward: adaptive anti-cogging, friction with the "
+                "bearing's Dahl state and the flexspline's lost motion at reversals (every model 10 % short)"),
         Variant("harmonic+dob", "seed-harmonic", with_observer,
                 "geared servo with a motor-side disturbance observer (friction, cogging and ripple "
                 "compensation) in the speed loop"),
