@@ -81,11 +81,13 @@ def test_expected_twist_is_the_gimbal_torque_over_the_catalogue_stiffness():
     c = np.zeros(L.NC)
     v, ts = math.radians(2.0), 1.0 / p.control.speed_loop_rate
     c[L.C_DAHL_CMD], c[L.C_CMD_PREV], c[L.C_T_GW] = 0.25, v - 1e-4, 0.7
-    # Bearing Coulomb ('sum' reading) + viscous + Dahl state + J_gwz·δ̈_cmd + T_gw, over K1, times 0.8.
-    torque = 0.3 + 0.05 * v + 0.25 + 0.9 * 1e-4 / ts + 0.7
+    # Bearing Coulomb ('sum' reading) + viscous + Dahl state + T_gw, over K1, times 0.8 (no J·δ̈ term).
+    torque = 0.3 + 0.05 * v + 0.25 + 0.7
     assert expected_twist(v, c, P) == pytest.approx(0.8 * torque / 6340.0, rel=1e-12)
     with pytest.raises(ParameterError, match="twist_feedforward"):
         with_overrides(preset("seed-direct"), {"compensation.twist_feedforward": 1.0})
+    with pytest.raises(ParameterError, match="feedback = 'motor'"):
+        with_overrides(preset("seed-harmonic"), {"compensation.twist_feedforward": 1.0, "control.feedback": "gimbal"})
     with pytest.raises(ParameterError, match="cogging_adaptation"):
         with_overrides(preset("seed-harmonic"), {"compensation.cogging_adaptation": 1.0})
 
@@ -172,3 +174,16 @@ def test_adaptive_anticogging_learns_a_table_10_percent_short():
     assert est[0] == pytest.approx(0.0054, rel=1e-12)
     assert np.all(np.abs(est[r.t > 5.0] / 0.006 - 1.0) < 0.03)
     assert r.metrics(linear=False)["rate_error_highfreq_rms"] < fixed["rate_error_highfreq_rms"]
+
+
+def test_scheduled_notch_load_estimate_counts_the_feedforward_back():
+    # The observer leaves the feedforward current out; the notch schedule's load estimate must add it
+    # back, or friction feedforward makes the estimated flexspline torque wrong (−5.9 against 0.60 N·m).
+    from sgcmg.studies.variants import with_notch
+
+    p = with_overrides(with_notch(preset("seed-harmonic")), {"scenario.name": "constant",
+                                                            "compensation.friction_feedforward": 1.0})
+    r = sgcmg.simulate(p, duration=4.0)
+    late = r.t > 3.0
+    est = np.mean(r["load_torque_estimate"][late])
+    assert est == pytest.approx(np.mean(r["flexspline_torque"][late]), rel=0.1)

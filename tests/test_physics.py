@@ -495,7 +495,7 @@ def test_cogging_reference_carried_by_the_series_does_not_drift():
     """The kernel carries sin/cos of the cogging phase from step to step by the small-angle series.
 
     Open loop at 2000 rad/s² from 20 rad/s (the phase moves up to 0.03 rad a step, the seed's sine
-    peak moves 0.025), 4000 steps without re-anchoring (the kernel re-anchors every 10): the states
+    peak moves 0.025), 4000 steps without re-anchoring (the kernel re-anchors every 1000 at the preset rates): the states
     stay within rounding of stepping with the exact sine at every step.
     """
     p = params(extra={"motor.cogging_torque": 0.006})
@@ -613,3 +613,24 @@ def test_direct_drive_motor_states_stay_identical_to_the_gimbal_states(method):
     assert np.array_equal(r["motor_angle"], r["gimbal_angle"])
     assert np.array_equal(r["motor_speed"], r["gimbal_rate"])
     assert np.max(np.abs(r["gimbal_rate"])) > 0.1  # it did move
+
+
+# ------------------------------------------------------------------ chunked runs
+
+@pytest.mark.parametrize("name, scenario, extra", [
+    ("seed-direct", "constant", {}),
+    ("seed-harmonic", "sine", {"compensation.cogging_feedforward": 0.9, "compensation.cogging_adaptation": 1.0,
+                               "compensation.friction_feedforward": 0.9, "compensation.twist_feedforward": 0.9,
+                               "compensation.strategy": "dob"}),
+])
+def test_results_do_not_depend_on_the_chunk_length(name, scenario, extra):
+    # The kernel streams a run in chunks; every state it carries (plant, controller, feedforward
+    # models, the cogging reference and its re-anchoring clock) must cross a chunk boundary
+    # unchanged, so a chunk length that divides nothing gives the same bits.  (Before the cogging
+    # reference moved into the controller state, 0.37 s chunks flipped an encoder count at 7.3 s
+    # of the direct constant run.)
+    p = sgcmg.with_overrides(sgcmg.preset(name), {"scenario.name": scenario, **extra})
+    a = sgcmg.simulate_batch([p], 10.0, chunk_seconds=1.0)[0]
+    b = sgcmg.simulate_batch([p], 10.0, chunk_seconds=0.37)[0]
+    for k in ("gimbal_rate", "iq_ref", "u_q", "torque_em", "cogging_estimate"):
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)

@@ -258,8 +258,13 @@ def band_rates(p: Params, load_torque: float) -> dict[str, tuple[float, str]]:
         out["solver.motor_speed_band"] = (motor / sv.motor_speed_band / d.motor_side_inertia,
                                           "the motor-speed friction band")
     if b.friction_model == "sum" and b.coulomb_torque > 0.0:
-        out["solver.bearing_speed_band"] = (b.coulomb_torque / sv.bearing_speed_band / j_load,
-                                            "the bearing-speed friction band")
+        lam = b.coulomb_torque / sv.bearing_speed_band / j_load
+        what = "the bearing-speed friction band"
+        if not p.harmonic and "solver.motor_speed_band" in out:
+            # A direct drive's motor and bearing bands damp the same shaft: their rates add.
+            lam += out.pop("solver.motor_speed_band")[0]
+            what = "the bearing- and motor-speed friction bands (one shaft)"
+        out["solver.bearing_speed_band"] = (lam, what)
     hd = p.harmonic_drive
     if p.harmonic and hd.hysteresis_coeff > 0.0:
         twist = load_torque / hd.stiffness

@@ -192,6 +192,12 @@ def _check_consistency(p: Params) -> None:
         raise ParameterError(
             f"key 'compensation.twist_feedforward' = {comp.twist_feedforward:g}: a direct drive has no flexspline "
             "twist to compensate; allowed: 0 with drive.kind = 'direct'")
+    if comp.twist_feedforward != 0.0 and c.feedback != "motor":
+        # With the gimbal encoder in the loop the gimbal itself would be asked to move the extra twist rate.
+        raise ParameterError(
+            f"key 'compensation.twist_feedforward' = {comp.twist_feedforward:g}: winds the flexspline ahead of "
+            f"the load through the motor-speed reference, which needs control.feedback = 'motor' (it is "
+            f"'{c.feedback}'); allowed: 0 with gimbal feedback")
     if p.scenario.name == "table" and not p.scenario.table:
         raise ParameterError("key 'scenario.table' is empty: scenario 'table' needs a CSV file 't,gimbal_rate_cmd'")
     if p.metrics.split_frequency >= s.save_rate / 2:

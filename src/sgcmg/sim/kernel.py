@@ -37,8 +37,9 @@ from ..models.harmonic_drive import flexspline_torque
 from ..models.pmsm import cogging_phase, current_rates, electromagnetic_torque, ripple_torque
 from . import layout as L
 
-#: Speed samples between fresh sines of the cogging reference (the series carries it in between;
-#: over 4000 steps it stays within 1e-12 of the full sine, see tests/test_physics.py).
+#: Speed samples between fresh sines of the cogging reference (the series carries it in between:
+#: 1000 steps at the preset rates; over 4000 steps it stays within 1e-12 of the full sine, see
+#: tests/test_physics.py).
 ANCHOR_SPEED_SAMPLES = 100
 
 # to_fixed_tuple needs its length as a literal in the source; it must equal the layout's.
@@ -243,7 +244,8 @@ def dahl_at_command(z, cmd, ts, p):
     The feedforward's model of the Dahl state, exact for a rate held over the period:
     with u = 1 − z·sgn(v)/K_c the law is u' = −a·u^λ, a = σ·|v|/K_c, so
     u = u₀·exp(−a·T_s) for λ = 1 and u = (u₀^(1−λ) + (λ−1)·a·T_s)^(1/(1−λ)) otherwise
-    (0 once λ < 1 has reached the saturation).
+    (0 once λ < 1 has reached the saturation).  Exact for |z| ≤ K_c, which the state keeps from
+    z = 0; a state beyond K_c is taken back to it at once.
     """
     if p[L.P_INV_K_C] == 0.0 or cmd == 0.0:
         return z
@@ -271,9 +273,13 @@ def bearing_torque_at_command(cmd, z, p):
 @law
 def expected_twist(cmd, c, p):
     """Flexspline twist (rad) the commanded motion needs, times ``ff_twist``: T/K1 with T the bearing
-    friction at the command, J_gwz·δ̈_cmd and the base-coupling torque (the gimbal equation at the command)."""
-    t = (bearing_torque_at_command(cmd, c[L.C_DAHL_CMD], p)
-         + p[L.P_J_G] * (cmd - c[L.C_CMD_PREV]) * p[L.P_INV_TS] + c[L.C_T_GW])
+    friction at the command plus the base-coupling torque (the gimbal equation in steady motion).
+
+    The inertia term J_gwz·δ̈_cmd is left out: differentiated once more into the speed reference
+    it turns a step command into a doublet that saturates the current, and on the seed's sine it
+    changes the result by 0.3 %.
+    """
+    t = bearing_torque_at_command(cmd, c[L.C_DAHL_CMD], p) + c[L.C_T_GW]
     return p[L.P_FF_TWIST] * t / p[L.P_K1]
 
 
@@ -373,7 +379,9 @@ def speed_loop(c, x, p, cmd, inj):
             t_f = (stribeck_torque(rate, p[L.P_T_C], p[L.P_T_S], p[L.P_INV_W_S], p[L.P_EPS], p[L.P_K_VH],
                                    p[L.P_INV_BAND_MOTOR])
                    + coulomb_viscous(rate, p[L.P_TFP_C], p[L.P_TFP_V], p[L.P_INV_BAND_MOTOR]))
-            load = c[L.C_LOAD_EST] + p[L.P_NS_LOAD_A] * (n * (d_hat - t_f) - c[L.C_LOAD_EST])
+            # d̂ leaves out what the feedforward cancels; the load estimate needs the whole disturbance.
+            d_all = d_hat + p[L.P_DOB_KT] * 0.5 * (c[L.C_IFF] + c[L.C_IFF_PREV])
+            load = c[L.C_LOAD_EST] + p[L.P_NS_LOAD_A] * (n * (d_all - t_f) - c[L.C_LOAD_EST])
             c[L.C_LOAD_EST] = load
             f0 = schedule_lookup(load, p)
             c[L.C_NOTCH_F0] = f0
@@ -526,7 +534,9 @@ def run_case(p, xs, c, cmd, base, inj, n_ticks, out, status):
     x = (xs[0], xs[1], xs[2], xs[3], xs[4], xs[5], xs[6])
     x_good = x
     q = _as_tuple(p)
-    ref = cogging_reference(x, q)  # (θ_ref, sin, cos) of the cogging phase, see _motor_torque
+    # (θ_ref, sin, cos) of the cogging phase (see _motor_torque), carried across chunks in c.
+    ref = (c[L.C_COG_REF_THETA], c[L.C_COG_REF_SIN], c[L.C_COG_REF_COS])
+    speed0 = tick0 // speed_div   # speed samples before this chunk
     done = n_ticks
     j = 0          # speed sample within the chunk
     to_speed = 0   # ticks until the next speed sample
@@ -549,7 +559,7 @@ def run_case(p, xs, c, cmd, base, inj, n_ticks, out, status):
                     x = x_good  # report the last finite state, one speed period earlier
                 break
             x_good = x
-            if j % ANCHOR_SPEED_SAMPLES == 0:
+            if (speed0 + j) % ANCHOR_SPEED_SAMPLES == 0:  # counted from the run's start: chunking changes nothing
                 ref = cogging_reference(x, q)
             speed_loop(c, x, p, c[L.C_CMD], inj[j] if injecting else 0.0)
             j += 1
@@ -573,6 +583,7 @@ def run_case(p, xs, c, cmd, base, inj, n_ticks, out, status):
             ref = advance_reference(ref, x, q)
     for i in range(7):
         xs[i] = x[i]
+    c[L.C_COG_REF_THETA], c[L.C_COG_REF_SIN], c[L.C_COG_REF_COS] = ref[0], ref[1], ref[2]
     c[L.C_TICK] = tick0 + done
 
 

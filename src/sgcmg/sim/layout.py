@@ -87,6 +87,7 @@ CTRL_NAMES = (
     "twist_ff_prev",     # expected twist of the previous speed sample, rad
     "cog_a_s", "cog_a_c",  # cogging feedforward coefficients of sin and cos n·θ, N·m
     "dob_slow",          # slow part of the observer estimate, N·m
+    "cog_ref_theta", "cog_ref_sin", "cog_ref_cos",  # carried cogging reference (sim.kernel.run_case)
 )
 
 #: Saved signals out[case, sample, :], SI; the spec's columns first.

@@ -169,4 +169,11 @@ def initial_controller(p: Params, x0: np.ndarray) -> np.ndarray:
         lsb, angle = encoder_lsb(s.gimbal_encoder_bits), x0[L.X_GIMBAL_ANGLE]
     c[L.C_DOB_ANGLE_PREV] = angle if lsb == 0.0 else math.floor(angle / lsb) * lsb
     c[L.C_COG_A_S] = p.compensation.cogging_feedforward * p.motor.cogging_torque
+    # The cogging reference of the kernel's series at x0, as sim.kernel.cogging_reference gives it.
+    theta = x0[L.X_MOTOR_ANGLE]
+    phase = p.motor.cogging_periods * theta
+    on = p.motor.cogging_torque != 0.0
+    c[L.C_COG_REF_THETA] = theta
+    c[L.C_COG_REF_SIN] = math.sin(phase) if on else 0.0
+    c[L.C_COG_REF_COS] = math.cos(phase) if on else 1.0
     return c

@@ -225,7 +225,9 @@ def linear_summary(p: Params) -> dict:
                     "reflected_motor_inertia": jm * d.ratio**2,
                     "rigid_inertia_at_gimbal": jm * d.ratio**2 + d.load_inertia,
                     "closed_loop_mode": _closed_loop_mode(loop, p)})
-        g = linear_speed_loop(with_overrides(p, {"control.feedback": "gimbal"}))
+        # The same loop closed on the gimbal encoder (the twist feedforward, which needs motor feedback
+        # and does not enter the linear loop, is left out).
+        g = linear_speed_loop(with_overrides(p, {"control.feedback": "gimbal", "compensation.twist_feedforward": 0.0}))
         out["gimbal_feedback"] = {"stable": g.stable, "gain_margin_db": g.margins_json()["gain_margin_db"],
                                   "phase_margin_deg": g.margins_json()["phase_margin_deg"]}
     else:
