@@ -25,8 +25,13 @@ DEG = 180.0 / math.pi
 SCEN_TITLE = {"constant": "constant 2 deg/s", "sine": "sine 10·sin(πt/5) deg/s"}
 
 
+#: One colour per study configuration (matplotlib's default cycle), so no two curves share one.
+COLORS = {"harmonic": "C0", "direct": "C3", "harmonic+notch": "C1", "harmonic+scheduled-notch": "C8",
+          "harmonic+anticog": "C2", "harmonic+ff": "C4", "harmonic+dob": "C6"}
+
+
 def _color(label: str) -> str:
-    return {"harmonic": "C0", "direct": "C3"}.get(label, f"C{2 + sum(map(ord, label)) % 6}")
+    return COLORS.get(label, f"C{5 + sum(map(ord, label)) % 3 * 2}")
 
 
 def _labels(runs) -> list[str]:
