@@ -42,6 +42,10 @@ from . import layout as L
 #: tests/test_physics.py).
 ANCHOR_SPEED_SAMPLES = 100
 
+#: Cogging frequency (Hz) below which the adaptive anti-cogging holds its coefficients: the phase
+#: hardly moves there, and the observer's estimate is mostly friction.
+ADAPT_MIN_COGGING_HZ = 2.0
+
 # to_fixed_tuple needs its length as a literal in the source; it must equal the layout's.
 _NP_LITERAL = 98
 assert _NP_LITERAL == L.NP, "update _NP_LITERAL in sim/kernel.py to len(layout.PARAM_NAMES)"
@@ -291,12 +295,11 @@ def adapt_cogging(c, x, p, w_enc):
     it) sees −(A − a_s)·sin φ + a_c·cos φ plus slow loads; the slow part is taken out
     by a low-pass, the rest correlated with sin and cos of the phase the estimate
     refers to (the encoder angle less the observer's delay), so a_s → A and
-    a_c → 0 with time constant τ_a while the cogging frequency is above 2 Hz.
+    a_c → 0 with time constant τ_a while the cogging frequency is above ``ADAPT_MIN_COGGING_HZ``.
     """
     d = c[L.C_DOB_EST]
     c[L.C_DOB_SLOW] += p[L.P_COG_HP_A] * (d - c[L.C_DOB_SLOW])
-    w_phase = p[L.P_COG_PERIODS] * w_enc
-    if abs(w_phase) < 2.0 * 2.0 * math.pi:
+    if abs(p[L.P_COG_PERIODS] * w_enc) < 2.0 * math.pi * ADAPT_MIN_COGGING_HZ:
         return
     angle = quantise(x[2], p[L.P_LSB_M]) if p[L.P_DIRECT] == 0.0 else quantise(x[4], p[L.P_LSB_G])
     phase = p[L.P_COG_PERIODS] * (angle - p[L.P_COG_OBS_LAG] * w_enc)
