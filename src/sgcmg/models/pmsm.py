@@ -45,7 +45,8 @@ def electromagnetic_torque(i_d, i_q, p_n, psi_f, l_d, l_q, k):
 
 @law
 def ripple_torque(t_e, theta_m, p_n, ripple_frac, ripple_order):
-    """Torque ripple ``r·T_e·sin(k·p_n·θ_m)``, N·m: a fraction r of T_e at the k-th electrical harmonic (0 when r = 0)."""
+    """Torque ripple ``r·T_e·sin(k·p_n·θ_m)``, N·m: a fraction r of T_e at the k-th electrical
+    harmonic (0 when r = 0)."""
     if ripple_frac == 0.0:
         return 0.0
     return ripple_frac * t_e * math.sin(ripple_order * p_n * theta_m)

@@ -309,7 +309,8 @@ class CompensationParams(_Section):
     twist_feedforward: float = _p(0.0, "-", "", "E: lost-motion compensation of the flexspline",
                                   "fraction of the expected twist rate added to the motor-speed reference: the "
                                   "twist T/K1 at the torque T the gimbal needs at the commanded rate (bearing "
-                                  "Coulomb + Dahl state + viscous, base coupling; the steady balance); 0 = off; needs control.feedback = 'motor'",
+                                  "Coulomb + Dahl state + viscous, base coupling; the steady balance); 0 = off; "
+                                  "needs control.feedback = 'motor'",
                                   lo=0.0, hi=2.0)
 
 

@@ -62,7 +62,8 @@ ADAPTATION_SLOW_HZ = 2.0
 
 
 def _compensation_values(p: Params) -> dict:
-    """Packed values of the disturbance observer and the scheduled notch (all zero when both are off)."""
+    """Packed values of the disturbance observer (which the adaptive anti-cogging also runs) and the
+    scheduled notch (all zero when none of the three is on)."""
     names = ["dob_est_on", "dob_on", "dob_a", "dob_kt", "dob_j_ts", "dob_gain", "ns_on", "ns_zz", "ns_zp",
              "ns_load_a"] + [f"ns_t{i}" for i in range(L.NS_POINTS)] + [f"ns_f{i}" for i in range(L.NS_POINTS)]
     values = dict.fromkeys(names, 0.0)
