@@ -79,8 +79,8 @@ def test_expected_twist_is_the_gimbal_torque_over_the_catalogue_stiffness():
     p = with_overrides(preset("seed-harmonic"), {"compensation.twist_feedforward": 0.8})
     P = pack_params(p)
     c = np.zeros(L.NC)
-    v, ts = math.radians(2.0), 1.0 / p.control.speed_loop_rate
-    c[L.C_DAHL_CMD], c[L.C_CMD_PREV], c[L.C_T_GW] = 0.25, v - 1e-4, 0.7
+    v = math.radians(2.0)
+    c[L.C_DAHL_CMD], c[L.C_T_GW] = 0.25, 0.7
     # Bearing Coulomb ('sum' reading) + viscous + Dahl state + T_gw, over K1, times 0.8 (no J·δ̈ term).
     torque = 0.3 + 0.05 * v + 0.25 + 0.7
     assert expected_twist(v, c, P) == pytest.approx(0.8 * torque / 6340.0, rel=1e-12)

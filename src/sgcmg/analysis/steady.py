@@ -28,7 +28,7 @@ import numpy as np
 from ..params import ParameterError, Params
 
 __all__ = [
-    "steady_motor_torque", "base_torque_along", "scenario_demand", "check_feasible", "check_step",
+    "steady_motor_torque", "gimbal_load_torque", "base_torque_along", "scenario_demand", "check_feasible", "check_step",
     "band_rates", "band_step_warnings",
     "check_case_limits",
     "SWEEP_MAX_DURATION", "MAX_SAVED_VALUES",
@@ -68,10 +68,8 @@ def steady_motor_torque(p: Params, gimbal_rate, base_torque=0.0):
     """
     w = np.asarray(gimbal_rate, dtype=float)
     s = _sign(w)
-    m, b = p.motor, p.bearing
-    coulomb_g = b.coulomb_torque * (2.0 if b.friction_model == "sum" else 1.0)
-    t_fg = coulomb_g * s + b.viscous_coeff * w
-    t_load = t_fg + np.asarray(base_torque, dtype=float)
+    m = p.motor
+    t_load = gimbal_load_torque(p, w, base_torque)
     if not p.harmonic:
         t = m.coulomb_torque * s + m.viscous_coeff * w + t_load
     else:
@@ -83,6 +81,15 @@ def steady_motor_torque(p: Params, gimbal_rate, base_torque=0.0):
         t_fp = m.coulomb_torque * s + m.viscous_coeff * w_m
         t = t_fp + t_fh + t_load / n
     return float(t) if t.ndim == 0 else t
+
+
+def gimbal_load_torque(p: Params, gimbal_rate, base_torque=0.0):
+    """Torque the gimbal side needs in steady motion, T_fg + T_gw (N·m): the flexspline torque of a
+    harmonic drive.  Bearing sliding friction (Coulomb counted twice in the 'sum' reading) + viscous."""
+    w = np.asarray(gimbal_rate, dtype=float)
+    b = p.bearing
+    coulomb_g = b.coulomb_torque * (2.0 if b.friction_model == "sum" else 1.0)
+    return coulomb_g * _sign(w) + b.viscous_coeff * w + np.asarray(base_torque, dtype=float)
 
 
 def base_torque_along(p: Params, t, base, delta):
@@ -140,9 +147,7 @@ def scenario_demand(p: Params, scenario=None, n_points: int = 20001) -> dict:
     rate = sc.command(t)
     delta = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))])
     t_gw = base_torque_along(p, t, sc.base(t), delta) if sc.moving_base else 0.0
-    b = p.bearing
-    load = np.abs((b.coulomb_torque * (2.0 if b.friction_model == "sum" else 1.0) * _sign(rate)
-                   + b.viscous_coeff * rate + t_gw) * np.ones_like(rate))
+    load = np.abs(gimbal_load_torque(p, rate, t_gw) * np.ones_like(rate))
     with np.errstate(over="ignore", invalid="ignore"):
         torque = np.abs(steady_motor_torque(p, rate, t_gw)) * np.ones_like(rate)
         d = p.derived()

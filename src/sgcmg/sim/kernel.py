@@ -357,19 +357,17 @@ def speed_loop(c, x, p, cmd, inj):
     rate = c[L.C_RATE_EST] + p[L.P_LPF_A] * (raw - c[L.C_RATE_EST])
     c[L.C_RATE_EST] = rate
     w_ref = n * cmd
-    feedforward = p[L.P_FF_FRIC] != 0.0 or p[L.P_FF_COG] != 0.0 or p[L.P_FF_TWIST] != 0.0
-    if feedforward:
-        if c[L.C_FF_STARTED] == 0.0:  # the models start from the first command, not from a jump to it
-            c[L.C_FF_STARTED] = 1.0
-            c[L.C_CMD_PREV] = cmd
-            c[L.C_TWIST_FF_PREV] = expected_twist(cmd, c, p)
+    twist_ff = p[L.P_FF_TWIST] != 0.0
+    if twist_ff and c[L.C_TWIST_FF_STARTED] == 0.0:  # from the first command, not from a jump to it
+        c[L.C_TWIST_FF_STARTED] = 1.0
+        c[L.C_TWIST_FF_PREV] = expected_twist(cmd, c, p)
+    if twist_ff or p[L.P_FF_FRIC] != 0.0:
         c[L.C_DAHL_CMD] = dahl_at_command(c[L.C_DAHL_CMD], cmd, ts, p)
-        if p[L.P_FF_TWIST] != 0.0:
-            # Lost-motion compensation: the motor also winds up the twist the load is expected to need.
-            twist = expected_twist(cmd, c, p)
-            w_ref += n * (twist - c[L.C_TWIST_FF_PREV]) * p[L.P_INV_TS]
-            c[L.C_TWIST_FF_PREV] = twist
-        c[L.C_CMD_PREV] = cmd
+    if twist_ff:
+        # Lost-motion compensation: the motor also winds up the twist the load is expected to need.
+        twist = expected_twist(cmd, c, p)
+        w_ref += n * (twist - c[L.C_TWIST_FF_PREV]) * p[L.P_INV_TS]
+        c[L.C_TWIST_FF_PREV] = twist
     err = w_ref - rate
     u = p[L.P_SPD_KP] * err + c[L.C_SPEED_INT]
     nb0, nb1, nb2, na1, na2 = p[L.P_NB0], p[L.P_NB1], p[L.P_NB2], p[L.P_NA1], p[L.P_NA2]
@@ -398,7 +396,7 @@ def speed_loop(c, x, p, cmd, inj):
     if p[L.P_COG_MU] != 0.0:
         adapt_cogging(c, x, p, raw)
     i_ff = 0.0
-    if feedforward:
+    if p[L.P_FF_FRIC] != 0.0 or p[L.P_FF_COG] != 0.0:
         i_ff = feedforward_current(x, c, p, cmd, raw)
         y += i_ff
     i_lim = p[L.P_I_LIM]

@@ -82,8 +82,7 @@ CTRL_NAMES = (
     "iff",               # feedforward part of iq_ref, A
     "iff_prev",          # feedforward part of iq_prev, A
     "dahl_cmd",          # bearing Dahl torque expected at the commanded rate (feedforward model), N·m
-    "ff_started",        # 1 once the feedforward models have seen a command
-    "cmd_prev",          # command of the previous speed sample, rad/s
+    "twist_ff_started",  # 1 once the twist feedforward has seen a command
     "twist_ff_prev",     # expected twist of the previous speed sample, rad
     "cog_a_s", "cog_a_c",  # cogging feedforward coefficients of sin and cos n·θ, N·m
     "dob_slow",          # slow part of the observer estimate, N·m
