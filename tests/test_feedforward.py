@@ -159,6 +159,17 @@ def test_cogging_adaptation_step_moves_the_coefficients_towards_the_true_cogging
     before = (c[L.C_COG_A_S], c[L.C_COG_A_C])
     adapt_cogging(c, x, P, 0.1)
     assert (c[L.C_COG_A_S], c[L.C_COG_A_C]) == before
+    # Mean LMS dynamics over a turning rotor: the error (A − a_s, a_c) decays as exp(−t/τ_a), so after
+    # τ_a = 1 s (2000 samples) it is e^-1 of where it started.
+    c = np.zeros(L.NC)
+    c[L.C_COG_A_S], c[L.C_COG_A_C] = a_s, a_c
+    e0 = math.hypot(a - a_s, a_c)
+    for k in range(2000):
+        x[L.X_MOTOR_ANGLE] = 0.37 + w * k / 2000.0
+        ph = 24 * (x[L.X_MOTOR_ANGLE] - lag * w)
+        c[L.C_DOB_EST] = -(a - c[L.C_COG_A_S]) * math.sin(ph) + c[L.C_COG_A_C] * math.cos(ph)
+        adapt_cogging(c, x, P, w)
+    assert math.hypot(a - c[L.C_COG_A_S], c[L.C_COG_A_C]) / e0 == pytest.approx(math.exp(-1.0), rel=0.1)
 
 
 def test_adaptive_anticogging_learns_a_table_10_percent_short():
