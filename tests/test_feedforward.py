@@ -11,7 +11,7 @@ from sgcmg.params import preset, with_overrides
 from sgcmg.sim import layout as L
 from sgcmg.params import ParameterError
 from sgcmg.sim.kernel import adapt_cogging, dahl_at_command, expected_twist, feedforward_current
-from sgcmg.sim.pack import cogging_lead, pack_params
+from sgcmg.sim.pack import cogging_lead, feedforward_lead, pack_params, reversal_jump, twist_rate_limit
 
 
 def test_friction_feedforward_is_the_v6_torque_balance():
@@ -83,7 +83,7 @@ def test_expected_twist_is_the_gimbal_torque_over_the_catalogue_stiffness():
     c[L.C_DAHL_CMD], c[L.C_T_GW] = 0.25, 0.7
     # Bearing Coulomb ('sum' reading) + viscous + Dahl state + T_gw, over K1, times 0.8 (no J·δ̈ term).
     torque = 0.3 + 0.05 * v + 0.25 + 0.7
-    assert expected_twist(v, c, P) == pytest.approx(0.8 * torque / 6340.0, rel=1e-12)
+    assert expected_twist(v, c, P, 5e-4) == pytest.approx(0.8 * torque / 6340.0, rel=1e-12)
     with pytest.raises(ParameterError, match="twist_feedforward"):
         with_overrides(preset("seed-direct"), {"compensation.twist_feedforward": 1.0})
     with pytest.raises(ParameterError, match="feedback = 'motor'"):
@@ -123,6 +123,57 @@ def test_twist_feedforward_cuts_the_high_frequency_error_of_the_reversals():
     with_twist = _metrics({**exact, "compensation.twist_feedforward": 1.0}, "sine", 12.0)
     assert with_twist["rate_error_highfreq_rms"] < without["rate_error_highfreq_rms"] / 1.3
     assert with_twist["zero_crossing_error_max"] < without["zero_crossing_error_max"]
+
+
+def test_hysteretic_twist_model_holds_then_jumps_at_a_load_reversal():
+    # The seed's twist −84 µrad under −0.6 N·m; the gimbal torque reverses.  Inside the loop the twist
+    # only creeps; past the top of the loading branch (0.228 N·m at −36 µrad) it jumps to Δθ > 0.
+    p = with_overrides(preset("seed-harmonic"), {"compensation.twist_feedforward": 1.0,
+                                                  "compensation.twist_model": "hysteretic"})
+    P = pack_params(p)
+    c = np.zeros(L.NC)
+    c[L.C_TWIST_MODEL] = -84e-6
+    c[L.C_DAHL_CMD] = -0.3                          # bearing torque 0.3 − 0.3 + 5e-5 N·m
+    held = expected_twist(1e-3, c, P, 5e-4)
+    assert -84e-6 < held < -83.9e-6                 # creeps by < 0.1 µrad in a sample
+    c[L.C_DAHL_CMD] = 0.0                           # 0.3 N·m, above the branch's top
+    jumped = expected_twist(1e-3, c, P, 5e-4)
+    torque = 0.3 + 0.05 * 1e-3                      # Coulomb + viscous at 1 mrad/s
+    assert 0.0 < jumped and 6340.0 * jumped + 76.0 * math.sqrt(jumped) == pytest.approx(torque, rel=1e-9)
+    with pytest.raises(ParameterError, match="twist_model"):
+        with_overrides(preset("seed-harmonic"), {"compensation.twist_model": "hysteretic"})
+    with pytest.raises(ParameterError, match="hysteresis_exp"):
+        with_overrides(preset("seed-harmonic"), {"compensation.twist_feedforward": 1.0,
+                                                 "compensation.twist_model": "hysteretic",
+                                                 "harmonic_drive.hysteresis_exp": 1.5})
+
+
+def test_automatic_lead_and_rate_limit_come_from_the_speed_loop():
+    p = with_overrides(preset("seed-harmonic"), {"compensation.twist_feedforward": 0.9, "control.speed_bandwidth": 36.7,
+                                                  "compensation.twist_model": "hysteretic"})
+    tau = 1.0 / (2 * math.pi * 36.7)
+    assert feedforward_lead(p) == pytest.approx(tau, rel=1e-12)
+    # The jump: from −d_m = −(α·K_st/K1)^2 at the branch's top to the rising branch's twist of that torque.
+    d_m = (0.5 * 76.0 / 6340.0) ** 2
+    top = -6340.0 * d_m + 76.0 * math.sqrt(d_m)
+    s = (-76.0 + math.sqrt(76.0**2 + 4 * 6340.0 * top)) / (2 * 6340.0)
+    assert reversal_jump(p) == pytest.approx(d_m + s * s, rel=1e-9)
+    assert twist_rate_limit(p) == pytest.approx((d_m + s * s) / tau, rel=1e-9)
+    linear = with_overrides(p, {"compensation.twist_model": "linear"})
+    assert feedforward_lead(linear) == 0.0 and twist_rate_limit(linear) == 0.0
+    fixed = with_overrides(p, {"compensation.feedforward_lead": 0.002, "compensation.twist_rate_limit": 0.0})
+    assert feedforward_lead(fixed) == 0.002 and twist_rate_limit(fixed) == 0.0
+
+
+def test_hysteretic_twist_model_beats_the_linear_one_at_the_reversals():
+    # Measured at the study's tuned bandwidth with every model 10 % short (the harmonic+ff variant):
+    # sine HF 6.8e-5 (hysteretic) against 1.15e-4 rad/s (linear) over 30 s; here 12 s, two crossings.
+    short = {"compensation.friction_feedforward": 0.9, "compensation.cogging_feedforward": 0.9,
+             "compensation.twist_feedforward": 0.9, "control.speed_bandwidth": 36.7}
+    linear = _metrics(short, "sine", 12.0)
+    hysteretic = _metrics({**short, "compensation.twist_model": "hysteretic"}, "sine", 12.0)
+    assert hysteretic["rate_error_highfreq_rms"] < linear["rate_error_highfreq_rms"] / 1.3
+    assert hysteretic["rate_error_lowfreq_rms"] <= 1.1 * linear["rate_error_lowfreq_rms"]
 
 
 def test_observer_does_not_count_the_feedforward_twice():

@@ -17,7 +17,7 @@ import pytest
 import sgcmg
 from sgcmg.models.friction import coulomb_viscous, dahl_rate, sat_sign, stribeck_torque
 from sgcmg.models.gimbal import base_coupling_torque, output_torque
-from sgcmg.models.harmonic_drive import flexspline_torque, twist
+from sgcmg.models.harmonic_drive import branch_turning_twist, flexspline_torque, twist, twist_under_torque
 from sgcmg.models.pmsm import SERIES_LIMIT, cogging_phase, current_rates, electromagnetic_torque, ripple_torque, sincos_small
 from sgcmg.sim import layout as L
 from sgcmg.sim.kernel import cogging_reference, plant_rhs
@@ -337,3 +337,39 @@ def test_gyroscopic_torque_rotates_with_gimbal_angle():
     assert base_coupling_torque(math.pi / 2, w, 0.0, 0.0, j_g, dj, h) == pytest.approx(h * w, rel=1e-12)
     # Output torque h·(δ̇ + ω_z): 43.86 N·m at 2 deg/s (V1).
     assert output_torque(h, W_2DEG, 0.0) == pytest.approx(43.86, abs=0.005)
+
+
+@pytest.mark.parametrize("alpha", [0.3, 0.5, 0.8, 1.0])
+def test_twist_under_torque_inverts_the_flexspline_law(alpha):
+    k1, k_st, band = 6340.0, 76.0 if alpha < 1.0 else 1000.0, 1e-4
+    d_m = branch_turning_twist(k1, k_st, alpha)
+    for d0, t in [(0.0, 0.5), (2e-5, 0.9), (-3e-4, -0.1), (1e-4, -1.2), (-1e-4, 0.7), (-5e-4, 0.2)]:
+        h0 = k_st * abs(d0) ** alpha
+        if abs(t - k1 * d0) <= h0:
+            continue
+        d = twist_under_torque(d0, t, 5e-4, k1, k_st, alpha, 1 / band)
+        direction = 1.0 if t > k1 * d0 + h0 * 0 and t - k1 * d0 > 0 else -1.0
+        # On the branch of the direction it moved, and the nearest such twist on that side.
+        assert flexspline_torque(d, direction, k1, k_st, alpha, 1 / band) == pytest.approx(t, rel=1e-9, abs=1e-12)
+        assert (d - d0) * direction > 0
+        # Mirror symmetry of the loop.
+        assert twist_under_torque(-d0, -t, 5e-4, k1, k_st, alpha, 1 / band) == pytest.approx(-d, rel=1e-12)
+    if alpha < 1.0:
+        # Loading from far below: torque above the branch's top on Δθ < 0 puts the twist past zero.
+        top = k1 * -d_m + k_st * d_m ** alpha
+        assert twist_under_torque(-3 * d_m, 0.99 * top, 5e-4, k1, k_st, alpha, 1 / band) < -d_m
+        assert twist_under_torque(-3 * d_m, 1.01 * top, 5e-4, k1, k_st, alpha, 1 / band) > 0.0
+
+
+def test_twist_under_torque_creeps_to_the_stiffness_balance_between_the_branches():
+    # dΔθ/dt = band·(T − K1·Δθ)/(K_st·|Δθ|^α) between the branches: the first step matches it, and
+    # the creep ends at T/K1 without passing it.
+    k1, k_st, alpha, band = 6340.0, 76.0, 0.5, 1e-4
+    d0, t = -84e-6, 0.0
+    rate = band * (t - k1 * d0) / (k_st * math.sqrt(-d0))
+    assert twist_under_torque(d0, t, 1e-3, k1, k_st, alpha, 1 / band) == pytest.approx(d0 + 1e-3 * rate, rel=1e-12)
+    d = d0
+    for _ in range(20000):
+        d = twist_under_torque(d, t, 1e-2, k1, k_st, alpha, 1 / band)
+        assert d <= t / k1 + 1e-18
+    assert d == pytest.approx(t / k1, abs=1e-9)

@@ -29,13 +29,14 @@ NOT_PACKED_SECTIONS = {"scenario", "metrics"}
 #: the observer's 'motor' and 'total' inertias are the same rigid inertia without a gear, and
 #: there is no flexspline twist to feed forward.
 DIRECT_INERT = {"filters.notch_schedule", "filters.schedule_filter", "compensation.observer_inertia",
-                "compensation.twist_feedforward"}
+                "compensation.twist_feedforward", "compensation.twist_model"}
 #: Settings that make a field matter (a notch parameter does nothing while the notch is off).
 CONTEXT = {
     "filters": {"filters.notch": True, "filters.notch_frequency": 15.0},
     "filters.schedule_filter": {"filters.notch": True, "filters.notch_schedule": True},
     "compensation": {"compensation.strategy": "dob"},
     "compensation.cogging_adaptation": {"compensation.cogging_feedforward": 0.9},
+    "compensation.twist_model": {"compensation.twist_feedforward": 0.9},
 }
 
 

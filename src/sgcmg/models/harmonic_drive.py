@@ -43,3 +43,66 @@ def flexspline_torque(dtheta, dtheta_rate, k1, k_st, alpha, inv_band):
         p = math.sqrt(a) if alpha == 0.5 else a ** alpha
         t += k_st * p * sat_sign(dtheta_rate, inv_band)
     return t
+
+
+@law
+def hysteresis_branch(dtheta, k1, k_st, alpha, direction):
+    """Flexspline torque on a branch of the hysteresis loop, ``K1·Δθ + direction·K_st·|Δθ|^α`` (N·m):
+    direction = +1 while the twist grows (loading), −1 while it shrinks."""
+    return k1 * dtheta + direction * k_st * abs(dtheta) ** alpha
+
+
+@law
+def branch_turning_twist(k1, k_st, alpha):
+    """Twist d_m (rad) where the loading branch turns: for α < 1 it rises on Δθ < −d_m and falls on
+    (−d_m, 0), ``d_m = (α·K_st/K1)^(1/(1−α))`` (36 µrad for the seed); 0 for α ≥ 1 (monotone)."""
+    if alpha >= 1.0 or k_st == 0.0:
+        return 0.0
+    return (alpha * k_st / k1) ** (1.0 / (1.0 - alpha))
+
+
+@law
+def _branch_root(torque, lo, hi, k1, k_st, alpha, direction):
+    """The twist in [lo, hi] (rad) where the branch, increasing there, equals torque (N·m); bisection
+    to the last bit (60 halvings of at most a few mrad)."""
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if hysteresis_branch(mid, k1, k_st, alpha, direction) < torque:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+@law
+def twist_under_torque(dtheta, torque, dt, k1, k_st, alpha, inv_band):
+    """The flexspline law solved for the twist: the twist (rad) dt seconds on from Δθ under a torque.
+
+    :func:`flexspline_torque` read backwards.  Between the branches
+    (``|T − K1·Δθ| ≤ K_st·|Δθ|^α``) the hysteresis term is inside its sign band and
+    the twist creeps, ``dΔθ/dt = band·(T − K1·Δθ)/(K_st·|Δθ|^α)``, towards T/K1 and not
+    past it.  Above the loading branch the twist moves at once to the nearest twist above
+    Δθ on that branch, below the unloading branch to the nearest one below: a torque
+    beyond the top of the loading branch on Δθ < 0 (:func:`branch_turning_twist`) makes
+    it jump to Δθ > 0, the lost motion of a load reversal.  Needs α ≤ 1 and, for α = 1,
+    K_st < K1 (branches increasing where they are solved).
+    """
+    r = torque - k1 * dtheta
+    if r == 0.0:
+        return dtheta
+    h = k_st * abs(dtheta) ** alpha
+    if abs(r) <= h:
+        target = torque / k1
+        moved = dtheta + dt * r / (h * inv_band)
+        return target if (moved - target) * (dtheta - target) < 0.0 else moved
+    # Solved on the loading branch; the unloading branch is that branch turned through 180°.
+    s = 1.0 if r > 0.0 else -1.0
+    d, t = s * dtheta, s * torque
+    d_m = branch_turning_twist(k1, k_st, alpha)
+    if d < -d_m and t <= hysteresis_branch(-d_m, k1, k_st, alpha, 1.0):
+        return s * _branch_root(t, d, -d_m, k1, k_st, alpha, 1.0)
+    lo = max(d, 0.0)
+    hi = lo + abs(t) / k1 + 1e-12
+    while hysteresis_branch(hi, k1, k_st, alpha, 1.0) < t:
+        hi *= 2.0
+    return s * _branch_root(t, lo, hi, k1, k_st, alpha, 1.0)

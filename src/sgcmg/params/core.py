@@ -198,6 +198,19 @@ def _check_consistency(p: Params) -> None:
             f"key 'compensation.twist_feedforward' = {comp.twist_feedforward:g}: winds the flexspline ahead of "
             f"the load through the motor-speed reference, which needs control.feedback = 'motor' (it is "
             f"'{c.feedback}'); allowed: 0 with gimbal feedback")
+    if comp.twist_model == "hysteretic":
+        hd = p.harmonic_drive
+        if comp.twist_feedforward == 0.0:
+            raise ParameterError(
+                "key 'compensation.twist_model' = 'hysteretic': models the twist of the lost-motion "
+                "feedforward, which is off (compensation.twist_feedforward = 0); allowed: 'linear', or a "
+                "twist_feedforward > 0")
+        if hd.hysteresis_exp > 1.0 or (hd.hysteresis_exp == 1.0 and hd.hysteresis_coeff >= hd.stiffness):
+            raise ParameterError(
+                f"key 'compensation.twist_model' = 'hysteretic': solves the flexspline law for the twist, "
+                f"which needs harmonic_drive.hysteresis_exp ≤ 1 (and hysteresis_coeff < stiffness at 1); "
+                f"it is {hd.hysteresis_exp:g} (K_st = {hd.hysteresis_coeff:g}, K1 = {hd.stiffness:g}); "
+                "allowed: 'linear'")
     if p.scenario.name == "table" and not p.scenario.table:
         raise ParameterError("key 'scenario.table' is empty: scenario 'table' needs a CSV file 't,gimbal_rate_cmd'")
     if p.metrics.split_frequency >= s.save_rate / 2:

@@ -33,7 +33,7 @@ from numba.np.unsafe.ndarray import to_fixed_tuple
 from .._jit import batch_kernel, block, law
 from ..models.friction import coulomb_viscous, dahl_rate, stribeck_torque
 from ..models.gimbal import base_coupling_torque, output_torque
-from ..models.harmonic_drive import flexspline_torque
+from ..models.harmonic_drive import flexspline_torque, twist_under_torque
 from ..models.pmsm import cogging_phase, current_rates, electromagnetic_torque, ripple_torque
 from . import layout as L
 
@@ -47,7 +47,7 @@ ANCHOR_SPEED_SAMPLES = 100
 ADAPT_MIN_COGGING_HZ = 2.0
 
 # to_fixed_tuple needs its length as a literal in the source; it must equal the layout's.
-_NP_LITERAL = 98
+_NP_LITERAL = 101
 assert _NP_LITERAL == L.NP, "update _NP_LITERAL in sim/kernel.py to len(layout.PARAM_NAMES)"
 
 
@@ -275,16 +275,32 @@ def bearing_torque_at_command(cmd, z, p):
 
 
 @law
-def expected_twist(cmd, c, p):
-    """Flexspline twist (rad) the commanded motion needs, times ``ff_twist``: T/K1 with T the bearing
-    friction at the command plus the base-coupling torque (the gimbal equation in steady motion).
+def gimbal_torque_at_command(cmd, c, p):
+    """Flexspline torque (N·m) the commanded motion needs: the bearing friction at the command plus
+    the base-coupling torque (the gimbal equation in steady motion).
 
     The inertia term J_gwz·δ̈_cmd is left out: differentiated once more into the speed reference
     it turns a step command into a doublet that saturates the current, and on the seed's sine it
     changes the result by 0.3 %.
     """
-    t = bearing_torque_at_command(cmd, c[L.C_DAHL_CMD], p) + c[L.C_T_GW]
-    return p[L.P_FF_TWIST] * t / p[L.P_K1]
+    return bearing_torque_at_command(cmd, c[L.C_DAHL_CMD], p) + c[L.C_T_GW]
+
+
+@law
+def expected_twist(cmd, c, p, ts):
+    """Flexspline twist (rad) the commanded motion needs, times ``ff_twist``; advances the hysteretic
+    model's state in c by one speed period ts (s).
+
+    Linear model: T/K1.  Hysteretic model: the twist of
+    :func:`sgcmg.models.harmonic_drive.twist_under_torque` under T, carried from sample to sample.
+    """
+    t = gimbal_torque_at_command(cmd, c, p)
+    if p[L.P_TWIST_HYST] == 0.0:
+        return p[L.P_FF_TWIST] * t / p[L.P_K1]
+    d = twist_under_torque(c[L.C_TWIST_MODEL], t, ts, p[L.P_K1], p[L.P_K_ST], p[L.P_ALPHA],
+                           p[L.P_INV_BAND_TWIST])
+    c[L.C_TWIST_MODEL] = d
+    return p[L.P_FF_TWIST] * d
 
 
 @law
@@ -358,16 +374,29 @@ def speed_loop(c, x, p, cmd, inj):
     c[L.C_RATE_EST] = rate
     w_ref = n * cmd
     twist_ff = p[L.P_FF_TWIST] != 0.0
-    if twist_ff and c[L.C_TWIST_FF_STARTED] == 0.0:  # from the first command, not from a jump to it
-        c[L.C_TWIST_FF_STARTED] = 1.0
-        c[L.C_TWIST_FF_PREV] = expected_twist(cmd, c, p)
+    first = c[L.C_FF_STARTED] == 0.0   # the first speed sample: start from its command, not from 0
+    c[L.C_FF_STARTED] = 1.0
+    # The friction and twist models run on the command extrapolated by the lag they meet in the loop.
+    cmd_ff = cmd
+    if p[L.P_FF_LEAD] != 0.0:
+        last = cmd if first else c[L.C_CMD_LAST]
+        c[L.C_CMD_LAST] = cmd
+        cmd_ff = cmd + p[L.P_FF_LEAD] * (cmd - last) * p[L.P_INV_TS]
+    if twist_ff and first:
+        # The hysteretic model starts where its creep ends, at T/K1.
+        c[L.C_TWIST_MODEL] = gimbal_torque_at_command(cmd_ff, c, p) / p[L.P_K1]
+        c[L.C_TWIST_FF_PREV] = expected_twist(cmd_ff, c, p, 0.0)
     if twist_ff or p[L.P_FF_FRIC] != 0.0:
-        c[L.C_DAHL_CMD] = dahl_at_command(c[L.C_DAHL_CMD], cmd, ts, p)
+        c[L.C_DAHL_CMD] = dahl_at_command(c[L.C_DAHL_CMD], cmd_ff, ts, p)
     if twist_ff:
-        # Lost-motion compensation: the motor also winds up the twist the load is expected to need.
-        twist = expected_twist(cmd, c, p)
-        w_ref += n * (twist - c[L.C_TWIST_FF_PREV]) * p[L.P_INV_TS]
-        c[L.C_TWIST_FF_PREV] = twist
+        # Lost-motion compensation: the motor also winds up the twist the load is expected to need,
+        # at most twist_step_max per sample.
+        step = expected_twist(cmd_ff, c, p, ts) - c[L.C_TWIST_FF_PREV]
+        step_max = p[L.P_TWIST_STEP_MAX]
+        if step_max != 0.0 and abs(step) > step_max:
+            step = step_max if step > 0.0 else -step_max
+        w_ref += n * step * p[L.P_INV_TS]
+        c[L.C_TWIST_FF_PREV] += step
     err = w_ref - rate
     u = p[L.P_SPD_KP] * err + c[L.C_SPEED_INT]
     nb0, nb1, nb2, na1, na2 = p[L.P_NB0], p[L.P_NB1], p[L.P_NB2], p[L.P_NA1], p[L.P_NA2]
@@ -397,7 +426,7 @@ def speed_loop(c, x, p, cmd, inj):
         adapt_cogging(c, x, p, raw)
     i_ff = 0.0
     if p[L.P_FF_FRIC] != 0.0 or p[L.P_FF_COG] != 0.0:
-        i_ff = feedforward_current(x, c, p, cmd, raw)
+        i_ff = feedforward_current(x, c, p, cmd_ff, raw)
         y += i_ff
     i_lim = p[L.P_I_LIM]
     if y > i_lim or y < -i_lim:

@@ -50,6 +50,9 @@ PARAM_NAMES = (
     "cog_mu",            # LMS step of the cogging coefficients, 1/(τ_a·f_s) (0: fixed table)
     "cog_obs_lag",       # delay of the observer estimate behind the encoder angle, s
     "cog_hp_a",          # low-pass coefficient of the slow part removed from the estimate
+    "ff_lead",           # lead of the friction and twist models on the command, s
+    "twist_hyst",        # 1: the twist feedforward solves the hysteretic flexspline law
+    "twist_step_max",    # largest change of the expected twist per speed sample, rad (0: none)
 )
 
 #: Breakpoints of the notch schedule (ns_t*, ns_f*).
@@ -82,11 +85,13 @@ CTRL_NAMES = (
     "iff",               # feedforward part of iq_ref, A
     "iff_prev",          # feedforward part of iq_prev, A
     "dahl_cmd",          # bearing Dahl torque expected at the commanded rate (feedforward model), N·m
-    "twist_ff_started",  # 1 once the twist feedforward has seen a command
+    "ff_started",        # 1 once the speed loop has run a sample (the feedforward's first command)
     "twist_ff_prev",     # expected twist of the previous speed sample, rad
     "cog_a_s", "cog_a_c",  # cogging feedforward coefficients of sin and cos n·θ, N·m
     "dob_slow",          # slow part of the observer estimate, N·m
     "cog_ref_theta", "cog_ref_sin", "cog_ref_cos",  # carried cogging reference (sim.kernel.run_case)
+    "twist_model",       # twist of the hysteretic feedforward model, before the ff_twist fraction, rad
+    "cmd_last",          # command of the previous speed sample, rad/s (the feedforward lead)
 )
 
 #: Saved signals out[case, sample, :], SI; the spec's columns first.

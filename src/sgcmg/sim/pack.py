@@ -6,10 +6,12 @@ import math
 
 import numpy as np
 
+from ..models.harmonic_drive import branch_turning_twist, hysteresis_branch, twist_under_torque
 from ..params import Params
 from . import layout as L
 
-__all__ = ["pack_params", "initial_state", "initial_controller", "notch_coefficients_for", "encoder_lsb", "cogging_lead"]
+__all__ = ["pack_params", "initial_state", "initial_controller", "notch_coefficients_for", "encoder_lsb", "cogging_lead",
+           "feedforward_lead", "reversal_jump", "twist_rate_limit"]
 
 
 def encoder_lsb(bits: int) -> float:
@@ -40,6 +42,42 @@ def cogging_lead(p: Params) -> float:
         return p.compensation.cogging_lead
     c = p.control
     return 0.5 / c.speed_loop_rate + 1.0 / (2 * math.pi * c.current_bandwidth) + 0.5 / c.current_loop_rate
+
+
+def feedforward_lead(p: Params) -> float:
+    """Lead τ_ff (s) of the friction and twist models on the command: ``compensation.feedforward_lead``,
+    or when unset 1/(2π·f_c) with the hysteretic twist model (what the twist feedforward, entering
+    through the speed reference, loses in the closed speed loop of crossover f_c) and 0 otherwise."""
+    comp = p.compensation
+    if comp.feedforward_lead is not None:
+        return comp.feedforward_lead
+    if comp.twist_model != "hysteretic":
+        return 0.0
+    return 1.0 / (2 * math.pi * p.control.speed_bandwidth)
+
+
+def reversal_jump(p: Params) -> float:
+    """Lost-motion jump (rad) of the hysteretic twist model at a load reversal: from the loading
+    branch's top at −d_m to the twist on its rising part with the same torque (42 µrad for the seed)."""
+    hd = p.harmonic_drive
+    k1, k_st, alpha = hd.stiffness, hd.hysteresis_coeff, hd.hysteresis_exp
+    d_m = branch_turning_twist(k1, k_st, alpha)
+    if d_m == 0.0:
+        return 0.0
+    t_top = hysteresis_branch(-d_m, k1, k_st, alpha, 1.0)
+    return d_m + twist_under_torque(0.0, t_top, 0.0, k1, k_st, alpha, 1.0)
+
+
+def twist_rate_limit(p: Params) -> float:
+    """Largest twist rate (rad/s) the lost-motion feedforward asks for (0 = none):
+    ``compensation.twist_rate_limit``, or when unset with the hysteretic model the reversal jump
+    spread over the closed speed loop's lag 1/(2π·f_c)."""
+    comp = p.compensation
+    if comp.twist_rate_limit is not None:
+        return comp.twist_rate_limit
+    if comp.twist_model != "hysteretic":
+        return 0.0
+    return reversal_jump(p) * 2 * math.pi * p.control.speed_bandwidth
 
 
 def _adaptation_values(p: Params) -> dict:
@@ -139,6 +177,9 @@ def pack_params(p: Params, cmd_row: int = 0, base_row: int = -1, inj_row: int = 
         "ff_fric": p.compensation.friction_feedforward, "ff_cog": p.compensation.cogging_feedforward,
         "inv_k_t": 1.0 / d.torque_constant, "inj_row": float(inj_row),
         "ff_cog_lead": cogging_lead(p), "ff_twist": p.compensation.twist_feedforward,
+        "ff_lead": feedforward_lead(p),
+        "twist_hyst": 1.0 if p.compensation.twist_model == "hysteretic" else 0.0,
+        "twist_step_max": twist_rate_limit(p) / c.speed_loop_rate,
         "inv_ts": c.speed_loop_rate,
         **_adaptation_values(p),
         **_compensation_values(p),

@@ -227,7 +227,8 @@ def linear_summary(p: Params) -> dict:
                     "closed_loop_mode": _closed_loop_mode(loop, p)})
         # The same loop closed on the gimbal encoder (the twist feedforward, which needs motor feedback
         # and does not enter the linear loop, is left out).
-        g = linear_speed_loop(with_overrides(p, {"control.feedback": "gimbal", "compensation.twist_feedforward": 0.0}))
+        g = linear_speed_loop(with_overrides(p, {"control.feedback": "gimbal", "compensation.twist_feedforward": 0.0,
+                                                 "compensation.twist_model": "linear"}))
         out["gimbal_feedback"] = {"stable": g.stable, "gain_margin_db": g.margins_json()["gain_margin_db"],
                                   "phase_margin_deg": g.margins_json()["phase_margin_deg"]}
     else:

@@ -71,9 +71,11 @@ def with_feedforward(p: Params) -> Params:
     """``[compensation]`` the model-based feedforward: anti-cogging learnt on line from a table 10 %
     short (cogging_feedforward = 0.9, cogging_adaptation = 1 s), friction (with the bearing's Dahl
     state) and lost-motion (twist) compensation, both models 10 % short (friction_feedforward =
-    twist_feedforward = 0.9)."""
+    twist_feedforward = 0.9); the twist from the hysteretic flexspline law (twist_model =
+    'hysteretic', with its automatic lead and rate limit)."""
     return with_overrides(p, {"compensation.cogging_feedforward": 0.9, "compensation.cogging_adaptation": 1.0,
-                              "compensation.friction_feedforward": 0.9, "compensation.twist_feedforward": 0.9},
+                              "compensation.friction_feedforward": 0.9, "compensation.twist_feedforward": 0.9,
+                              "compensation.twist_model": "hysteretic"},
                           origin="variant harmonic+ff")
 
 
@@ -95,7 +97,8 @@ def paper_variants() -> list[Variant]:
                 "motor-side excitation of the resonance"),
         Variant("harmonic+ff", "seed-harmonic", with_feedforward,
                 "geared servo with model-based feedforward: adaptive anti-cogging, friction with the "
-                "bearing's Dahl state and the flexspline's lost motion at reversals (every model 10 % short)"),
+                "bearing's Dahl state and the flexspline's lost motion at reversals from its hysteretic law "
+                "(every model 10 % short)"),
         Variant("harmonic+dob", "seed-harmonic", with_observer,
                 "geared servo with a motor-side disturbance observer (friction, cogging and ripple "
                 "compensation) in the speed loop"),
