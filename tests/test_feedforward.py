@@ -10,7 +10,7 @@ import sgcmg
 from sgcmg.params import preset, with_overrides
 from sgcmg.sim import layout as L
 from sgcmg.params import ParameterError
-from sgcmg.sim.kernel import adapt_cogging, dahl_at_command, expected_twist, feedforward_current
+from sgcmg.sim.kernel import adapt_cogging, dahl_at_command, expected_twist, feedforward_current, lost_motion_reference
 from sgcmg.sim.pack import cogging_lead, feedforward_lead, pack_params, reversal_jump, twist_rate_limit
 
 
@@ -133,10 +133,10 @@ def test_hysteretic_twist_model_holds_then_jumps_at_a_load_reversal():
     P = pack_params(p)
     c = np.zeros(L.NC)
     c[L.C_TWIST_MODEL] = -84e-6
-    c[L.C_DAHL_CMD] = -0.3                          # bearing torque 0.3 − 0.3 + 5e-5 N·m
+    c[L.C_DAHL_CMD] = c[L.C_DAHL_LEAD] = -0.3       # bearing torque 0.3 − 0.3 + 5e-5 N·m
     held = expected_twist(1e-3, c, P, 5e-4)
     assert -84e-6 < held < -83.9e-6                 # creeps by < 0.1 µrad in a sample
-    c[L.C_DAHL_CMD] = 0.0                           # 0.3 N·m, above the branch's top
+    c[L.C_DAHL_CMD] = c[L.C_DAHL_LEAD] = 0.0        # 0.3 N·m, above the branch's top
     jumped = expected_twist(1e-3, c, P, 5e-4)
     torque = 0.3 + 0.05 * 1e-3                      # Coulomb + viscous at 1 mrad/s
     assert 0.0 < jumped and 6340.0 * jumped + 76.0 * math.sqrt(jumped) == pytest.approx(torque, rel=1e-9)
@@ -165,9 +165,35 @@ def test_automatic_lead_and_rate_limit_come_from_the_speed_loop():
     assert feedforward_lead(fixed) == 0.002 and twist_rate_limit(fixed) == 0.0
 
 
+def test_rate_limited_twist_ramp_is_a_two_degree_of_freedom_command():
+    # A jump larger than the limit: the reference moves by twist_step_max per sample, the motor
+    # inertia's current of that ramp goes straight to i_q*, and the PI sees the ramp one sample
+    # late through the rate estimate's low-pass.
+    p = with_overrides(preset("seed-harmonic"), {"compensation.twist_feedforward": 1.0, "control.speed_bandwidth": 36.7,
+                                                  "compensation.twist_model": "hysteretic"})
+    P = pack_params(p)
+    ts, n = 1.0 / 2000.0, 120.0
+    step_max = P[L.P_TWIST_STEP_MAX]
+    assert step_max == pytest.approx(twist_rate_limit(p) * ts, rel=1e-12)
+    c = np.zeros(L.NC)
+    c[L.C_FF_STARTED] = 1.0
+    c[L.C_TWIST_MODEL] = -84e-6
+    c[L.C_TWIST_FF_PREV] = -84e-6
+    c[L.C_DAHL_CMD] = c[L.C_DAHL_LEAD] = 0.3        # 0.6 N·m: the model jumps to Δθ > 0
+    w_ramp = n * step_max / ts
+    j_m, k_t = p.derived().motor_side_inertia, p.derived().torque_constant
+    seen = lost_motion_reference(c, P, 1e-3, ts, False)
+    assert seen == 0.0
+    assert c[L.C_TWIST_FF_PREV] == pytest.approx(-84e-6 + step_max, rel=1e-12)
+    assert c[L.C_TWIST_I_FF] == pytest.approx(j_m * w_ramp / ts / k_t, rel=1e-12)
+    seen = lost_motion_reference(c, P, 1e-3, ts, False)
+    assert seen == pytest.approx(P[L.P_LPF_A] * w_ramp, rel=1e-12)
+    assert c[L.C_TWIST_I_FF] == pytest.approx(0.0, abs=1e-12)   # the ramp's rate holds: no more torque
+
+
 def test_hysteretic_twist_model_beats_the_linear_one_at_the_reversals():
     # Measured at the study's tuned bandwidth with every model 10 % short (the harmonic+ff variant):
-    # sine HF 6.8e-5 (hysteretic) against 1.15e-4 rad/s (linear) over 30 s; here 12 s, two crossings.
+    # sine HF 5.8e-5 (hysteretic) against 1.15e-4 rad/s (linear) over 30 s; here 12 s, two crossings.
     short = {"compensation.friction_feedforward": 0.9, "compensation.cogging_feedforward": 0.9,
              "compensation.twist_feedforward": 0.9, "control.speed_bandwidth": 36.7}
     linear = _metrics(short, "sine", 12.0)

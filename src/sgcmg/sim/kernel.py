@@ -275,15 +275,16 @@ def bearing_torque_at_command(cmd, z, p):
 
 
 @law
-def gimbal_torque_at_command(cmd, c, p):
-    """Flexspline torque (N·m) the commanded motion needs: the bearing friction at the command plus
-    the base-coupling torque (the gimbal equation in steady motion).
+def gimbal_torque_at_command(cmd, z, c, p):
+    """Flexspline torque (N·m) the commanded motion needs: the bearing friction at the command cmd
+    (rad/s) with the Dahl state z (N·m), plus the base-coupling torque (the gimbal equation in
+    steady motion).
 
     The inertia term J_gwz·δ̈_cmd is left out: differentiated once more into the speed reference
     it turns a step command into a doublet that saturates the current, and on the seed's sine it
     changes the result by 0.3 %.
     """
-    return bearing_torque_at_command(cmd, c[L.C_DAHL_CMD], p) + c[L.C_T_GW]
+    return bearing_torque_at_command(cmd, z, p) + c[L.C_T_GW]
 
 
 @law
@@ -293,8 +294,10 @@ def expected_twist(cmd, c, p, ts):
 
     Linear model: T/K1.  Hysteretic model: the twist of
     :func:`sgcmg.models.harmonic_drive.twist_under_torque` under T, carried from sample to sample.
+    With a lead the bearing's Dahl state is the led command's own (``dahl_lead``).
     """
-    t = gimbal_torque_at_command(cmd, c, p)
+    z = c[L.C_DAHL_LEAD] if p[L.P_FF_LEAD] != 0.0 else c[L.C_DAHL_CMD]
+    t = gimbal_torque_at_command(cmd, z, c, p)
     if p[L.P_TWIST_HYST] == 0.0:
         return p[L.P_FF_TWIST] * t / p[L.P_K1]
     d = twist_under_torque(c[L.C_TWIST_MODEL], t, ts, p[L.P_K1], p[L.P_K_ST], p[L.P_ALPHA],
@@ -352,6 +355,46 @@ def feedforward_current(x, c, p, cmd, w_enc):
     return i_ff
 
 
+@law
+def lost_motion_reference(c, p, cmd, ts, first):
+    """Twist part of the motor-speed reference (rad/s) at one speed sample; sets ``twist_i_ff``.
+
+    The motor also winds up the twist the load is expected to need (:func:`expected_twist`), at most
+    ``twist_step_max`` per sample.  The twist model runs on the command led by ``ff_lead`` (the
+    lag of the loop that executes it), with its own Dahl state.  A rate-limited ramp is executed
+    as a two-degree-of-freedom command: the motor inertia's torque of the ramp goes to i_q*
+    directly, and the PI is given the ramp as its rate estimate will show it, one sample late
+    (the current acts over the next sample) and through the same low-pass; without that the PI
+    both follows the ramp late and then winds the motor back, and the twist rate reverses.
+    """
+    cmd_ff = cmd
+    if p[L.P_FF_LEAD] != 0.0:
+        last = cmd if first else c[L.C_CMD_LAST]
+        c[L.C_CMD_LAST] = cmd
+        cmd_ff = cmd + p[L.P_FF_LEAD] * (cmd - last) * p[L.P_INV_TS]
+        if first:
+            c[L.C_DAHL_LEAD] = c[L.C_DAHL_CMD]
+        c[L.C_DAHL_LEAD] = dahl_at_command(c[L.C_DAHL_LEAD], cmd_ff, ts, p)
+    if first:
+        # The hysteretic model starts where its creep ends, at T/K1.
+        z = c[L.C_DAHL_LEAD] if p[L.P_FF_LEAD] != 0.0 else c[L.C_DAHL_CMD]
+        c[L.C_TWIST_MODEL] = gimbal_torque_at_command(cmd_ff, z, c, p) / p[L.P_K1]
+        c[L.C_TWIST_FF_PREV] = expected_twist(cmd_ff, c, p, 0.0)
+    step = expected_twist(cmd_ff, c, p, ts) - c[L.C_TWIST_FF_PREV]
+    c[L.C_TWIST_FF_PREV] += step
+    w = p[L.P_RATIO] * step * p[L.P_INV_TS]
+    step_max = p[L.P_TWIST_STEP_MAX]
+    if step_max == 0.0:
+        return w
+    if abs(step) > step_max:
+        c[L.C_TWIST_FF_PREV] -= step - (step_max if step > 0.0 else -step_max)
+        w = p[L.P_RATIO] * (step_max if step > 0.0 else -step_max) * p[L.P_INV_TS]
+    c[L.C_TWIST_I_FF] = (w - c[L.C_TWIST_W_PREV]) * p[L.P_INV_TS] * p[L.P_INV_K_T] / p[L.P_INV_J_M]
+    c[L.C_TWIST_W_SEEN] += p[L.P_LPF_A] * (c[L.C_TWIST_W_PREV] - c[L.C_TWIST_W_SEEN])
+    c[L.C_TWIST_W_PREV] = w
+    return c[L.C_TWIST_W_SEEN]
+
+
 @block
 def speed_loop(c, x, p, cmd, inj):
     """One speed-loop sample: rate estimate, feedforward models, PI, observer, notch and current limit;
@@ -376,27 +419,10 @@ def speed_loop(c, x, p, cmd, inj):
     twist_ff = p[L.P_FF_TWIST] != 0.0
     first = c[L.C_FF_STARTED] == 0.0   # the first speed sample: start from its command, not from 0
     c[L.C_FF_STARTED] = 1.0
-    # The friction and twist models run on the command extrapolated by the lag they meet in the loop.
-    cmd_ff = cmd
-    if p[L.P_FF_LEAD] != 0.0:
-        last = cmd if first else c[L.C_CMD_LAST]
-        c[L.C_CMD_LAST] = cmd
-        cmd_ff = cmd + p[L.P_FF_LEAD] * (cmd - last) * p[L.P_INV_TS]
-    if twist_ff and first:
-        # The hysteretic model starts where its creep ends, at T/K1.
-        c[L.C_TWIST_MODEL] = gimbal_torque_at_command(cmd_ff, c, p) / p[L.P_K1]
-        c[L.C_TWIST_FF_PREV] = expected_twist(cmd_ff, c, p, 0.0)
     if twist_ff or p[L.P_FF_FRIC] != 0.0:
-        c[L.C_DAHL_CMD] = dahl_at_command(c[L.C_DAHL_CMD], cmd_ff, ts, p)
+        c[L.C_DAHL_CMD] = dahl_at_command(c[L.C_DAHL_CMD], cmd, ts, p)
     if twist_ff:
-        # Lost-motion compensation: the motor also winds up the twist the load is expected to need,
-        # at most twist_step_max per sample.
-        step = expected_twist(cmd_ff, c, p, ts) - c[L.C_TWIST_FF_PREV]
-        step_max = p[L.P_TWIST_STEP_MAX]
-        if step_max != 0.0 and abs(step) > step_max:
-            step = step_max if step > 0.0 else -step_max
-        w_ref += n * step * p[L.P_INV_TS]
-        c[L.C_TWIST_FF_PREV] += step
+        w_ref += lost_motion_reference(c, p, cmd, ts, first)
     err = w_ref - rate
     u = p[L.P_SPD_KP] * err + c[L.C_SPEED_INT]
     nb0, nb1, nb2, na1, na2 = p[L.P_NB0], p[L.P_NB1], p[L.P_NB2], p[L.P_NA1], p[L.P_NA2]
@@ -426,8 +452,10 @@ def speed_loop(c, x, p, cmd, inj):
         adapt_cogging(c, x, p, raw)
     i_ff = 0.0
     if p[L.P_FF_FRIC] != 0.0 or p[L.P_FF_COG] != 0.0:
-        i_ff = feedforward_current(x, c, p, cmd_ff, raw)
-        y += i_ff
+        i_ff = feedforward_current(x, c, p, cmd, raw)
+    if twist_ff and p[L.P_TWIST_STEP_MAX] != 0.0:
+        i_ff += c[L.C_TWIST_I_FF]
+    y += i_ff
     i_lim = p[L.P_I_LIM]
     if y > i_lim or y < -i_lim:
         y = i_lim if y > 0.0 else -i_lim

@@ -50,7 +50,7 @@ PARAM_NAMES = (
     "cog_mu",            # LMS step of the cogging coefficients, 1/(τ_a·f_s) (0: fixed table)
     "cog_obs_lag",       # delay of the observer estimate behind the encoder angle, s
     "cog_hp_a",          # low-pass coefficient of the slow part removed from the estimate
-    "ff_lead",           # lead of the friction and twist models on the command, s
+    "ff_lead",           # lead of the twist model on the command, s
     "twist_hyst",        # 1: the twist feedforward solves the hysteretic flexspline law
     "twist_step_max",    # largest change of the expected twist per speed sample, rad (0: none)
 )
@@ -92,6 +92,10 @@ CTRL_NAMES = (
     "cog_ref_theta", "cog_ref_sin", "cog_ref_cos",  # carried cogging reference (sim.kernel.run_case)
     "twist_model",       # twist of the hysteretic feedforward model, before the ff_twist fraction, rad
     "cmd_last",          # command of the previous speed sample, rad/s (the feedforward lead)
+    "dahl_lead",         # bearing Dahl torque at the led command (the twist model's), N·m
+    "twist_w_prev",      # twist part of the speed reference of the previous sample, rad/s (motor)
+    "twist_w_seen",      # that part as the rate estimate shows it (one sample late, low-passed), rad/s
+    "twist_i_ff",        # motor-inertia current of the twist ramp, A
 )
 
 #: Saved signals out[case, sample, :], SI; the spec's columns first.
