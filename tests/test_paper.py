@@ -137,6 +137,37 @@ def test_figures_embedded(study):
     assert "src=\"http" not in (out / "report.html").read_text(encoding="utf-8")
 
 
+def test_suppression_checks_in_the_study(study):
+    out, data = study
+    checks = data["suppression_checks"]
+    labels = {c["label"] for c in data["cases"]}
+    # One suppression row per compensated variant and scenario, a margins row per configuration.
+    assert {(c["label"], c["scenario"]) for c in checks if c["check"] == "suppression"} == {
+        (lab, sc) for lab in labels if lab.startswith("harmonic+") for sc in ("constant", "sine")}
+    assert {c["label"] for c in checks if c["check"] == "margins"} == labels
+    ident = next(c for c in checks if c["check"] == "identification")
+    assert ident["deviation"] == pytest.approx(abs(ident["identified"] / ident["predicted"] - 1), rel=1e-9)
+    assert ident["holds"] and ident["deviation"] < 0.03
+    assert "resonance_frf.png" in data["figures"] and (out / "resonance_frf.png").stat().st_size > 10_000
+
+
+def test_suppression_verdicts_follow_the_thresholds():
+    from sgcmg.studies.paper import evaluate_suppression_checks
+
+    def case(label, sc, hf, lf, gm=17.0, pm=45.0):
+        return {"label": label, "scenario": sc, "success": True, "rate_error_highfreq_rms": hf,
+                "rate_error_lowfreq_rms": lf, "gain_margin_db": gm, "phase_margin_deg": pm}
+    cases = [case("harmonic", sc, 1e-3, 1e-4) for sc in ("constant", "sine")]
+    cases += [case("harmonic+a", "constant", 0.99e-4, 1.09e-4), case("harmonic+a", "sine", 1.01e-4, 0.5e-4),
+              case("harmonic+b", "constant", 0.5e-4, 1.11e-4, gm=5.9), case("harmonic+b", "sine", 0.5e-4, 1e-4, gm=5.9)]
+    got = {(c["check"], c.get("label"), c.get("scenario")): c["holds"] for c in evaluate_suppression_checks(cases, None)}
+    assert got[("suppression", "harmonic+a", "constant")] is True       # 10.1x, LF +9 %
+    assert got[("suppression", "harmonic+a", "sine")] is False          # 9.9x
+    assert got[("suppression", "harmonic+b", "constant")] is False      # 20x but LF +11 %
+    assert got[("suppression", "harmonic+b", "sine")] is True
+    assert got[("margins", "harmonic+a", None)] is True and got[("margins", "harmonic+b", None)] is False
+
+
 def test_refuses_non_empty_out(tmp_path, capsys):
     (tmp_path / "keep.txt").write_text("x")
     assert main(["paper", "--quick", "--out", str(tmp_path)]) == 2

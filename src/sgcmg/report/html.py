@@ -125,6 +125,51 @@ CASE_COLUMNS = [("rate_error_mean", "rad/s"), ("rate_error_rms", "rad/s"), ("rat
                 ("convergence_max_change", "- (half step)"), ("converged", "")]
 
 
+def _suppression_section(data) -> str:
+    """Issue 5: the resonance predicted and identified, the notch, the load shift and the checks."""
+    res = data.get("resonance")
+    if res is None:
+        return "<p>No resonance analysis in this run.</p>"
+    pr, il, nl = res["predicted"], res["identified_linearised"], res["identified_nonlinear"]
+    rows = [("predicted (linearised model)", "resonance/predicted", pr),
+            ("identified, linearised plant (chirp FRF)", "resonance/identified_linearised", il)]
+    if nl is not None:
+        rows.append(("identified, nonlinear plant at 2 deg/s", "resonance/identified_nonlinear", nl))
+    ident = "".join(
+        f"<tr><td>{name}</td><td>{_num(f'{k}/resonance_frequency_hz', v.get('resonance_frequency_hz'), 'Hz')}</td>"
+        f"<td>{_num(f'{k}/resonance_damping', v.get('resonance_damping'))}</td>"
+        f"<td>{_num(f'{k}/antiresonance_frequency_hz', v.get('antiresonance_frequency_hz'), 'Hz')}</td></tr>"
+        for name, k, v in rows)
+    n, ls = res["notch"], res["load_shift"]
+    sup = []
+    for i, c in enumerate(data.get("suppression_checks", [])):
+        key = f"suppression_checks/{i}"
+        if c["check"] == "suppression":
+            what = (f"{html.escape(c['label'])}, {c['scenario']}: HF {_num(f'{key}/highfreq_ratio', c.get('highfreq_ratio'))}× "
+                    f"lower, LF change {_num(f'{key}/lowfreq_change', c.get('lowfreq_change'))}")
+        elif c["check"] == "margins":
+            what = (f"{html.escape(c['label'])}: GM {_num(f'{key}/gain_margin_db', c.get('gain_margin_db'), 'dB')}, "
+                    f"PM {_num(f'{key}/phase_margin_deg', c.get('phase_margin_deg'), 'deg')}")
+        else:
+            what = (f"identified {_num(f'{key}/identified', c.get('identified'), 'Hz')}, predicted "
+                    f"{_num(f'{key}/predicted', c.get('predicted'), 'Hz')}, deviation {_num(f'{key}/deviation', c.get('deviation'))}")
+        sup.append(f"<tr><td>{c['check']}</td><td>{what}</td><td>{html.escape(c.get('required', ''))}</td>"
+                   f"<td>{_verdict(c.get('holds'))}</td></tr>")
+    return f"""<p>The resonance is taken from the plant, not typed in: predicted from the linearised two-inertia model and
+identified from a chirp injected into i_q* (estimated FRF with coherence, figure <code>resonance_frf.png</code>).</p>
+<table><tr><th>source</th><th>f_r</th><th>ζ_r</th><th>f_a</th></tr>{ident}</table>
+<p>Notch (Tustin, pre-warped at its centre): centre {_num('resonance/notch/centre_predicted_hz', n['centre_predicted_hz'], 'Hz')}
+(predicted; identified {_num('resonance/notch/centre_identified_hz', n['centre_identified_hz'], 'Hz')}),
+depth {_num('resonance/notch/depth_db', n['depth_db'], 'dB')}, width {_num('resonance/notch/width', n['width'])}.
+Under the seed scenarios' flexspline torques ({_num('resonance/load_shift/load_range_nm/0', ls['load_range_nm'][0], 'N·m')} to
+{_num('resonance/load_shift/load_range_nm/1', ls['load_range_nm'][1], 'N·m')}) the K_st·|Δθ|^α term moves f_r to
+{_num('resonance/load_shift/f_r_at_max_load_hz', ls['f_r_at_max_load_hz'], 'Hz')}–{_num('resonance/load_shift/f_r_at_min_load_hz', ls['f_r_at_min_load_hz'], 'Hz')},
+outside the notch's band; the scheduled notch follows it (variant harmonic+scheduled-notch of
+<code>compensation_variants()</code>, docs/resonance.md).  The margins below are each configuration's own, at its
+tuned bandwidth; the identification and the margins in <code>resonance/margins</code> are on the preset's 5 Hz loop.</p>
+<table><tr><th>check</th><th>measured</th><th>required</th><th>verdict</th></tr>{''.join(sup)}</table>"""
+
+
 def _cases_table(data, key="cases") -> str:
     cases = data[key] if key == "cases" else data[key]["cases"]
     head = "".join(f"<th>{c}<br><small>{u}</small></th>" for c, u in CASE_COLUMNS)
@@ -407,13 +452,16 @@ the backward-difference rate and its 100 Hz low-pass. Margins are taken with the
 reference. Figures 6 and 7.</p>
 {_linear_table(data)}
 
-<h2>6. Figures</h2>
+<h2>6. Resonance suppression (issue 5)</h2>
+{_suppression_section(data)}
+
+<h2>7. Figures</h2>
 {figs}
 
-<h2>7. Metric definitions</h2>
+<h2>8. Metric definitions</h2>
 <table><tr><th>key</th><th>unit</th><th>definition</th></tr>{defs}</table>
 
-<h2>8. Assumptions and presets</h2>
+<h2>9. Assumptions and presets</h2>
 <ul>
 <li>Both motors cog at 1 % of their rated torque (geared 0.6 N·m → 0.006 N·m, 24 periods/rev for 8 poles in 12 slots;
 direct 20 N·m → 0.2 N·m, 288 periods/rev for 32 poles in 36 slots). This is an engineering estimate for slotted PMSMs.

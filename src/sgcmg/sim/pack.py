@@ -45,9 +45,9 @@ def cogging_lead(p: Params) -> float:
 
 
 def feedforward_lead(p: Params) -> float:
-    """Lead τ_ff (s) of the friction and twist models on the command: ``compensation.feedforward_lead``,
-    or when unset 1/(2π·f_c) with the hysteretic twist model (what the twist feedforward, entering
-    through the speed reference, loses in the closed speed loop of crossover f_c) and 0 otherwise."""
+    """Lead τ_ff (s) of the twist model on the command: ``compensation.feedforward_lead``, or when
+    unset 1/(2π·f_c) with the hysteretic twist model (the time constant of the closed speed loop of
+    crossover f_c that executes it; measured best between 1 and 1.5 times that) and 0 otherwise."""
     comp = p.compensation
     if comp.feedforward_lead is not None:
         return comp.feedforward_lead

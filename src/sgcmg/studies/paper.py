@@ -12,7 +12,9 @@ What it does, in order (each step is one line of progress on stderr):
    modal damping, open and closed speed loops and their margins;
 4. curves: errors against speed-loop bandwidth, bearing Coulomb torque, mesh
    friction and cogging level, and a design curve against the gear ratio
-   (each ratio tuned by the same rule);
+   (each ratio tuned by the same rule); the resonance predicted, identified by a
+   chirp, the notch design and the load shift (:mod:`sgcmg.studies.resonance`),
+   and the resonance-suppression checks of issue 5;
 5. figures, ``metrics.json`` and a self-contained ``report.html``, written
    into a staging folder that is renamed into place only when complete.
 
@@ -44,6 +46,7 @@ from ..params import Params, preset, with_overrides
 from ..sim.engine import simulate_batch
 from ..sim.pack import encoder_lsb
 from . import tuning_rule
+from .resonance import resonance_report
 from .variants import paper_variants
 
 __all__ = ["run_paper", "run_study", "CONFIG", "SCENARIOS", "evaluate_checks"]
@@ -65,6 +68,7 @@ CONFIG = {
         "mesh_scale": [0.0, 0.1, 0.25, 0.5, 1.0, 1.5, 2.0],
         "cogging_percent": [0.0, 0.25, 0.5, 1.0, 2.0, 4.0],
         "ratios": [30.0, 50.0, 80.0, 100.0, 120.0, 160.0, 200.0],
+        "frf_duration": 120.0,
     },
     "quick": {
         "durations": {"constant": 10.0, "sine": 20.0},
@@ -76,6 +80,7 @@ CONFIG = {
         "mesh_scale": [0.0, 0.5, 1.0],
         "cogging_percent": [0.0, 1.0, 4.0],
         "ratios": [50.0, 120.0, 200.0],
+        "frf_duration": 60.0,
     },
 }
 
@@ -90,6 +95,25 @@ ZERO_CROSSING_RATIO = 3.0
 RESONANCE_TOLERANCE = 0.05
 #: Largest relative change of a metric between the run and its rerun at half the plant step.
 CONVERGENCE_TOLERANCE = 0.01
+
+#: Resonance suppression (issue 5): high-frequency RMS at least this many times lower than the plain
+#: harmonic drive's, low-frequency RMS at most this fraction higher, margins at least these, and the
+#: identified resonance within this fraction of the predicted one on the linearised plant.
+SUPPRESSION_HF_RATIO = 10.0
+SUPPRESSION_LF_GROWTH = 0.10
+MIN_GAIN_MARGIN_DB = 6.0
+MIN_PHASE_MARGIN_DEG = 30.0
+IDENTIFICATION_TOLERANCE = 0.03
+
+#: The resonance figures of sgcmg.studies.resonance in the report, with their captions.
+RESONANCE_FIGURES = {
+    "resonance_frf": "Chirp identification of the speed-loop plant (i_q* → motor rate): estimated FRF with "
+                     "its coherence against the linear model, and the fitted resonance and anti-resonance.",
+    "resonance_loop": "Open speed loops of the plain harmonic drive and the compensated configurations, "
+                      "at the preset's 5 Hz bandwidth.",
+    "resonance_load_shift": "The two-inertia resonance against the flexspline torque (tangent stiffness "
+                            "K1 + α·K_st·|Δθ|^(α−1)), the seed scenarios' load range and the notch width.",
+}
 
 
 class Progress:
@@ -189,6 +213,45 @@ def evaluate_checks(cases: list[dict]) -> list[dict]:
         out.append({"check": "resonance", "scenario": sc, "harmonic": fp, "predicted": fr, "deviation": dev,
                     "required": f"|peak − predicted| ≤ {100 * RESONANCE_TOLERANCE:g} %",
                     "holds": bool(dev is not None and abs(dev) <= RESONANCE_TOLERANCE)})
+    return out
+
+
+def evaluate_suppression_checks(cases: list[dict], resonance: dict | None) -> list[dict]:
+    """Issue 5's checks: every ``harmonic+…`` case against the plain harmonic drive in its scenario, the
+    margins of every configuration, and the identified resonance against the predicted one."""
+    out = []
+    for sc in SCENARIOS:
+        h = _find(cases, "harmonic", sc)
+        if h is None or not h.get("success"):
+            continue
+        for c in cases:
+            if c.get("scenario") != sc or not str(c.get("label", "")).startswith("harmonic+"):
+                continue
+            hf, lf = c.get("rate_error_highfreq_rms"), c.get("rate_error_lowfreq_rms")
+            if not c.get("success") or not hf or lf is None:
+                out.append({"check": "suppression", "scenario": sc, "label": c["label"], "holds": False,
+                            "detail": "the run failed"})
+                continue
+            ratio = h["rate_error_highfreq_rms"] / hf
+            growth = lf / h["rate_error_lowfreq_rms"] - 1.0
+            out.append({"check": "suppression", "scenario": sc, "label": c["label"], "highfreq_ratio": ratio,
+                        "lowfreq_change": growth,
+                        "required": f"HF ≥ {SUPPRESSION_HF_RATIO:g}× lower, LF ≤ +{100 * SUPPRESSION_LF_GROWTH:g} %",
+                        "holds": bool(ratio >= SUPPRESSION_HF_RATIO and growth <= SUPPRESSION_LF_GROWTH)})
+    for c in cases:
+        if c.get("scenario") != next(iter(SCENARIOS)):
+            continue
+        gm, pm = c.get("gain_margin_db"), c.get("phase_margin_deg")
+        out.append({"check": "margins", "label": c["label"], "gain_margin_db": gm, "phase_margin_deg": pm,
+                    "required": f"GM ≥ {MIN_GAIN_MARGIN_DB:g} dB, PM ≥ {MIN_PHASE_MARGIN_DEG:g}°",
+                    "holds": bool(gm is not None and pm is not None and gm >= MIN_GAIN_MARGIN_DB
+                                  and pm >= MIN_PHASE_MARGIN_DEG)})
+    if resonance is not None:
+        dev = resonance["identified_vs_predicted_error"]["resonance"]
+        out.append({"check": "identification", "identified": resonance["identified_linearised"]["resonance_frequency_hz"],
+                    "predicted": resonance["predicted"]["resonance_frequency_hz"], "deviation": dev,
+                    "required": f"|identified − predicted| ≤ {100 * IDENTIFICATION_TOLERANCE:g} % (linearised plant)",
+                    "holds": bool(dev <= IDENTIFICATION_TOLERANCE)})
     return out
 
 
@@ -380,6 +443,11 @@ def run_study(quick: bool = False, progress: Progress | None = None) -> tuple[di
     curves["cogging_percent"] = _curve(seed_p, cfg["cogging_percent"],
                                        lambda p, v: {"motor.cogging_torque": rated_torque(p) * v / 100.0}, cfg)
 
+    prog.step("resonance: prediction, chirp identification, notch design, load shift")
+    # On the preset (5 Hz loop): the chirp test identifies the plant, and the slow loop only keeps
+    # the rotor turning through the friction.
+    resonance = resonance_report(preset("seed-harmonic"), frf_duration=cfg["frf_duration"])
+
     prog.step(f"design curve against gear ratio ({len(cfg['ratios'])} ratios, each tuned by the rule)")
     ratio_rows = []
     base_h = preset("seed-harmonic")
@@ -413,6 +481,8 @@ def run_study(quick: bool = False, progress: Progress | None = None) -> tuple[di
         "tuning": tuning,
         "cases": cases,
         "checks": evaluate_checks(cases),
+        "suppression_checks": evaluate_suppression_checks(cases, resonance),
+        "resonance": {k: v for k, v in resonance.items() if k != "figures"},
         "reference_preset_bandwidth": {"cases": ref_5hz, "checks": evaluate_checks(ref_5hz)},
         "without_cogging": {"cases": no_cog, "checks": evaluate_checks(no_cog)},
         "linear": linear,
@@ -420,7 +490,7 @@ def run_study(quick: bool = False, progress: Progress | None = None) -> tuple[di
         "curves": curves,
         "config": cfg,
     }
-    return data, {"results": results, "tuned": dict(tuned)}
+    return data, {"results": results, "tuned": dict(tuned), "resonance_figures": resonance.get("figures", {})}
 
 
 def run_paper(args) -> int:
@@ -431,11 +501,14 @@ def run_paper(args) -> int:
 
     out = Path(args.out)
     stage = prepare_output(out, bool(getattr(args, "overwrite", False)))
-    prog = Progress(9)
+    prog = Progress(10)
     try:
         data, runs = run_study(bool(getattr(args, "quick", False)), prog)
         prog.step("figures and report")
         figures = make_figures(data, runs, stage)
+        for name, png in runs["resonance_figures"].items():
+            (stage / f"{name}.png").write_bytes(png)
+            figures.append({"file": f"{name}.png", "caption": RESONANCE_FIGURES[name]})
         data["figures"] = [f["file"] for f in figures]
         data["total_time"] = prog.elapsed
         write_json(stage / "metrics.json", data)
@@ -448,6 +521,8 @@ def run_paper(args) -> int:
         raise
     held = sum(1 for c in data["checks"] if c["holds"] is True)
     judged = sum(1 for c in data["checks"] if c["holds"] is not None)
+    sup = data["suppression_checks"]
     print(f"seed study written to {out}/ (report.html, metrics.json, {len(figures)} figures); "
-          f"{held}/{judged} of the issue's checks hold; total time {data['total_time']:.1f} s", file=sys.stderr)
+          f"{held}/{judged} of the seed's checks hold, {sum(c['holds'] for c in sup)}/{len(sup)} of the "
+          f"resonance-suppression checks; total time {data['total_time']:.1f} s", file=sys.stderr)
     return 0
