@@ -348,10 +348,14 @@ def test_twist_under_torque_inverts_the_flexspline_law(alpha):
         if abs(t - k1 * d0) <= h0:
             continue
         d = twist_under_torque(d0, t, 5e-4, k1, k_st, alpha, 1 / band)
-        direction = 1.0 if t > k1 * d0 + h0 * 0 and t - k1 * d0 > 0 else -1.0
-        # On the branch of the direction it moved, and the nearest such twist on that side.
+        direction = 1.0 if t > k1 * d0 else -1.0
+        # On the branch of the direction it moved ...
         assert flexspline_torque(d, direction, k1, k_st, alpha, 1 / band) == pytest.approx(t, rel=1e-9, abs=1e-12)
         assert (d - d0) * direction > 0
+        # ... and the nearest such twist: the branch stays short of t all the way from d0 to d.
+        between = d0 + (d - d0) * np.linspace(0.0, 0.999, 200)
+        branch = k1 * between + direction * k_st * np.abs(between) ** alpha
+        assert np.all(direction * (branch - t) < 0)
         # Mirror symmetry of the loop.
         assert twist_under_torque(-d0, -t, 5e-4, k1, k_st, alpha, 1 / band) == pytest.approx(-d, rel=1e-12)
     if alpha < 1.0:
