@@ -10,8 +10,8 @@ import sgcmg
 from sgcmg.params import preset, with_overrides
 from sgcmg.sim import layout as L
 from sgcmg.params import ParameterError
-from sgcmg.sim.kernel import adapt_cogging, dahl_at_command, expected_twist, feedforward_current, lost_motion_reference
-from sgcmg.sim.pack import cogging_lead, feedforward_lead, pack_params, reversal_jump, twist_rate_limit
+from sgcmg.sim.kernel import adapt_cogging, dahl_at_command, expected_twist, feedforward_current, lost_motion_reference, speed_loop
+from sgcmg.sim.pack import cogging_lead, feedforward_lead, initial_controller, initial_state, pack_params, reversal_jump, twist_rate_limit
 
 
 def test_friction_feedforward_is_the_v6_torque_balance():
@@ -142,10 +142,11 @@ def test_hysteretic_twist_model_holds_then_jumps_at_a_load_reversal():
     assert 0.0 < jumped and 6340.0 * jumped + 76.0 * math.sqrt(jumped) == pytest.approx(torque, rel=1e-9)
     with pytest.raises(ParameterError, match="twist_model"):
         with_overrides(preset("seed-harmonic"), {"compensation.twist_model": "hysteretic"})
-    with pytest.raises(ParameterError, match="hysteresis_exp"):
-        with_overrides(preset("seed-harmonic"), {"compensation.twist_feedforward": 1.0,
-                                                 "compensation.twist_model": "hysteretic",
-                                                 "harmonic_drive.hysteresis_exp": 1.5})
+    for bad in ({"harmonic_drive.hysteresis_exp": 1.5}, {"harmonic_drive.hysteresis_exp": 0.9999,
+                                                         "harmonic_drive.hysteresis_coeff": 12680.0}):
+        with pytest.raises(ParameterError, match="hysteresis_exp"):
+            with_overrides(preset("seed-harmonic"), {"compensation.twist_feedforward": 1.0,
+                                                     "compensation.twist_model": "hysteretic", **bad})
 
 
 def test_automatic_lead_and_rate_limit_come_from_the_speed_loop():
@@ -165,6 +166,23 @@ def test_automatic_lead_and_rate_limit_come_from_the_speed_loop():
     assert feedforward_lead(fixed) == 0.002 and twist_rate_limit(fixed) == 0.0
 
 
+def test_twist_feedforward_winds_the_first_samples_dahl_step():
+    # A command already moving at t = 0: the first speed sample winds the twist of the Dahl state's
+    # first step, ff·(z₁ − z₀)/K1, into the reference (it starts from the twist of z₀ = 0, not z₁).
+    p = with_overrides(preset("seed-harmonic"), {"compensation.twist_feedforward": 0.9, "scenario.name": "constant"})
+    P = pack_params(p)
+    x = initial_state(p)
+    c = initial_controller(p, x)
+    ts, n, v = 1.0 / 2000.0, 120.0, math.radians(2.0)
+    speed_loop(c, x, P, v, 0.0)
+    z1 = dahl_at_command(0.0, v, ts, P)
+    assert z1 > 0.04
+    wound = 0.9 * z1 / 6340.0
+    assert c[L.C_TWIST_FF_PREV] == pytest.approx(0.9 * (0.3 + 0.05 * v + z1) / 6340.0, rel=1e-12)
+    err = n * v + n * wound / ts                     # the motor rate estimate is still 0
+    assert c[L.C_SPEED_INT] == pytest.approx(P[L.P_SPD_KI] * ts * err, rel=1e-9)
+
+
 def test_rate_limited_twist_ramp_is_a_two_degree_of_freedom_command():
     # A jump larger than the limit: the reference moves by twist_step_max per sample, the motor
     # inertia's current of that ramp goes straight to i_q*, and the PI sees the ramp one sample
@@ -176,24 +194,24 @@ def test_rate_limited_twist_ramp_is_a_two_degree_of_freedom_command():
     step_max = P[L.P_TWIST_STEP_MAX]
     assert step_max == pytest.approx(twist_rate_limit(p) * ts, rel=1e-12)
     c = np.zeros(L.NC)
-    c[L.C_FF_STARTED] = 1.0
     c[L.C_TWIST_MODEL] = -84e-6
     c[L.C_TWIST_FF_PREV] = -84e-6
     c[L.C_DAHL_CMD] = c[L.C_DAHL_LEAD] = 0.3        # 0.6 N·m: the model jumps to Δθ > 0
+    c[L.C_CMD_LAST] = 1e-3
     w_ramp = n * step_max / ts
     j_m, k_t = p.derived().motor_side_inertia, p.derived().torque_constant
-    seen = lost_motion_reference(c, P, 1e-3, ts, False)
+    seen = lost_motion_reference(c, P, 1e-3, ts)
     assert seen == 0.0
     assert c[L.C_TWIST_FF_PREV] == pytest.approx(-84e-6 + step_max, rel=1e-12)
     assert c[L.C_TWIST_I_FF] == pytest.approx(j_m * w_ramp / ts / k_t, rel=1e-12)
-    seen = lost_motion_reference(c, P, 1e-3, ts, False)
+    seen = lost_motion_reference(c, P, 1e-3, ts)
     assert seen == pytest.approx(P[L.P_LPF_A] * w_ramp, rel=1e-12)
     assert c[L.C_TWIST_I_FF] == pytest.approx(0.0, abs=1e-12)   # the ramp's rate holds: no more torque
 
 
 def test_hysteretic_twist_model_beats_the_linear_one_at_the_reversals():
     # Measured at the study's tuned bandwidth with every model 10 % short (the harmonic+ff variant):
-    # sine HF 5.8e-5 (hysteretic) against 1.15e-4 rad/s (linear) over 30 s; here 12 s, two crossings.
+    # sine HF 5.7e-5 (hysteretic) against 1.15e-4 rad/s (linear) over 30 s; here 12 s, two crossings.
     short = {"compensation.friction_feedforward": 0.9, "compensation.cogging_feedforward": 0.9,
              "compensation.twist_feedforward": 0.9, "control.speed_bandwidth": 36.7}
     linear = _metrics(short, "sine", 12.0)

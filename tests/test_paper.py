@@ -154,18 +154,24 @@ def test_suppression_checks_in_the_study(study):
 def test_suppression_verdicts_follow_the_thresholds():
     from sgcmg.studies.paper import evaluate_suppression_checks
 
-    def case(label, sc, hf, lf, gm=17.0, pm=45.0):
+    def case(label, sc, hf, lf):
         return {"label": label, "scenario": sc, "success": True, "rate_error_highfreq_rms": hf,
-                "rate_error_lowfreq_rms": lf, "gain_margin_db": gm, "phase_margin_deg": pm}
+                "rate_error_lowfreq_rms": lf}
     cases = [case("harmonic", sc, 1e-3, 1e-4) for sc in ("constant", "sine")]
     cases += [case("harmonic+a", "constant", 0.99e-4, 1.09e-4), case("harmonic+a", "sine", 1.01e-4, 0.5e-4),
-              case("harmonic+b", "constant", 0.5e-4, 1.11e-4, gm=5.9), case("harmonic+b", "sine", 0.5e-4, 1e-4, gm=5.9)]
-    got = {(c["check"], c.get("label"), c.get("scenario")): c["holds"] for c in evaluate_suppression_checks(cases, None)}
+              case("harmonic+b", "constant", 0.5e-4, 1.11e-4), case("harmonic+b", "sine", 0.0, 1e-4)]
+    linear = {"harmonic": {"stable": True, "gain_margin_db": 17.0, "phase_margin_deg": 45.0},
+              "harmonic+a": {"stable": True, "gain_margin_db": None, "phase_margin_deg": 30.0},   # GM infinite
+              "harmonic+b": {"stable": True, "gain_margin_db": 5.9, "phase_margin_deg": 45.0},
+              "harmonic+c": {"stable": False, "gain_margin_db": None, "phase_margin_deg": None}}
+    got = {(c["check"], c.get("label"), c.get("scenario")): c["holds"]
+           for c in evaluate_suppression_checks(cases, linear, None)}
     assert got[("suppression", "harmonic+a", "constant")] is True       # 10.1x, LF +9 %
     assert got[("suppression", "harmonic+a", "sine")] is False          # 9.9x
     assert got[("suppression", "harmonic+b", "constant")] is False      # 20x but LF +11 %
-    assert got[("suppression", "harmonic+b", "sine")] is True
-    assert got[("margins", "harmonic+a", None)] is True and got[("margins", "harmonic+b", None)] is False
+    assert got[("suppression", "harmonic+b", "sine")] is True           # no HF error left at all
+    assert got[("margins", "harmonic+a", None)] is True
+    assert got[("margins", "harmonic+b", None)] is False and got[("margins", "harmonic+c", None)] is False
 
 
 def test_refuses_non_empty_out(tmp_path, capsys):

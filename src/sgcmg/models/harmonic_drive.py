@@ -55,7 +55,8 @@ def hysteresis_branch(dtheta, k1, k_st, alpha, direction):
 @law
 def branch_turning_twist(k1, k_st, alpha):
     """Twist d_m (rad) where the loading branch turns: for α < 1 it rises on Δθ < −d_m and falls on
-    (−d_m, 0), ``d_m = (α·K_st/K1)^(1/(1−α))`` (36 µrad for the seed); 0 for α ≥ 1 (monotone)."""
+    (−d_m, 0), ``d_m = (α·K_st/K1)^(1/(1−α))`` (36 µrad for the seed); 0 for α = 1 (monotone while
+    K_st < K1).  α > 1 is not supported (the branch falls again at large |Δθ|)."""
     if alpha >= 1.0 or k_st == 0.0:
         return 0.0
     return (alpha * k_st / k1) ** (1.0 / (1.0 - alpha))
@@ -94,7 +95,7 @@ def twist_under_torque(dtheta, torque, dt, k1, k_st, alpha, inv_band):
     if abs(r) <= h:
         target = torque / k1
         moved = dtheta + dt * r / (h * inv_band)
-        return target if (moved - target) * (dtheta - target) < 0.0 else moved
+        return target if (moved > target) != (dtheta > target) else moved
     # Solved on the loading branch; the unloading branch is that branch turned through 180°.
     s = 1.0 if r > 0.0 else -1.0
     d, t = s * dtheta, s * torque

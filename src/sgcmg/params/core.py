@@ -205,11 +205,12 @@ def _check_consistency(p: Params) -> None:
                 "key 'compensation.twist_model' = 'hysteretic': models the twist of the lost-motion "
                 "feedforward, which is off (compensation.twist_feedforward = 0); allowed: 'linear', or a "
                 "twist_feedforward > 0")
-        if hd.hysteresis_exp > 1.0 or (hd.hysteresis_exp == 1.0 and hd.hysteresis_coeff >= hd.stiffness):
+        # The branches must rise outside (−d_m, d_m) with d_m = (α·K_st/K1)^(1/(1−α)) well below 1 rad.
+        if hd.hysteresis_exp > 1.0 or hd.hysteresis_exp * hd.hysteresis_coeff >= hd.stiffness:
             raise ParameterError(
                 f"key 'compensation.twist_model' = 'hysteretic': solves the flexspline law for the twist, "
-                f"which needs harmonic_drive.hysteresis_exp ≤ 1 (and hysteresis_coeff < stiffness at 1); "
-                f"it is {hd.hysteresis_exp:g} (K_st = {hd.hysteresis_coeff:g}, K1 = {hd.stiffness:g}); "
+                f"which needs harmonic_drive.hysteresis_exp α ≤ 1 and α·hysteresis_coeff < stiffness; it has "
+                f"α = {hd.hysteresis_exp:g}, K_st = {hd.hysteresis_coeff:g}, K1 = {hd.stiffness:g}; "
                 "allowed: 'linear'")
     if p.scenario.name == "table" and not p.scenario.table:
         raise ParameterError("key 'scenario.table' is empty: scenario 'table' needs a CSV file 't,gimbal_rate_cmd'")

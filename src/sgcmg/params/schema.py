@@ -320,15 +320,16 @@ class CompensationParams(_Section):
     feedforward_lead: float | None = _p(None, "s", "τ_ff", "E: lag of the closed speed loop",
                                         "the twist model runs on the command extrapolated τ_ff ahead (with its "
                                         "own Dahl state; the friction current is not led); unset = automatic: "
-                                        "1/(2π·f_c) (f_c = control.speed_bandwidth) with twist_model = "
-                                        "'hysteretic', else 0", lo=0.0, hi=1.0, optional=True)
+                                        "1/ω_c (ω_c = kp·K_t/J, 2π·control.speed_bandwidth for the default "
+                                        "gains) with twist_model = 'hysteretic', else 0", lo=0.0, hi=1.0, optional=True)
     twist_rate_limit: float | None = _p(None, "rad/s", "", "E: the jump spread over the speed loop's lag",
                                         "largest twist rate the lost-motion feedforward asks for; a limited "
                                         "ramp is run as a two-degree-of-freedom command (the motor inertia's "
                                         "current fed forward, the PI shown the ramp as its rate estimate sees "
                                         "it); unset = automatic: the hysteretic model's jump at a load reversal "
-                                        "times 2π·f_c (0.0097 rad/s for the seed at 36.7 Hz) with twist_model = "
-                                        "'hysteretic', else none; 0 = none", lo=0.0, hi=1e3, optional=True)
+                                        "times ω_c (0.0097 rad/s for the seed at 36.7 Hz) with twist_model = "
+                                        "'hysteretic', else none; 0 = none (and the ramp goes to the PI "
+                                        "alone)", lo=0.0, hi=1e3, optional=True)
 
 
 @dataclass(frozen=True, slots=True)

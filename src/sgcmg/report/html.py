@@ -164,8 +164,10 @@ depth {_num('resonance/notch/depth_db', n['depth_db'], 'dB')}, width {_num('reso
 Under the seed scenarios' flexspline torques ({_num('resonance/load_shift/load_range_nm/0', ls['load_range_nm'][0], 'N·m')} to
 {_num('resonance/load_shift/load_range_nm/1', ls['load_range_nm'][1], 'N·m')}) the K_st·|Δθ|^α term moves f_r to
 {_num('resonance/load_shift/f_r_at_max_load_hz', ls['f_r_at_max_load_hz'], 'Hz')}–{_num('resonance/load_shift/f_r_at_min_load_hz', ls['f_r_at_min_load_hz'], 'Hz')},
-outside the notch's band; the scheduled notch follows it (variant harmonic+scheduled-notch of
-<code>compensation_variants()</code>, docs/resonance.md).  The margins below are each configuration's own, at its
+{'outside' if ls['outside_notch'] else 'inside'} the notch's band
+({_num('resonance/load_shift/notch_band_hz/0', ls['notch_band_hz'][0], 'Hz')}–{_num('resonance/load_shift/notch_band_hz/1', ls['notch_band_hz'][1], 'Hz')});
+the scheduled notch follows it (variant harmonic+scheduled-notch of <code>compensation_variants()</code>,
+docs/resonance.md).  The three resonance figures are at the end of section 7.  The margins below are each configuration's own, at its
 tuned bandwidth; the identification and the margins in <code>resonance/margins</code> are on the preset's 5 Hz loop.</p>
 <table><tr><th>check</th><th>measured</th><th>required</th><th>verdict</th></tr>{''.join(sup)}</table>"""
 

@@ -356,7 +356,18 @@ def feedforward_current(x, c, p, cmd, w_enc):
 
 
 @law
-def lost_motion_reference(c, p, cmd, ts, first):
+def start_lost_motion(c, p, cmd):
+    """The twist feedforward's state at its first speed sample (command cmd, rad/s), before the Dahl
+    models advance: it winds from the twist of this command, not from a jump to it.  The hysteretic
+    model starts where its creep ends, at T/K1."""
+    c[L.C_CMD_LAST] = cmd
+    c[L.C_DAHL_LEAD] = c[L.C_DAHL_CMD]
+    c[L.C_TWIST_MODEL] = gimbal_torque_at_command(cmd, c[L.C_DAHL_CMD], c, p) / p[L.P_K1]
+    c[L.C_TWIST_FF_PREV] = expected_twist(cmd, c, p, 0.0)
+
+
+@law
+def lost_motion_reference(c, p, cmd, ts):
     """Twist part of the motor-speed reference (rad/s) at one speed sample; sets ``twist_i_ff``.
 
     The motor also winds up the twist the load is expected to need (:func:`expected_twist`), at most
@@ -369,17 +380,9 @@ def lost_motion_reference(c, p, cmd, ts, first):
     """
     cmd_ff = cmd
     if p[L.P_FF_LEAD] != 0.0:
-        last = cmd if first else c[L.C_CMD_LAST]
+        cmd_ff = cmd + p[L.P_FF_LEAD] * (cmd - c[L.C_CMD_LAST]) * p[L.P_INV_TS]
         c[L.C_CMD_LAST] = cmd
-        cmd_ff = cmd + p[L.P_FF_LEAD] * (cmd - last) * p[L.P_INV_TS]
-        if first:
-            c[L.C_DAHL_LEAD] = c[L.C_DAHL_CMD]
         c[L.C_DAHL_LEAD] = dahl_at_command(c[L.C_DAHL_LEAD], cmd_ff, ts, p)
-    if first:
-        # The hysteretic model starts where its creep ends, at T/K1.
-        z = c[L.C_DAHL_LEAD] if p[L.P_FF_LEAD] != 0.0 else c[L.C_DAHL_CMD]
-        c[L.C_TWIST_MODEL] = gimbal_torque_at_command(cmd_ff, z, c, p) / p[L.P_K1]
-        c[L.C_TWIST_FF_PREV] = expected_twist(cmd_ff, c, p, 0.0)
     step = expected_twist(cmd_ff, c, p, ts) - c[L.C_TWIST_FF_PREV]
     c[L.C_TWIST_FF_PREV] += step
     w = p[L.P_RATIO] * step * p[L.P_INV_TS]
@@ -417,12 +420,13 @@ def speed_loop(c, x, p, cmd, inj):
     c[L.C_RATE_EST] = rate
     w_ref = n * cmd
     twist_ff = p[L.P_FF_TWIST] != 0.0
-    first = c[L.C_FF_STARTED] == 0.0   # the first speed sample: start from its command, not from 0
-    c[L.C_FF_STARTED] = 1.0
+    if twist_ff and c[L.C_FF_STARTED] == 0.0:
+        c[L.C_FF_STARTED] = 1.0
+        start_lost_motion(c, p, cmd)
     if twist_ff or p[L.P_FF_FRIC] != 0.0:
         c[L.C_DAHL_CMD] = dahl_at_command(c[L.C_DAHL_CMD], cmd, ts, p)
     if twist_ff:
-        w_ref += lost_motion_reference(c, p, cmd, ts, first)
+        w_ref += lost_motion_reference(c, p, cmd, ts)
     err = w_ref - rate
     u = p[L.P_SPD_KP] * err + c[L.C_SPEED_INT]
     nb0, nb1, nb2, na1, na2 = p[L.P_NB0], p[L.P_NB1], p[L.P_NB2], p[L.P_NA1], p[L.P_NA2]
@@ -453,9 +457,11 @@ def speed_loop(c, x, p, cmd, inj):
     i_ff = 0.0
     if p[L.P_FF_FRIC] != 0.0 or p[L.P_FF_COG] != 0.0:
         i_ff = feedforward_current(x, c, p, cmd, raw)
+        y += i_ff
     if twist_ff and p[L.P_TWIST_STEP_MAX] != 0.0:
-        i_ff += c[L.C_TWIST_I_FF]
-    y += i_ff
+        # Kept out of i_ff: it accelerates the motor inertia, which the observer's model holds,
+        # and cancels no disturbance.
+        y += c[L.C_TWIST_I_FF]
     i_lim = p[L.P_I_LIM]
     if y > i_lim or y < -i_lim:
         y = i_lim if y > 0.0 else -i_lim

@@ -85,7 +85,7 @@ CTRL_NAMES = (
     "iff",               # feedforward part of iq_ref, A
     "iff_prev",          # feedforward part of iq_prev, A
     "dahl_cmd",          # bearing Dahl torque expected at the commanded rate (feedforward model), N·m
-    "ff_started",        # 1 once the speed loop has run a sample (the feedforward's first command)
+    "ff_started",        # 1 once the twist feedforward has seen a command
     "twist_ff_prev",     # expected twist of the previous speed sample, rad
     "cog_a_s", "cog_a_c",  # cogging feedforward coefficients of sin and cos n·θ, N·m
     "dob_slow",          # slow part of the observer estimate, N·m

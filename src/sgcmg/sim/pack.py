@@ -46,14 +46,21 @@ def cogging_lead(p: Params) -> float:
 
 def feedforward_lead(p: Params) -> float:
     """Lead τ_ff (s) of the twist model on the command: ``compensation.feedforward_lead``, or when
-    unset 1/(2π·f_c) with the hysteretic twist model (the time constant of the closed speed loop of
-    crossover f_c that executes it; measured best between 1 and 1.5 times that) and 0 otherwise."""
+    unset 1/ω_c with the hysteretic twist model (the time constant of the closed speed loop that
+    executes it; of 0.5, 1, 1.5 and 2 times that, 1 measured best) and 0 otherwise."""
     comp = p.compensation
     if comp.feedforward_lead is not None:
         return comp.feedforward_lead
     if comp.twist_model != "hysteretic":
         return 0.0
-    return 1.0 / (2 * math.pi * p.control.speed_bandwidth)
+    return 1.0 / speed_crossover(p)
+
+
+def speed_crossover(p: Params) -> float:
+    """Rigid-body crossover ω_c = kp·K_t/J (rad/s) of the speed loop: 2π·f_c when the gains come from
+    control.speed_bandwidth (parameters.md V8), and what control.speed_kp gives otherwise."""
+    d = p.derived()
+    return d.speed_kp * d.torque_constant / d.total_inertia_at_motor
 
 
 def reversal_jump(p: Params) -> float:
@@ -71,13 +78,13 @@ def reversal_jump(p: Params) -> float:
 def twist_rate_limit(p: Params) -> float:
     """Largest twist rate (rad/s) the lost-motion feedforward asks for (0 = none):
     ``compensation.twist_rate_limit``, or when unset with the hysteretic model the reversal jump
-    spread over the closed speed loop's lag 1/(2π·f_c)."""
+    spread over the closed speed loop's lag 1/ω_c (:func:`speed_crossover`)."""
     comp = p.compensation
     if comp.twist_rate_limit is not None:
         return comp.twist_rate_limit
     if comp.twist_model != "hysteretic":
         return 0.0
-    return reversal_jump(p) * 2 * math.pi * p.control.speed_bandwidth
+    return reversal_jump(p) * speed_crossover(p)
 
 
 def _adaptation_values(p: Params) -> dict:

@@ -216,9 +216,10 @@ def evaluate_checks(cases: list[dict]) -> list[dict]:
     return out
 
 
-def evaluate_suppression_checks(cases: list[dict], resonance: dict | None) -> list[dict]:
+def evaluate_suppression_checks(cases: list[dict], linear: dict, resonance: dict | None) -> list[dict]:
     """Issue 5's checks: every ``harmonic+…`` case against the plain harmonic drive in its scenario, the
-    margins of every configuration, and the identified resonance against the predicted one."""
+    margins of every configuration (``linear``: :func:`linear_summary` by label), and the identified
+    resonance against the predicted one."""
     out = []
     for sc in SCENARIOS:
         h = _find(cases, "harmonic", sc)
@@ -228,24 +229,24 @@ def evaluate_suppression_checks(cases: list[dict], resonance: dict | None) -> li
             if c.get("scenario") != sc or not str(c.get("label", "")).startswith("harmonic+"):
                 continue
             hf, lf = c.get("rate_error_highfreq_rms"), c.get("rate_error_lowfreq_rms")
-            if not c.get("success") or not hf or lf is None:
+            if not c.get("success") or hf is None or lf is None:
                 out.append({"check": "suppression", "scenario": sc, "label": c["label"], "holds": False,
                             "detail": "the run failed"})
                 continue
-            ratio = h["rate_error_highfreq_rms"] / hf
+            ratio = h["rate_error_highfreq_rms"] / hf if hf > 0.0 else math.inf
             growth = lf / h["rate_error_lowfreq_rms"] - 1.0
             out.append({"check": "suppression", "scenario": sc, "label": c["label"], "highfreq_ratio": ratio,
                         "lowfreq_change": growth,
                         "required": f"HF ≥ {SUPPRESSION_HF_RATIO:g}× lower, LF ≤ +{100 * SUPPRESSION_LF_GROWTH:g} %",
                         "holds": bool(ratio >= SUPPRESSION_HF_RATIO and growth <= SUPPRESSION_LF_GROWTH)})
-    for c in cases:
-        if c.get("scenario") != next(iter(SCENARIOS)):
-            continue
-        gm, pm = c.get("gain_margin_db"), c.get("phase_margin_deg")
-        out.append({"check": "margins", "label": c["label"], "gain_margin_db": gm, "phase_margin_deg": pm,
-                    "required": f"GM ≥ {MIN_GAIN_MARGIN_DB:g} dB, PM ≥ {MIN_PHASE_MARGIN_DEG:g}°",
-                    "holds": bool(gm is not None and pm is not None and gm >= MIN_GAIN_MARGIN_DB
-                                  and pm >= MIN_PHASE_MARGIN_DEG)})
+    for label, lin in linear.items():
+        # A margin is None when it is infinite (no crossing); the loop must be stable either way.
+        gm, pm = lin.get("gain_margin_db"), lin.get("phase_margin_deg")
+        out.append({"check": "margins", "label": label, "gain_margin_db": gm, "phase_margin_deg": pm,
+                    "stable": bool(lin.get("stable")),
+                    "required": f"stable, GM ≥ {MIN_GAIN_MARGIN_DB:g} dB, PM ≥ {MIN_PHASE_MARGIN_DEG:g}°",
+                    "holds": bool(lin.get("stable") and (gm is None or gm >= MIN_GAIN_MARGIN_DB)
+                                  and (pm is None or pm >= MIN_PHASE_MARGIN_DEG))})
     if resonance is not None:
         dev = resonance["identified_vs_predicted_error"]["resonance"]
         out.append({"check": "identification", "identified": resonance["identified_linearised"]["resonance_frequency_hz"],
@@ -481,7 +482,7 @@ def run_study(quick: bool = False, progress: Progress | None = None) -> tuple[di
         "tuning": tuning,
         "cases": cases,
         "checks": evaluate_checks(cases),
-        "suppression_checks": evaluate_suppression_checks(cases, resonance),
+        "suppression_checks": evaluate_suppression_checks(cases, linear, resonance),
         "resonance": {k: v for k, v in resonance.items() if k != "figures"},
         "reference_preset_bandwidth": {"cases": ref_5hz, "checks": evaluate_checks(ref_5hz)},
         "without_cogging": {"cases": no_cog, "checks": evaluate_checks(no_cog)},
