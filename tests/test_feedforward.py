@@ -164,6 +164,11 @@ def test_automatic_lead_and_rate_limit_come_from_the_speed_loop():
     assert feedforward_lead(linear) == 0.0 and twist_rate_limit(linear) == 0.0
     fixed = with_overrides(p, {"compensation.feedforward_lead": 0.002, "compensation.twist_rate_limit": 0.0})
     assert feedforward_lead(fixed) == 0.002 and twist_rate_limit(fixed) == 0.0
+    # Explicit gains: the loop's own crossover kp·K_t/J sets both (twice the kp, half the lead).
+    d = p.derived()
+    stiffer = with_overrides(p, {"control.speed_kp": 2.0 * d.speed_kp, "control.speed_ki": d.speed_ki})
+    assert feedforward_lead(stiffer) == pytest.approx(tau / 2, rel=1e-12)
+    assert twist_rate_limit(stiffer) == pytest.approx(2 * twist_rate_limit(p), rel=1e-12)
 
 
 def test_twist_feedforward_winds_the_first_samples_dahl_step():
