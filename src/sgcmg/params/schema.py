@@ -315,7 +315,7 @@ class CompensationParams(_Section):
     twist_model: str = _p("linear", "-", "", "E: the seed's flexspline law read backwards",
                           "twist the lost-motion feedforward expects: 'linear' = T/K1, or 'hysteretic' = the "
                           "flexspline law K1·Δθ + K_st·|Δθ|^α·sign(Δθ̇) solved for Δθ under T, with its creep "
-                          "between the branches and its jump at a load reversal (needs α ≤ 1)",
+                          "between the branches and its jump at a load reversal (needs α ≤ 1 and α·K_st < K1)",
                           choices=("linear", "hysteretic"))
     feedforward_lead: float | None = _p(None, "s", "τ_ff", "E: lag of the closed speed loop",
                                         "the twist model runs on the command extrapolated τ_ff ahead (with its "

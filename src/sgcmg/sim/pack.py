@@ -11,7 +11,7 @@ from ..params import Params
 from . import layout as L
 
 __all__ = ["pack_params", "initial_state", "initial_controller", "notch_coefficients_for", "encoder_lsb", "cogging_lead",
-           "feedforward_lead", "reversal_jump", "twist_rate_limit"]
+           "feedforward_lead", "reversal_jump", "speed_crossover", "twist_rate_limit"]
 
 
 def encoder_lsb(bits: int) -> float:

@@ -49,7 +49,7 @@ from . import tuning_rule
 from .resonance import resonance_report
 from .variants import paper_variants
 
-__all__ = ["run_paper", "run_study", "CONFIG", "SCENARIOS", "evaluate_checks"]
+__all__ = ["run_paper", "run_study", "CONFIG", "SCENARIOS", "evaluate_checks", "evaluate_suppression_checks"]
 
 DEG = 180.0 / math.pi
 
