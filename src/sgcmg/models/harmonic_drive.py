@@ -46,13 +46,6 @@ def flexspline_torque(dtheta, dtheta_rate, k1, k_st, alpha, inv_band):
 
 
 @law
-def hysteresis_branch(dtheta, k1, k_st, alpha, direction):
-    """Flexspline torque on a branch of the hysteresis loop, ``K1·Δθ + direction·K_st·|Δθ|^α`` (N·m):
-    direction = +1 while the twist grows (loading), −1 while it shrinks."""
-    return k1 * dtheta + direction * k_st * abs(dtheta) ** alpha
-
-
-@law
 def branch_turning_twist(k1, k_st, alpha):
     """Twist d_m (rad) where the loading branch turns: for α < 1 it rises on Δθ < −d_m and falls on
     (−d_m, 0), ``d_m = (α·K_st/K1)^(1/(1−α))`` (36 µrad for the seed); 0 for α = 1 (monotone while
@@ -64,11 +57,12 @@ def branch_turning_twist(k1, k_st, alpha):
 
 @law
 def _branch_root(torque, lo, hi, k1, k_st, alpha, direction):
-    """The twist in [lo, hi] (rad) where the branch, increasing there, equals torque (N·m); bisection
-    to the last bit (60 halvings of at most a few mrad)."""
+    """The twist in [lo, hi] (rad) where the branch of :func:`flexspline_torque` with Δθ̇ of sign
+    ``direction``, increasing there, equals torque (N·m); bisection to the last bit (60 halvings of
+    at most a few mrad)."""
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        if hysteresis_branch(mid, k1, k_st, alpha, direction) < torque:
+        if flexspline_torque(mid, direction, k1, k_st, alpha, 1.0) < torque:
             lo = mid
         else:
             hi = mid
@@ -100,10 +94,10 @@ def twist_under_torque(dtheta, torque, dt, k1, k_st, alpha, inv_band):
     s = 1.0 if r > 0.0 else -1.0
     d, t = s * dtheta, s * torque
     d_m = branch_turning_twist(k1, k_st, alpha)
-    if d < -d_m and t <= hysteresis_branch(-d_m, k1, k_st, alpha, 1.0):
+    if d < -d_m and t <= flexspline_torque(-d_m, 1.0, k1, k_st, alpha, 1.0):
         return s * _branch_root(t, d, -d_m, k1, k_st, alpha, 1.0)
     lo = max(d, 0.0)
     hi = lo + abs(t) / k1 + 1e-12
-    while hysteresis_branch(hi, k1, k_st, alpha, 1.0) < t:
+    while flexspline_torque(hi, 1.0, k1, k_st, alpha, 1.0) < t:
         hi *= 2.0
     return s * _branch_root(t, lo, hi, k1, k_st, alpha, 1.0)

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from ..models.harmonic_drive import branch_turning_twist, hysteresis_branch, twist_under_torque
+from ..models.harmonic_drive import branch_turning_twist, flexspline_torque, twist_under_torque
 from ..params import Params
 from . import layout as L
 
@@ -71,7 +71,7 @@ def reversal_jump(p: Params) -> float:
     d_m = branch_turning_twist(k1, k_st, alpha)
     if d_m == 0.0:
         return 0.0
-    t_top = hysteresis_branch(-d_m, k1, k_st, alpha, 1.0)
+    t_top = flexspline_torque(-d_m, 1.0, k1, k_st, alpha, 1.0)   # the loading branch's top
     return d_m + twist_under_torque(0.0, t_top, 0.0, k1, k_st, alpha, 1.0)
 
 
