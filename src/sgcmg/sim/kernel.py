@@ -384,14 +384,13 @@ def lost_motion_reference(c, p, cmd, ts):
         c[L.C_CMD_LAST] = cmd
         c[L.C_DAHL_LEAD] = dahl_at_command(c[L.C_DAHL_LEAD], cmd_ff, ts, p)
     step = expected_twist(cmd_ff, c, p, ts) - c[L.C_TWIST_FF_PREV]
+    step_max = p[L.P_TWIST_STEP_MAX]
+    if step_max != 0.0 and abs(step) > step_max:
+        step = step_max if step > 0.0 else -step_max
     c[L.C_TWIST_FF_PREV] += step
     w = p[L.P_RATIO] * step * p[L.P_INV_TS]
-    step_max = p[L.P_TWIST_STEP_MAX]
     if step_max == 0.0:
         return w
-    if abs(step) > step_max:
-        c[L.C_TWIST_FF_PREV] -= step - (step_max if step > 0.0 else -step_max)
-        w = p[L.P_RATIO] * (step_max if step > 0.0 else -step_max) * p[L.P_INV_TS]
     c[L.C_TWIST_I_FF] = (w - c[L.C_TWIST_W_PREV]) * p[L.P_INV_TS] * p[L.P_INV_K_T] / p[L.P_INV_J_M]
     c[L.C_TWIST_W_SEEN] += p[L.P_LPF_A] * (c[L.C_TWIST_W_PREV] - c[L.C_TWIST_W_SEEN])
     c[L.C_TWIST_W_PREV] = w
