@@ -135,7 +135,10 @@ def test_hysteretic_twist_model_holds_then_jumps_at_a_load_reversal():
     c[L.C_TWIST_MODEL] = -84e-6
     c[L.C_DAHL_CMD] = c[L.C_DAHL_LEAD] = -0.3       # bearing torque 0.3 − 0.3 + 5e-5 N·m
     held = expected_twist(1e-3, c, P, 5e-4)
-    assert -84e-6 < held < -83.9e-6                 # creeps by < 0.1 µrad in a sample
+    assert -84e-6 < held < -83.9e-6                 # creeps by < 0.1 µrad in a sample ...
+    # ... at the regularised law's rate band·(T − K1·Δθ)/(K_st·|Δθ|^α), T = 5e-5 N·m, band 1e-4 rad/s.
+    creep = 1e-4 * (5e-5 + 6340.0 * 84e-6) / (76.0 * math.sqrt(84e-6))
+    assert held == pytest.approx(-84e-6 + 5e-4 * creep, rel=1e-9)
     c[L.C_DAHL_CMD] = c[L.C_DAHL_LEAD] = 0.0        # 0.3 N·m, above the branch's top
     jumped = expected_twist(1e-3, c, P, 5e-4)
     torque = 0.3 + 0.05 * 1e-3                      # Coulomb + viscous at 1 mrad/s
