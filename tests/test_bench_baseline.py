@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import sgcmg
-from sgcmg.bench_baseline import simulate_baseline
+from sgcmg.bench.baseline_python import simulate_baseline
 
 #: Largest |kernel − baseline| allowed, as a fraction of the signal's peak |value|.
 TOL = {"gimbal_rate": 1e-3, "motor_speed": 5e-3, "i_q": 1e-3, "u_q": 1e-3, "iq_ref": 1e-3, "dahl_torque": 1e-3}
@@ -53,7 +53,22 @@ def test_baseline_matches_kernel_sine_quantised_encoders():
 
 
 def test_baseline_does_not_use_the_kernel():
-    import sgcmg.bench_baseline as b
+    """The baseline imports none of the kernel's modules or laws (any form of import, anywhere in the file)."""
+    import ast
 
-    src = open(b.__file__, encoding="utf-8").read()
-    assert "kernel" not in "".join(line for line in src.splitlines() if line.startswith(("import", "from")))
+    import sgcmg.bench.baseline_python as b
+
+    tree = ast.parse(open(b.__file__, encoding="utf-8").read())
+    imported = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            imported.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = "sgcmg.bench" if node.level == 1 else "sgcmg" if node.level == 2 else ""
+            stem = ".".join(x for x in (base, node.module) if x)
+            imported.add(stem)
+            imported.update(f"{stem}.{a.name}" for a in node.names)
+    forbidden = {"sgcmg", "sgcmg.api", "sgcmg.sim.kernel", "sgcmg.sim.plant", "sgcmg.sim.integrators",
+                 "sgcmg.sim.controllers", "sgcmg.sim.feedforward", "sgcmg.sim.engine", "sgcmg.models.friction",
+                 "sgcmg.models.harmonic_drive", "sgcmg.models.pmsm", "sgcmg.models.gimbal", "numba"}
+    assert imported and not imported & forbidden, imported & forbidden

@@ -6,7 +6,7 @@
   servo is at rest and nothing excites the unstable loop).
 - Counters: current-limit, integrator-clamp, voltage-saturation and stick
   counters are nonzero exactly when a run leans on that limit.
-- Steady torque balance (parameters.md V6) and the pre-run feasibility checks.
+- Steady torque balance (docs/parameters.md §V6) and the pre-run feasibility checks.
 - Convergence: halving the plant step changes the metrics of an RK4 run far
   less than those of a Heun (RK2) run, and the flag follows the tolerance.
 """
@@ -19,11 +19,13 @@ import math
 import numpy as np
 import pytest
 
-from sgcmg.analysis.convergence import compare_metrics, convergence_check, convergence_check_batch, convergence_columns
-from sgcmg.analysis.steady import check_case_limits, check_feasible, steady_motor_torque
+from sgcmg.analysis.convergence import compare_metrics, convergence_columns
+from sgcmg.studies.convergence import convergence_check, convergence_check_batch
+from sgcmg.analysis.feasibility import check_case_limits, check_feasible
+from sgcmg.analysis.steady import steady_motor_torque
 from sgcmg.cli import main
 from sgcmg.params import ParameterError, preset, with_overrides
-from sgcmg.sim.engine import simulate
+from sgcmg import simulate
 
 UNSTABLE = {"control.current_kp": 200.0, "motor.dc_bus_voltage": 1e4}  # 2.5x the discrete bound 2·L/T = 80 V/A
 STEP_AT = 1.0
@@ -230,7 +232,8 @@ def test_convergence_cannot_double_the_maximum_substeps():
 def test_band_stiffness_warning_only_where_the_band_chatters():
     # The seed's cases are inside RK4's real-axis limit; a 0.01 rad/s base rate puts ~19 N·m through
     # the flexspline, and its twist-rate band becomes a damper too stiff for one step per tick.
-    from sgcmg.analysis.steady import band_step_warnings, scenario_demand
+    from sgcmg.analysis.feasibility import band_step_warnings
+    from sgcmg.analysis.steady import scenario_demand
 
     for name in ("seed-harmonic", "seed-direct"):
         for scenario in ("constant", "sine"):

@@ -10,12 +10,16 @@ import sgcmg
 from sgcmg.params import preset, with_overrides
 from sgcmg.sim import layout as L
 from sgcmg.params import ParameterError
-from sgcmg.sim.kernel import adapt_cogging, dahl_at_command, expected_twist, feedforward_current, lost_motion_reference, speed_loop
-from sgcmg.sim.pack import cogging_lead, feedforward_lead, initial_controller, initial_state, pack_params, reversal_jump, twist_rate_limit
+from sgcmg.control.feedforward import cogging_lead, feedforward_lead, twist_rate_limit
+from sgcmg.models.harmonic_drive import reversal_jump
+from sgcmg.sim.controllers import speed_loop
+from sgcmg.sim.feedforward import adapt_cogging, dahl_at_command, expected_twist, feedforward_current, lost_motion_reference
+from sgcmg.sim.layout import State
+from sgcmg.sim.pack import initial_controller, initial_state, pack
 
 
 def test_friction_feedforward_is_the_v6_torque_balance():
-    # Seed geared drive at 2 deg/s, gain 1: (T_fp + T_fh + (2·K_c + K_v·δ̇)/N)/K_t (parameters.md V5, V6).
+    # Seed geared drive at 2 deg/s, gain 1: (T_fp + T_fh + (2·K_c + K_v·δ̇)/N)/K_t (docs/parameters.md §V5, V6).
     p = with_overrides(preset("seed-harmonic"), {"compensation.friction_feedforward": 1.0,
                                                   "motor.cogging_torque": 0.0})
     w_g = math.radians(2.0)
@@ -25,21 +29,21 @@ def test_friction_feedforward_is_the_v6_torque_balance():
     t_fg = 2 * 0.3 + 0.05 * w_g
     expected = (t_fp + t_fh + t_fg / 120.0) / 0.3
     c = np.zeros(L.NC)
-    c[L.C_DAHL_CMD] = 0.3   # the Dahl state saturated at K_c after sliding forward
-    i_ff = feedforward_current(np.zeros(7), c, pack_params(p), w_g, 0.0)
+    c[L.CTRL.dahl_cmd] = 0.3   # the Dahl state saturated at K_c after sliding forward
+    i_ff = feedforward_current(State(*np.zeros(7)), c, pack(p), w_g, 0.0)
     assert i_ff == pytest.approx(expected, rel=1e-12)
     # Odd in the command (with the Dahl state reversed), and scaled by the gain.
-    c[L.C_DAHL_CMD] = -0.3
-    assert feedforward_current(np.zeros(7), c, pack_params(p), -w_g, 0.0) == pytest.approx(-expected, rel=1e-12)
-    c[L.C_DAHL_CMD] = 0.3
+    c[L.CTRL.dahl_cmd] = -0.3
+    assert feedforward_current(State(*np.zeros(7)), c, pack(p), -w_g, 0.0) == pytest.approx(-expected, rel=1e-12)
+    c[L.CTRL.dahl_cmd] = 0.3
     half = with_overrides(p, {"compensation.friction_feedforward": 0.5})
-    assert feedforward_current(np.zeros(7), c, pack_params(half), w_g, 0.0) == pytest.approx(0.5 * expected, rel=1e-12)
+    assert feedforward_current(State(*np.zeros(7)), c, pack(half), w_g, 0.0) == pytest.approx(0.5 * expected, rel=1e-12)
 
 
 def test_commanded_dahl_state_follows_the_closed_form_rise():
-    # λ = 1 at a constant rate v from 0: T(t) = K_c·(1 − exp(−σ·v·t/K_c)) (parameters.md V9).
+    # λ = 1 at a constant rate v from 0: T(t) = K_c·(1 − exp(−σ·v·t/K_c)) (docs/parameters.md §V4).
     p = preset("seed-harmonic")
-    P = pack_params(p)
+    P = pack(p)
     v, ts = math.radians(2.0), 1.0 / p.control.speed_loop_rate
     z = 0.0
     for k in range(1, 41):
@@ -48,7 +52,7 @@ def test_commanded_dahl_state_follows_the_closed_form_rise():
     assert dahl_at_command(z, 0.0, ts, P) == z                       # at rest it holds
     assert dahl_at_command(z, -v, ts, P) < z                          # a reversal unloads it
     # λ = 2: u = 1 − T/K_c obeys u' = −(σ·v/K_c)·u², so T = K_c·(1 − 1/(1 + σ·v·t/K_c)).
-    q = pack_params(with_overrides(p, {"bearing.dahl_exp": 2.0}))
+    q = pack(with_overrides(p, {"bearing.dahl_exp": 2.0}))
     z = 0.0
     for k in range(1, 401):
         z = dahl_at_command(z, v, ts, q)
@@ -61,26 +65,26 @@ def test_anticogging_cancels_the_cogging_torque_at_the_encoder_angle():
                                                   "sensors.motor_encoder_bits": 0})
     theta = 0.0123
     x = np.zeros(7)
-    x[L.X_MOTOR_ANGLE] = theta
+    x[L.STATE.motor_angle] = theta
     c = np.zeros(L.NC)
-    c[L.C_COG_A_S] = 0.006    # the table g·A, as initial_controller sets it
-    P = pack_params(with_overrides(p, {"compensation.cogging_lead": 0.0}))
-    i_ff = feedforward_current(x, c, P, 0.0, 3.0)
+    c[L.CTRL.cog_a_s] = 0.006    # the table g·A, as initial_controller sets it
+    P = pack(with_overrides(p, {"compensation.cogging_lead": 0.0}))
+    i_ff = feedforward_current(State(*x), c, P, 0.0, 3.0)
     # −A·sin(n·θ)/K_t with A = 0.006 N·m, n = 24, K_t = 0.30 N·m/A (the preset's cogging).
     assert i_ff == pytest.approx(-0.006 * math.sin(24 * theta) / 0.3, rel=1e-12)
     # With the lead τ the angle is advanced by τ times the encoder rate (3 rad/s here).
     tau = cogging_lead(p)
     assert tau == pytest.approx(0.5 / 2000 + 1 / (2 * math.pi * 1000) + 0.5 / 20000, rel=1e-12)
-    i_lead = feedforward_current(x, c, pack_params(p), 0.0, 3.0)
+    i_lead = feedforward_current(State(*x), c, pack(p), 0.0, 3.0)
     assert i_lead == pytest.approx(-0.006 * math.sin(24 * (theta + 3.0 * tau)) / 0.3, rel=1e-12)
 
 
 def test_expected_twist_is_the_gimbal_torque_over_the_catalogue_stiffness():
     p = with_overrides(preset("seed-harmonic"), {"compensation.twist_feedforward": 0.8})
-    P = pack_params(p)
+    P = pack(p)
     c = np.zeros(L.NC)
     v = math.radians(2.0)
-    c[L.C_DAHL_CMD], c[L.C_T_GW] = 0.25, 0.7
+    c[L.CTRL.dahl_cmd], c[L.CTRL.t_gw] = 0.25, 0.7
     # Bearing Coulomb ('sum' reading) + viscous + Dahl state + T_gw, over K1, times 0.8 (no J·δ̈ term).
     torque = 0.3 + 0.05 * v + 0.25 + 0.7
     assert expected_twist(v, c, P, 5e-4) == pytest.approx(0.8 * torque / 6340.0, rel=1e-12)
@@ -130,16 +134,16 @@ def test_hysteretic_twist_model_holds_then_jumps_at_a_load_reversal():
     # only creeps; past the top of the loading branch (0.228 N·m at −36 µrad) it jumps to Δθ > 0.
     p = with_overrides(preset("seed-harmonic"), {"compensation.twist_feedforward": 1.0,
                                                   "compensation.twist_model": "hysteretic"})
-    P = pack_params(p)
+    P = pack(p)
     c = np.zeros(L.NC)
-    c[L.C_TWIST_MODEL] = -84e-6
-    c[L.C_DAHL_CMD] = c[L.C_DAHL_LEAD] = -0.3       # bearing torque 0.3 − 0.3 + 5e-5 N·m
+    c[L.CTRL.twist_model] = -84e-6
+    c[L.CTRL.dahl_cmd] = c[L.CTRL.dahl_lead] = -0.3       # bearing torque 0.3 − 0.3 + 5e-5 N·m
     held = expected_twist(1e-3, c, P, 5e-4)
     assert -84e-6 < held < -83.9e-6                 # creeps by < 0.1 µrad in a sample ...
     # ... at the regularised law's rate band·(T − K1·Δθ)/(K_st·|Δθ|^α), T = 5e-5 N·m, band 1e-4 rad/s.
     creep = 1e-4 * (5e-5 + 6340.0 * 84e-6) / (76.0 * math.sqrt(84e-6))
     assert held == pytest.approx(-84e-6 + 5e-4 * creep, rel=1e-9)
-    c[L.C_DAHL_CMD] = c[L.C_DAHL_LEAD] = 0.0        # 0.3 N·m, above the branch's top
+    c[L.CTRL.dahl_cmd] = c[L.CTRL.dahl_lead] = 0.0        # 0.3 N·m, above the branch's top
     jumped = expected_twist(1e-3, c, P, 5e-4)
     torque = 0.3 + 0.05 * 1e-3                      # Coulomb + viscous at 1 mrad/s
     assert 0.0 < jumped and 6340.0 * jumped + 76.0 * math.sqrt(jumped) == pytest.approx(torque, rel=1e-9)
@@ -161,7 +165,7 @@ def test_automatic_lead_and_rate_limit_come_from_the_speed_loop():
     d_m = (0.5 * 76.0 / 6340.0) ** 2
     top = -6340.0 * d_m + 76.0 * math.sqrt(d_m)
     s = (-76.0 + math.sqrt(76.0**2 + 4 * 6340.0 * top)) / (2 * 6340.0)
-    assert reversal_jump(p) == pytest.approx(d_m + s * s, rel=1e-9)
+    assert reversal_jump(6340.0, 76.0, 0.5) == pytest.approx(d_m + s * s, rel=1e-9)
     assert twist_rate_limit(p) == pytest.approx((d_m + s * s) / tau, rel=1e-9)
     linear = with_overrides(p, {"compensation.twist_model": "linear"})
     assert feedforward_lead(linear) == 0.0 and twist_rate_limit(linear) == 0.0
@@ -178,17 +182,17 @@ def test_twist_feedforward_winds_the_first_samples_dahl_step():
     # A command already moving at t = 0: the first speed sample winds the twist of the Dahl state's
     # first step, ff·(z₁ − z₀)/K1, into the reference (it starts from the twist of z₀ = 0, not z₁).
     p = with_overrides(preset("seed-harmonic"), {"compensation.twist_feedforward": 0.9, "scenario.name": "constant"})
-    P = pack_params(p)
+    P = pack(p)
     x = initial_state(p)
     c = initial_controller(p, x)
     ts, n, v = 1.0 / 2000.0, 120.0, math.radians(2.0)
-    speed_loop(c, x, P, v, 0.0)
+    speed_loop(c, State(*x), P, v, 0.0)
     z1 = dahl_at_command(0.0, v, ts, P)
     assert z1 > 0.04
     wound = 0.9 * z1 / 6340.0
-    assert c[L.C_TWIST_FF_PREV] == pytest.approx(0.9 * (0.3 + 0.05 * v + z1) / 6340.0, rel=1e-12)
+    assert c[L.CTRL.twist_ff_prev] == pytest.approx(0.9 * (0.3 + 0.05 * v + z1) / 6340.0, rel=1e-12)
     err = n * v + n * wound / ts                     # the motor rate estimate is still 0
-    assert c[L.C_SPEED_INT] == pytest.approx(P[L.P_SPD_KI] * ts * err, rel=1e-9)
+    assert c[L.CTRL.speed_int] == pytest.approx(P[L.PARAM.spd_ki] * ts * err, rel=1e-9)
 
 
 def test_rate_limited_twist_ramp_is_a_two_degree_of_freedom_command():
@@ -197,24 +201,24 @@ def test_rate_limited_twist_ramp_is_a_two_degree_of_freedom_command():
     # late through the rate estimate's low-pass.
     p = with_overrides(preset("seed-harmonic"), {"compensation.twist_feedforward": 1.0, "control.speed_bandwidth": 36.7,
                                                   "compensation.twist_model": "hysteretic"})
-    P = pack_params(p)
+    P = pack(p)
     ts, n = 1.0 / 2000.0, 120.0
-    step_max = P[L.P_TWIST_STEP_MAX]
+    step_max = P[L.PARAM.twist_step_max]
     assert step_max == pytest.approx(twist_rate_limit(p) * ts, rel=1e-12)
     c = np.zeros(L.NC)
-    c[L.C_TWIST_MODEL] = -84e-6
-    c[L.C_TWIST_FF_PREV] = -84e-6
-    c[L.C_DAHL_CMD] = c[L.C_DAHL_LEAD] = 0.3        # 0.6 N·m: the model jumps to Δθ > 0
-    c[L.C_CMD_LAST] = 1e-3
+    c[L.CTRL.twist_model] = -84e-6
+    c[L.CTRL.twist_ff_prev] = -84e-6
+    c[L.CTRL.dahl_cmd] = c[L.CTRL.dahl_lead] = 0.3        # 0.6 N·m: the model jumps to Δθ > 0
+    c[L.CTRL.cmd_last] = 1e-3
     w_ramp = n * step_max / ts
     j_m, k_t = p.derived().motor_side_inertia, p.derived().torque_constant
     seen = lost_motion_reference(c, P, 1e-3, ts)
     assert seen == 0.0
-    assert c[L.C_TWIST_FF_PREV] == pytest.approx(-84e-6 + step_max, rel=1e-12)
-    assert c[L.C_TWIST_I_FF] == pytest.approx(j_m * w_ramp / ts / k_t, rel=1e-12)
+    assert c[L.CTRL.twist_ff_prev] == pytest.approx(-84e-6 + step_max, rel=1e-12)
+    assert c[L.CTRL.twist_i_ff] == pytest.approx(j_m * w_ramp / ts / k_t, rel=1e-12)
     seen = lost_motion_reference(c, P, 1e-3, ts)
-    assert seen == pytest.approx(P[L.P_LPF_A] * w_ramp, rel=1e-12)
-    assert c[L.C_TWIST_I_FF] == pytest.approx(0.0, abs=1e-12)   # the ramp's rate holds: no more torque
+    assert seen == pytest.approx(P[L.PARAM.lpf_a] * w_ramp, rel=1e-12)
+    assert c[L.CTRL.twist_i_ff] == pytest.approx(0.0, abs=1e-12)   # the ramp's rate holds: no more torque
 
 
 def test_hysteretic_twist_model_beats_the_linear_one_at_the_reversals():
@@ -242,37 +246,37 @@ def test_cogging_adaptation_step_moves_the_coefficients_towards_the_true_cogging
     p = with_overrides(preset("seed-harmonic"), {"compensation.cogging_feedforward": 0.9,
                                                   "compensation.cogging_adaptation": 1.0,
                                                   "sensors.motor_encoder_bits": 0})
-    P = pack_params(p)
-    mu, lag = P[L.P_COG_MU], P[L.P_COG_OBS_LAG]
+    P = pack(p)
+    mu, lag = P[L.PARAM.cog_mu], P[L.PARAM.cog_obs_lag]
     assert mu == pytest.approx(1.0 / 2000.0)
     x = np.zeros(7)
-    x[L.X_MOTOR_ANGLE] = 0.37
+    x[L.STATE.motor_angle] = 0.37
     w = 4.2                                      # rad/s: 16 Hz cogging, above the 2 Hz freeze
     phase = 24 * (0.37 - lag * w)
     a, a_s, a_c = 0.006, 0.0054, 0.0003
     c = np.zeros(L.NC)
-    c[L.C_COG_A_S], c[L.C_COG_A_C] = a_s, a_c
-    c[L.C_DOB_EST] = -(a - a_s) * math.sin(phase) + a_c * math.cos(phase)
-    adapt_cogging(c, x, P, w)
-    d = c[L.C_DOB_EST] - c[L.C_DOB_SLOW]
-    assert c[L.C_COG_A_S] == pytest.approx(a_s - 2 * mu * d * math.sin(phase), rel=1e-12)
-    assert c[L.C_COG_A_C] == pytest.approx(a_c - 2 * mu * d * math.cos(phase), rel=1e-12)
-    assert abs(c[L.C_COG_A_S] - a) < a - a_s            # closer to A
+    c[L.CTRL.cog_a_s], c[L.CTRL.cog_a_c] = a_s, a_c
+    c[L.CTRL.dob_est] = -(a - a_s) * math.sin(phase) + a_c * math.cos(phase)
+    adapt_cogging(c, State(*x), P, w)
+    d = c[L.CTRL.dob_est] - c[L.CTRL.dob_slow]
+    assert c[L.CTRL.cog_a_s] == pytest.approx(a_s - 2 * mu * d * math.sin(phase), rel=1e-12)
+    assert c[L.CTRL.cog_a_c] == pytest.approx(a_c - 2 * mu * d * math.cos(phase), rel=1e-12)
+    assert abs(c[L.CTRL.cog_a_s] - a) < a - a_s            # closer to A
     # Below a 2 Hz cogging frequency the coefficients stay (the phase hardly moves).
-    before = (c[L.C_COG_A_S], c[L.C_COG_A_C])
-    adapt_cogging(c, x, P, 0.1)
-    assert (c[L.C_COG_A_S], c[L.C_COG_A_C]) == before
+    before = (c[L.CTRL.cog_a_s], c[L.CTRL.cog_a_c])
+    adapt_cogging(c, State(*x), P, 0.1)
+    assert (c[L.CTRL.cog_a_s], c[L.CTRL.cog_a_c]) == before
     # Mean LMS dynamics over a turning rotor: the error (A − a_s, a_c) decays as exp(−t/τ_a), so after
     # τ_a = 1 s (2000 samples) it is e^-1 of where it started.
     c = np.zeros(L.NC)
-    c[L.C_COG_A_S], c[L.C_COG_A_C] = a_s, a_c
+    c[L.CTRL.cog_a_s], c[L.CTRL.cog_a_c] = a_s, a_c
     e0 = math.hypot(a - a_s, a_c)
     for k in range(2000):
-        x[L.X_MOTOR_ANGLE] = 0.37 + w * k / 2000.0
-        ph = 24 * (x[L.X_MOTOR_ANGLE] - lag * w)
-        c[L.C_DOB_EST] = -(a - c[L.C_COG_A_S]) * math.sin(ph) + c[L.C_COG_A_C] * math.cos(ph)
-        adapt_cogging(c, x, P, w)
-    assert math.hypot(a - c[L.C_COG_A_S], c[L.C_COG_A_C]) / e0 == pytest.approx(math.exp(-1.0), rel=0.1)
+        x[L.STATE.motor_angle] = 0.37 + w * k / 2000.0
+        ph = 24 * (x[L.STATE.motor_angle] - lag * w)
+        c[L.CTRL.dob_est] = -(a - c[L.CTRL.cog_a_s]) * math.sin(ph) + c[L.CTRL.cog_a_c] * math.cos(ph)
+        adapt_cogging(c, State(*x), P, w)
+    assert math.hypot(a - c[L.CTRL.cog_a_s], c[L.CTRL.cog_a_c]) / e0 == pytest.approx(math.exp(-1.0), rel=0.1)
 
 
 def test_adaptive_anticogging_learns_a_table_10_percent_short():

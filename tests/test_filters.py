@@ -13,7 +13,7 @@ from sgcmg.control.filters import (
     notch_response_analytic,
 )
 
-FS = 2000.0  # speed-loop rate, parameters.md 1e
+FS = 2000.0  # speed-loop rate, docs/parameters.md §1e
 
 
 @pytest.mark.parametrize("f0", [15.9, 120.0, 700.0])

@@ -1,7 +1,7 @@
 """Tests of sweep generation, H1 estimation and the resonance fit (sgcmg.analysis.frf).
 
 The identification is run on the linear two-inertia plant of
-parameters.md V3, simulated exactly (ZOH discretisation), so the true
+docs/parameters.md §V3, simulated exactly (ZOH discretisation), so the true
 resonance and anti-resonance are known in closed form.
 """
 
@@ -14,7 +14,8 @@ import pytest
 from scipy import signal
 
 from sgcmg.analysis.frf import chirp, estimate_frf, fit_resonance
-from sgcmg.analysis.linear import modal_damping, resonance_frequencies, two_inertia_plant
+from sgcmg.analysis.linear import modal_damping, two_inertia_plant
+from sgcmg.models.two_inertia import frequencies as resonance_frequencies
 
 J_M, J_L, K1, N = 1.5e-4, 0.9, 6340.0, 120.0
 K_VH, K_V = 2e-4, 0.05

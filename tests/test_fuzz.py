@@ -348,7 +348,7 @@ def test_generated_csv_tables_validate_or_exit_2(table, tmp_path, capsys):
     (b"# bench\nt,gimbal_rate_cmd\n0,0\n# note\n0.5,0\n0.5,1\n", ["line 6", "increase strictly"]),
     (b"t,gimbal_rate_cmd\n0,0\n1,nan\n", ["line 3", "finite"]),
     (b"t,gimbal_rate_cmd\n0,0\n1\n", ["line 3", "1 fields"]),
-    (b"t,gimbal_rate_cmd\n0,0\n1,1e300\n", ["motor.current_limit"]),
+    (b"t,gimbal_rate_cmd\n0,0\n1,1e300\n", ["scenario.table", "check the unit"]),
     (b"t,gimbal_rate_cmd\n0,0\n1,\xff\n", ["not UTF-8"]),
 ])
 def test_named_bad_tables(text, names, tmp_path, capsys):

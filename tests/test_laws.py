@@ -1,9 +1,9 @@
-"""The physical laws of ``sgcmg.models`` against closed forms (parameters.md V2, V4, V5, V7).
+"""The physical laws of ``sgcmg.models`` against closed forms (docs/parameters.md §V2, V4, V5, V7).
 
 Each law is called as the kernel calls it (the jitted function from
 ``sgcmg.models`` or ``sgcmg.sim.kernel.plant_rhs`` with packed parameters), and
 compared with numbers computed here from the seed's equations or read from
-the tables of ``shared/reference/parameters.md`` section 3.  Table numbers
+the tables of ``docs/parameters.md`` §3.  Table numbers
 are rounded, so a table comparison allows half a unit of the last printed
 digit; comparisons with closed forms evaluated here are much tighter, as
 stated at each assertion.
@@ -20,11 +20,12 @@ from sgcmg.models.gimbal import base_coupling_torque, output_torque
 from sgcmg.models.harmonic_drive import branch_turning_twist, flexspline_torque, twist, twist_under_torque
 from sgcmg.models.pmsm import SERIES_LIMIT, cogging_phase, current_rates, electromagnetic_torque, ripple_torque, sincos_small
 from sgcmg.sim import layout as L
-from sgcmg.sim.kernel import cogging_reference, plant_rhs
-from sgcmg.sim.pack import pack_params
+from sgcmg.sim.layout import State
+from sgcmg.sim.plant import cogging_reference, plant_rhs
+from sgcmg.sim.pack import pack
 
 DEG = math.pi / 180.0
-K_C, SIGMA = 0.3, 3000.0          # bearing Coulomb level and Dahl rest stiffness (parameters.md 1d)
+K_C, SIGMA = 0.3, 3000.0          # bearing Coulomb level and Dahl rest stiffness (docs/parameters.md §1d)
 N = 120.0
 W_2DEG = 2.0 * DEG                # the seed's constant command, rad/s
 
@@ -68,7 +69,7 @@ def _at(path, x):
 
 
 def _dahl_closed(lam, x):
-    """T(x) from T = 0 on a monotone path (parameters.md V4)."""
+    """T(x) from T = 0 on a monotone path (docs/parameters.md §V4)."""
     s = SIGMA * x / K_C
     if lam == 1.0:
         return K_C * (1.0 - math.exp(-s))
@@ -79,7 +80,7 @@ def _dahl_closed(lam, x):
     raise ValueError(lam)
 
 
-# parameters.md V4 table: x (rad) -> T (N·m) for λ = 1, 2, 0.5; printed to 5 decimals.
+# docs/parameters.md §V4 table: x (rad) -> T (N·m) for λ = 1, 2, 0.5; printed to 5 decimals.
 DAHL_TABLE = {
     1e-5: (0.02855, 0.02727, 0.02925),
     5e-5: (0.11804, 0.10000, 0.13125),
@@ -133,7 +134,7 @@ def test_dahl_reversal_crosses_zero_at_kc_over_sigma_ln2():
 
 # ------------------------------------------------------------------ V5 Stribeck and Coulomb
 
-# parameters.md V5: ω (rad/s) -> T_fh (N·m) with K_vh = 0 (and with K_vh = 2e-4), printed to 6 decimals.
+# docs/parameters.md §V5: ω (rad/s) -> T_fh (N·m) with K_vh = 0 (and with K_vh = 2e-4), printed to 6 decimals.
 STRIBECK_TABLE = [
     (1e-9, 0.030000, None),
     (0.01, 0.031523, None),
@@ -183,8 +184,8 @@ def test_locked_rotor_torque_through_the_plant_amplitude_and_power_invariant():
     for conv, expected in (("amplitude-invariant", 0.30), ("power-invariant", 0.20)):
         p = _params(motor__dq_convention=conv)
         assert p.derived().torque_constant == pytest.approx(expected, rel=1e-14)
-        P = pack_params(p)
-        x = (0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0)        # i_q = 1 A, everything at rest, no twist
+        P = pack(p)
+        x = State(0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0)        # i_q = 1 A, everything at rest, no twist
         dx = plant_rhs(x, 0.0, 0.0, 0.0, P, cogging_reference(x, P))
         # At rest all friction terms (regularised signs of 0) and the flexspline torque vanish, so
         # (J_pw + J_hw)·ω̇_m is T_e alone.
@@ -277,17 +278,17 @@ def test_flexspline_torque_stiffness_and_hysteresis():
         k1 * 2e-4 + 0.25 * 13.0 * (2e-4) ** 0.3, rel=1e-13)
     # K_st = 0: linear spring.
     assert flexspline_torque(-3e-4, 5.0, k1, 0.0, 0.5, 1 / band) == pytest.approx(-k1 * 3e-4, rel=1e-15)
-    # Twist on the output side: Δθ = θ_m/N − δ (parameters.md section 4).
+    # Twist on the output side: Δθ = θ_m/N − δ (docs/parameters.md §4).
     assert twist(120.0 * 0.5 + 120.0 * 1e-4, 0.5, 1 / 120.0) == pytest.approx(1e-4, rel=1e-9)
 
 
 def test_flexspline_torque_reaches_both_inertias_in_the_plant():
     """Motor side feels −T_cfs/N, the gimbal +T_cfs (seed motor-side and gimbal-side equations)."""
     p = _params(harmonic_drive__hysteresis_coeff=0.0)
-    P = pack_params(p)
+    P = pack(p)
     d = p.derived()
     dth = 2e-4
-    x = (0.0, 0.0, N * dth, 0.0, 0.0, 0.0, 0.0)
+    x = State(0.0, 0.0, N * dth, 0.0, 0.0, 0.0, 0.0)
     dx = plant_rhs(x, 0.0, 0.0, 0.0, P, cogging_reference(x, P))
     t_cfs = p.harmonic_drive.stiffness * dth
     assert dx[3] * d.motor_side_inertia == pytest.approx(-t_cfs / N, rel=1e-12)
@@ -296,15 +297,15 @@ def test_flexspline_torque_reaches_both_inertias_in_the_plant():
 
 # ------------------------------------------------------------------ V2 gyroscopic torque
 
-# parameters.md V2: ω_t (rad/s) -> I_Ws·Ω·ω_t at the gimbal (N·m), and at the motor (÷120)
+# docs/parameters.md §V2: ω_t (rad/s) -> I_Ws·Ω·ω_t at the gimbal (N·m), and at the motor (÷120)
 GYRO_TABLE = [(7.292e-5, 0.0916, 0.5e-4, 7.6e-4, 0.05e-4), (1e-3, 1.257, 0.5e-3, 0.0105, 0.5e-4),
               (1.0 * DEG, 21.93, 0.5e-2, 0.183, 0.5e-3)]
 
 
 def test_gyroscopic_torque_table_v2():
     p = _params()
-    P = pack_params(p)
-    h, j_g, dj = P[L.P_H], P[L.P_J_G], P[L.P_JS_MINUS_JT]
+    P = pack(p)
+    h, j_g, dj = P[L.PARAM.h], P[L.PARAM.j_g], P[L.PARAM.js_minus_jt]
     assert h == pytest.approx(2.0 * 200 * math.pi, rel=1e-14)    # I_w,xx·Ω = 1256.6 N·m·s
     assert j_g == pytest.approx(0.9) and dj == pytest.approx(1.6)  # J_gwz, J_s − J_t
     for w_t, at_gimbal, tol_g, at_motor, tol_m in GYRO_TABLE:

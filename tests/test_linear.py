@@ -1,6 +1,6 @@
 """Tests of the linear plant, speed-loop margins and PI tunings.
 
-References: parameters.md V3 (two-inertia resonance and damping), V7
+References: docs/parameters.md §V3 (two-inertia resonance and damping), V7
 (current PI), V8 (speed PI), and closed-form margins of a sampled rigid
 inertia (derived in the tests).
 """
@@ -16,15 +16,15 @@ from sgcmg.analysis.linear import (
     bandwidth_for_margins,
     margin_to_json,
     modal_damping,
-    resonance_frequencies,
     rigid_plant,
     speed_loop,
     two_inertia_plant,
 )
 from sgcmg.control.filters import lowpass_coefficient, notch_coefficients
 from sgcmg.control.tuning import current_pi_gains, speed_pi_gains
+from sgcmg.models.two_inertia import frequencies as resonance_frequencies
 
-# Seed / parameters.md values (SI).
+# Seed / docs/parameters.md values (SI).
 J_PW, J_HW, N, K1, J_L = 5e-5, 1e-4, 120.0, 6340.0, 0.9
 J_M = J_PW + J_HW
 K_VH, K_V = 2e-4, 0.05
@@ -101,7 +101,7 @@ def test_rigid_plant_outputs_equal():
 
 
 def test_v3_modal_damping():
-    # parameters.md V3 quotes 0.0020 (K_vh = 2e-4) and 0.0049 (5e-4); those
+    # docs/parameters.md §V3 quotes 0.0020 (K_vh = 2e-4) and 0.0049 (5e-4); those
     # numbers come out of the model with the bearing viscous term off.
     assert modal_damping(J_M, J_L, K1, N, c_m=2e-4) == pytest.approx(0.0020, abs=5e-5)
     assert modal_damping(J_M, J_L, K1, N, c_m=5e-4) == pytest.approx(0.0049, abs=5e-5)

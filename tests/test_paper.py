@@ -88,7 +88,7 @@ def test_metrics_structure(study):
     # Every variant runs in both scenarios.
     labels = {c["label"] for c in cases}
     assert all(sum(1 for c in cases if c["label"] == lab) == 2 for lab in labels)
-    # The geared drive's predicted resonance is the two-inertia value of parameters.md V3 (15.90 Hz).
+    # The geared drive's predicted resonance is the two-inertia value of docs/parameters.md §V3 (15.90 Hz).
     h = next(c for c in cases if c["label"] == "harmonic")
     assert h["predicted_resonance_frequency"] == pytest.approx(15.90, abs=0.01)
     # Each drive was run at the bandwidth its own tuning gave, and that bandwidth meets the margins.

@@ -150,27 +150,44 @@ def test_core_fields_land_in_their_columns_with_the_kernel_value():
             assert row[L.PARAM_NAMES.index(col)] == pytest.approx(f(new), rel=1e-14), (key, col)
     # The gimbal-axis inertias: J_gwz = I_w,z + I_g,z, J_s − J_t from the first two axes.
     row = pack_params(p0)
-    assert row[L.P_INV_J_L] == pytest.approx(1.0 / (g_w[2] + i_g[2]), rel=1e-14)
-    assert row[L.P_J_G] == pytest.approx(0.9, rel=1e-14)
-    assert row[L.P_JS_MINUS_JT] == pytest.approx((g_w[0] + i_g[0]) - (g_w[1] + i_g[1]), rel=1e-14)
-    assert row[L.P_K_TORQUE] == 1.5 and row[L.P_DIRECT] == 0.0 and row[L.P_COULOMB_ON] == 1.0
-    assert row[L.P_SPD_KP] == pytest.approx(d0.speed_kp, rel=1e-14)
+    assert row[L.PARAM.inv_j_l] == pytest.approx(1.0 / (g_w[2] + i_g[2]), rel=1e-14)
+    assert row[L.PARAM.j_g] == pytest.approx(0.9, rel=1e-14)
+    assert row[L.PARAM.js_minus_jt] == pytest.approx((g_w[0] + i_g[0]) - (g_w[1] + i_g[1]), rel=1e-14)
+    assert row[L.PARAM.k_torque] == 1.5 and row[L.PARAM.direct] == 0.0 and row[L.PARAM.coulomb_on] == 1.0
+    assert row[L.PARAM.spd_kp] == pytest.approx(d0.speed_kp, rel=1e-14)
     # Direct drive: N = 1, the motor carries the gimbal inertia.
     dd = pack_params(preset("seed-direct"))
-    assert dd[L.P_DIRECT] == 1.0 and dd[L.P_RATIO] == 1.0
-    assert dd[L.P_INV_J_M] == pytest.approx(1.0 / (1e-2 + 0.9), rel=1e-14)
-    assert dd[L.P_GIMBAL_FEEDBACK] == 1.0
+    assert dd[L.PARAM.direct] == 1.0 and dd[L.PARAM.ratio] == 1.0
+    assert dd[L.PARAM.inv_j_m] == pytest.approx(1.0 / (1e-2 + 0.9), rel=1e-14)
+    assert dd[L.PARAM.gimbal_feedback] == 1.0
     # 'dahl' reading: the Coulomb term is off, the Dahl state stays.
     dh = pack_params(with_overrides(p0, {"bearing.friction_model": "dahl"}))
-    assert dh[L.P_COULOMB_ON] == 0.0 and dh[L.P_INV_K_C] == pytest.approx(1.0 / 0.3)
+    assert dh[L.PARAM.coulomb_on] == 0.0 and dh[L.PARAM.inv_k_c] == pytest.approx(1.0 / 0.3)
 
 
-def test_layout_names_are_unique_and_constants_match():
-    assert len(set(L.PARAM_NAMES)) == len(L.PARAM_NAMES) == L.NP
-    for i, n in enumerate(L.PARAM_NAMES):
-        assert getattr(L, "P_" + n.upper()) == i
-    assert L.STATE_NAMES[:7] == ("i_d", "i_q", "motor_angle", "motor_speed", "gimbal_angle", "gimbal_rate",
-                                 "dahl_torque")
+def test_layout_names_are_unique_and_indices_match():
+    for names, index in ((L.PARAM_NAMES, L.PARAM), (L.STATE_NAMES, L.STATE), (L.CTRL_NAMES, L.CTRL),
+                         (L.SIGNAL_NAMES, L.SIG)):
+        assert len(set(names)) == len(names) == len(index)
+        assert [getattr(index, n) for n in names] == list(range(len(names)))
+    assert L.STATE_NAMES == ("i_d", "i_q", "motor_angle", "motor_speed", "gimbal_angle", "gimbal_rate", "dahl_torque")
+    # The file format's time-series columns come first, in their order.
+    assert L.SIGNAL_NAMES[:17] == ("t", "gimbal_rate_cmd", "gimbal_rate", "gimbal_angle", "motor_speed", "motor_angle",
+                                   "i_d", "i_q", "u_d", "u_q", "torque_em", "flexspline_torque", "twist",
+                                   "bearing_friction", "mesh_friction", "dahl_torque", "output_torque")
+
+
+def test_packing_fails_on_a_missing_or_an_extra_name(monkeypatch):
+    from sgcmg.sim import pack as pack_module
+
+    real = pack_module._compensation_values
+    monkeypatch.setattr(pack_module, "_compensation_values", lambda p: {**real(p), "not_in_the_layout": 1.0})
+    with pytest.raises(KeyError, match="not_in_the_layout"):
+        pack_params(preset("seed-harmonic"))
+    monkeypatch.setattr(pack_module, "_compensation_values",
+                        lambda p: {k: v for k, v in real(p).items() if k != "dob_a"})
+    with pytest.raises(KeyError, match="dob_a"):
+        pack_params(preset("seed-harmonic"))
 
 
 # ------------------------------------------------------------------ presets and TOML
@@ -179,7 +196,7 @@ def test_presets_load_with_their_documented_values():
     h = preset("seed-harmonic")
     d = preset("seed-direct")
     assert h.harmonic and not d.harmonic
-    # Seed values (the seed's parameter table) and parameters.md 1a/1b.
+    # Seed values (the seed's parameter table) and docs/parameters.md §1a/1b.
     assert h.harmonic_drive.ratio == 120.0 and h.harmonic_drive.stiffness == 6340.0
     assert h.harmonic_drive.wave_generator_inertia == 1e-4 and h.harmonic_drive.coulomb_torque == 0.046
     assert (h.harmonic_drive.stribeck_torque, h.harmonic_drive.stribeck_speed, h.harmonic_drive.stribeck_exp) == (0.03, 0.1, 1.0)
@@ -273,7 +290,7 @@ def test_out_of_range_values_name_key_and_range(tmp_path):
     # A notch centred on "the predicted resonance" (0) needs a resonance: a direct drive has none.
     # (Before this check the set was accepted and pack_params failed with a bare ValueError.)
     _raises(lambda: with_overrides(preset("seed-direct"), {"filters.notch": True}), "filters.notch_frequency")
-    assert pack_params(with_overrides(p, {"filters.notch": True}))[L.P_NB0] != 1.0
+    assert pack_params(with_overrides(p, {"filters.notch": True}))[L.PARAM.nb0] != 1.0
 
 
 def test_missing_and_unreadable_files(tmp_path):

@@ -1,6 +1,6 @@
 """Physics of the simulated gimbal servo against closed forms and invariants.
 
-References are parameters.md section 3 (V1 kinematics, V2 gyroscopic torque,
+References are docs/parameters.md §3 (V1 kinematics, V2 gyroscopic torque,
 V3 two-inertia resonance, V6 torque balance, V7 current step and gains, V8
 speed gains), energy bookkeeping derived in the tests from the seed's
 equations, and numerical-analysis facts (RK4/Heun order).  Open-loop checks
@@ -22,8 +22,10 @@ import numpy as np
 import pytest
 
 import sgcmg
-from sgcmg.sim.kernel import advance_reference, cogging_reference, rk4_step
-from sgcmg.sim.pack import pack_params
+from sgcmg.sim.integrators import rk4_step
+from sgcmg.sim.layout import State
+from sgcmg.sim.plant import advance_reference, cogging_reference
+from sgcmg.sim.pack import pack
 
 DEG = math.pi / 180.0
 W_2DEG = 2.0 * DEG
@@ -49,7 +51,7 @@ def params(name="seed-harmonic", extra=None):
 def integrate(P, x0, h, n, u=(0.0, 0.0), step=rk4_step):
     """States after 0..n plant steps of length h with held voltages u; float[n + 1, 7]."""
     xs = np.empty((n + 1, 7))
-    x = tuple(float(v) for v in x0)
+    x = State(*(float(v) for v in x0))
     xs[0] = x
     for k in range(n):
         x = step(x, u[0], u[1], 0.0, P, h, cogging_reference(x, P))
@@ -99,7 +101,7 @@ def test_v3_free_vibration_rings_at_two_inertia_frequency(locked, table_hz):
     """Twist from rest with u = 0, friction and K_st off: f_r = 15.90 Hz; motor locked: f_a = 13.36 Hz."""
     p = _free({"motor.rotor_inertia": 1e3} if locked else None)
     d = p.derived()
-    P = pack_params(p)
+    P = pack(p)
     h = 1.0 / p.control.current_loop_rate
     xs = integrate(P, (0.0, 0.0, N * 1e-4, 0.0, 0.0, 0.0, 0.0), h, 40000)   # 2 s, ~30 periods
     tw = xs[:, 2] / N - xs[:, 4]
@@ -128,7 +130,7 @@ def test_v3_modal_damping_from_viscous_terms(k_vh, k_v, table_zeta):
     """
     p = _free({"harmonic_drive.viscous_coeff": k_vh, "bearing.viscous_coeff": k_v})
     d = p.derived()
-    P = pack_params(p)
+    P = pack(p)
     h = 1.0 / p.control.current_loop_rate
     xs = integrate(P, (0.0, 0.0, N * 1e-4, 0.0, 0.0, 0.0, 0.0), h, 60000)   # 3 s
     t = np.arange(xs.shape[0]) * h
@@ -158,7 +160,7 @@ def test_v3_modal_damping_from_viscous_terms(k_vh, k_v, table_zeta):
 def test_mechanical_energy_and_reflected_momentum_conserved_by_rk4():
     p = _free()
     d = p.derived()
-    P = pack_params(p)
+    P = pack(p)
     h = 1.0 / p.control.current_loop_rate
     xs = integrate(P, (0.0, 0.0, N * 1e-4, 2.0, 0.0, 0.01, 0.0), h, 40000)   # 2 s ≈ 32 periods
     jm, jl, k = d.motor_side_inertia, d.load_inertia, p.harmonic_drive.stiffness
@@ -187,7 +189,7 @@ def test_electromechanical_energy_conserved_with_resistance_near_zero():
         p = params(extra={**FRICTIONLESS, "motor.resistance": 1e-12, "motor.inductance_d": 3e-3,
                           "motor.dq_convention": conv})
         d = p.derived()
-        P = pack_params(p)
+        P = pack(p)
         kf = d.torque_factor
         h = 0.5 / p.control.current_loop_rate          # half the kernel's step (substeps = 2)
         xs = integrate(P, (0.2, 0.5, 0.0, 3.0, 0.0, 0.01, 0.0), h, 20000)   # 0.5 s, ~36 e-m periods
@@ -209,7 +211,7 @@ def test_electromechanical_energy_conserved_with_resistance_near_zero():
 def test_v7_locked_rotor_voltage_step_rises_with_l_over_r():
     """u_q = 1 V on a locked rotor: i_q = (1 − e^{−t R/L})/R, 63.2 % at τ = L/R = 2 ms; i_d with L_d."""
     p = params(extra={"motor.rotor_inertia": 1e3, "motor.inductance_d": 3e-3})   # J huge: rotor locked
-    P = pack_params(p)
+    P = pack(p)
     m = p.motor
     h = 1.0 / p.control.current_loop_rate
     n = 200                                                   # 10 ms = 5 τ_q
@@ -478,7 +480,7 @@ def test_plant_alone_rk4_convergence_order():
     separately, as it is inlined in the kernel.)
     """
     p = params(extra=SMOOTH)
-    P = pack_params(p)
+    P = pack(p)
     x0 = (0.1, 0.3, 0.0, 5.0, 0.0, 0.03, 0.0)
     ref = integrate(P, x0, 20e-3 / 6400, 6400, u=(0.5, 2.0))[-1, :6]    # Dahl state stays 0: not used
     errs = [np.abs(integrate(P, x0, 20e-3 / n, n, u=(0.5, 2.0))[-1, :4] - ref[:4]) for n in (200, 400, 800)]
@@ -499,8 +501,8 @@ def test_cogging_reference_carried_by_the_series_does_not_drift():
     stay within rounding of stepping with the exact sine at every step.
     """
     p = params(extra={"motor.cogging_torque": 0.006})
-    P = pack_params(p)
-    x_exact = x_carried = (0.0, 1.0, 0.0, 20.0, 0.0, 20.0 / 120.0, 0.0)
+    P = pack(p)
+    x_exact = x_carried = State(0.0, 1.0, 0.0, 20.0, 0.0, 20.0 / 120.0, 0.0)
     ref = cogging_reference(x_carried, P)
     h = 5e-5
     for _ in range(4000):

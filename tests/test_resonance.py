@@ -1,6 +1,6 @@
 """Tests of the resonance tooling (issue 5): identification, notch schedule, disturbance observer.
 
-References: parameters.md V3 (two-inertia f_a, f_r), V5 (mesh friction at
+References: docs/parameters.md §V3 (two-inertia f_a, f_r), V5 (mesh friction at
 4.189 rad/s), V6 (steady torque balance at 2 deg/s); the tangent stiffness of
 K1·Δθ + K_st·Δθ^α solved by hand below.
 """
@@ -11,13 +11,15 @@ import math
 import numpy as np
 import pytest
 
-from sgcmg.control import compensation as comp
-from sgcmg.control.filters import notch_coefficients
+from sgcmg import simulate, simulate_batch
+from sgcmg.analysis.evaluate import worst_margins
+from sgcmg.control.filters import notch_biquad, notch_coefficients
+from sgcmg.models.harmonic_drive import loaded_twist, tangent_stiffness
 from sgcmg.params import ParameterError, preset, with_overrides
 from sgcmg.sim import layout as L
-from sgcmg.sim.engine import simulate, simulate_batch
-from sgcmg.sim.kernel import notch_biquad, schedule_lookup
-from sgcmg.studies.resonance import frf_test, linearised, load_shift, predicted_resonance, worst_margins
+from sgcmg.sim.controllers import schedule_lookup
+from sgcmg.sim.pack import pack_params
+from sgcmg.studies.resonance import frf_test, linearised, load_shift, predicted_resonance
 from sgcmg.studies.variants import paper_variants, with_notch, with_observer
 
 
@@ -64,21 +66,22 @@ def test_schedule_lookup_interpolates_and_clamps():
     p = np.zeros(L.NP)
     t = np.array([0.0, 1, 2, 3, 4, 5, 6, 7])
     f = 100.0 - 10.0 * t
-    p[L.P_NS_T0:L.P_NS_T0 + 8] = t
-    p[L.P_NS_F0:L.P_NS_F0 + 8] = f
-    assert schedule_lookup(2.5, p) == pytest.approx(75.0)
-    assert schedule_lookup(-2.5, p) == pytest.approx(75.0)  # |T|: the sign of the load does not matter
-    assert schedule_lookup(99.0, p) == pytest.approx(30.0)
+    p[L.PARAM.ns_t0:L.PARAM.ns_t0 + 8] = t
+    p[L.PARAM.ns_f0:L.PARAM.ns_f0 + 8] = f
+    q = L.Packed(*p)
+    assert schedule_lookup(2.5, q) == pytest.approx(75.0)
+    assert schedule_lookup(-2.5, q) == pytest.approx(75.0)  # |T|: the sign of the load does not matter
+    assert schedule_lookup(99.0, q) == pytest.approx(30.0)
 
 
 def test_tangent_stiffness_closed_form():
     # K1·x² + K_st·x − T = 0 with x = sqrt(Δθ) (α = 0.5): T = 0.6 N·m gives x = 5.4298e-3.
     k1, kst, t = 6340.0, 76.0, 0.6
     x = (-kst + math.sqrt(kst**2 + 4 * k1 * t)) / (2 * k1)
-    assert comp.loaded_twist(t, k1, kst, 0.5) == pytest.approx(x**2, rel=1e-9)
-    assert comp.tangent_stiffness(t, k1, kst, 0.5) == pytest.approx(k1 + 0.5 * kst / x, rel=1e-9)
-    assert comp.tangent_stiffness(t, k1, 0.0, 0.5) == k1
-    assert math.isinf(comp.tangent_stiffness(0.0, k1, kst, 0.5))
+    assert loaded_twist(t, k1, kst, 0.5) == pytest.approx(x**2, rel=1e-9)
+    assert tangent_stiffness(t, k1, kst, 0.5) == pytest.approx(k1 + 0.5 * kst / x, rel=1e-9)
+    assert tangent_stiffness(t, k1, 0.0, 0.5) == k1
+    assert math.isinf(tangent_stiffness(0.0, k1, kst, 0.5))
 
 
 def test_load_moves_the_resonance_out_of_the_notch():
@@ -128,11 +131,9 @@ def test_observer_rejects_cogging_at_the_resonance():
 
 
 def test_defaults_pack_compensation_off():
-    from sgcmg.sim.pack import pack_params
-
     row = pack_params(preset("seed-harmonic"))
-    assert row[L.P_DOB_EST_ON] == row[L.P_DOB_ON] == row[L.P_NS_ON] == 0.0
-    assert row[L.P_INJ_ROW] == -1.0
+    assert row[L.PARAM.dob_est_on] == row[L.PARAM.dob_on] == row[L.PARAM.ns_on] == 0.0
+    assert row[L.PARAM.inj_row] == -1.0
 
 
 def test_zero_injection_changes_nothing():

@@ -23,7 +23,7 @@ SRC = TESTS.parent / "src"
 sys.path.insert(0, str(TESTS))  # the fake must import as a top-level module here and in worker processes
 
 import sweep_fake  # noqa: E402
-from sgcmg.studies.sensitivity import R2, rank_sensitivity, standardized_regression  # noqa: E402
+from sgcmg.analysis.sensitivity import R2, rank_sensitivity, standardized_regression  # noqa: E402
 from sgcmg.studies.sweep import (  # noqa: E402
     SweepError,
     SweepWarning,
@@ -70,7 +70,10 @@ def check_rows(spec, df: pd.DataFrame) -> None:
         else:
             assert row["status"] == "ok" and pd.isna(row["error"])
             for key, value in sweep_fake.expected_metrics(spec.base, spec.scenario, ov).items():
-                assert row[key] == pytest.approx(value, rel=1e-12), (cid, key)
+                if isinstance(value, str):
+                    assert row[key] == value, (cid, key)
+                else:
+                    assert row[key] == pytest.approx(value, rel=1e-12), (cid, key)
 
 
 def comparable(df: pd.DataFrame) -> pd.DataFrame:

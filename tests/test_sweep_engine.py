@@ -5,9 +5,8 @@ import math
 import pytest
 
 import sgcmg
-from sgcmg.sim.engine import run_batch
+from sgcmg.studies.sweep.worker import case_validator, run_batch
 from sgcmg.studies.sweep import parse_sweep, run_sweep
-from sgcmg.studies.sweep_cli import case_validator
 
 METRICS = ("rate_error_rms", "rate_error_lowfreq_rms", "rate_error_highfreq_rms", "output_torque_error_rms",
            "predicted_resonance_frequency", "gain_margin_db")
@@ -67,7 +66,7 @@ def test_case_validator_rejects_a_case_that_cannot_hold_its_load():
 
 
 def test_checked_batch_adds_convergence_columns_that_can_fail():
-    from sgcmg.sim.engine import run_batch_checked
+    from sgcmg.studies.sweep.worker import run_batch_checked
 
     rows = run_batch_checked("seed-harmonic", {"name": "sine", "duration": 3.0},
                              [(0, {}), (1, {"solver.method": "rk2", "solver.twist_rate_band": 1e-9})])

@@ -1,17 +1,17 @@
 """sgcmg: simulate, analyse and design the gimbal servo of large single-gimbal CMGs.
 
 >>> import sgcmg
->>> result = sgcmg.simulate("seed-harmonic", duration=10.0)
->>> result.metrics()["rate_error_rms"]  # rad/s
+>>> run = sgcmg.simulate("seed-harmonic", duration=10.0)
+>>> run.metrics()["rate_error_rms"]  # rad/s
 """
 
+from .api import Run, simulate, simulate_batch
 from .params import ParameterError, Params, load, preset, with_overrides
-from .sim.engine import SimulationError, simulate, simulate_batch
+from .sim.engine import SimulationError
 from .sim.result import SimulationResult
-
-__version__ = "0.1.0"
+from ._version import __version__
 
 __all__ = [
-    "Params", "ParameterError", "SimulationError", "SimulationResult",
+    "Params", "ParameterError", "SimulationError", "SimulationResult", "Run",
     "load", "preset", "with_overrides", "simulate", "simulate_batch", "__version__",
 ]

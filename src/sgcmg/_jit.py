@@ -1,26 +1,89 @@
 """The one place that decides how sgcmg's kernels are compiled.
 
-``NUMBA_DISABLE_JIT=1`` turns every kernel into plain Python (for debugging and
-coverage).  Compiled kernels are cached on disk so a new process loads them
-instead of compiling again.  Numba checks a cached kernel only against the
-file that defines it, not against the laws it inlines from other files, so
-the cache lives in a folder named after a hash of the kernel's sources
-(``models/``, ``sim/kernel.py``, ``sim/layout.py``, this file): any edit there
-gives a fresh cache.  ``NUMBA_CACHE_DIR`` still wins if set.
+* ``NUMBA_DISABLE_JIT=1`` turns every kernel into plain Python (for debugging
+  and coverage).
+* Compiled kernels are cached on disk, in a folder named after a hash of every
+  source file the kernels are built from (``models/``, ``control/``, ``sim/``,
+  this file), of numba's version and of the compile target, so an edit, an
+  upgrade or another target gives a fresh cache and a reinstall of the same
+  sources keeps it.  ``NUMBA_CACHE_DIR`` still wins if set.
+* The compile target is chosen here, not left to the machine: see
+  :data:`TARGET`.
+
+Three decorators, by role:
+
+``law``
+    a small physical or control law on scalars (friction, PMSM, flexspline,
+    filters).  Compiled once; LLVM inlines it where it is called, which costs
+    nothing at compile time.
+``inline``
+    a composition over the packed parameter tuple (the plant's right-hand
+    side, an integrator step).  Inlined at numba's IR level: a tuple of a
+    hundred parameters passed by value to a call would cost more than the
+    work.  IR inlining is what makes compiling slow, so it is kept to the
+    plant path.
+``block`` / ``batch_kernel``
+    a block of the tick loop, called (a controller sample, a saved sample),
+    and the entry points called from Python, which release the GIL so the
+    engine can run slices of a batch on plain threads.
 """
+
+from __future__ import annotations
 
 import hashlib
 import os
+import shutil
+import time
 from pathlib import Path
 
+import llvmlite.binding as ll
 import numba
+import numpy as np
+from numba.core import caching
+from numba.core.registry import cpu_target
+
+__all__ = ["law", "inline", "block", "batch_kernel", "vectorized", "FASTMATH", "TARGET", "target_info"]
+
+
+def _choose_target() -> dict:
+    """The compile target: x86-64-v3 (AVX2 + FMA, generic tuning) on every x86 machine that has it.
+
+    LLVM's own choice, the host CPU, gives each machine its own code, scheduled
+    for that CPU's model: on an AVX-512 Xeon that schedule was 2-4 times slower
+    than on the machine the kernel was tuned on.  One explicit target gives the
+    same code, the same speed class and the same floating-point results on
+    every modern x86 machine, Intel and AMD.  A user's ``NUMBA_CPU_NAME`` wins;
+    other architectures (arm64) keep the host target.
+    """
+    host = ll.get_host_cpu_name()
+    if numba.config.CPU_NAME is not None:
+        return {"name": numba.config.CPU_NAME, "features": numba.config.CPU_FEATURES or "host",
+                "host": host, "chosen_by": "NUMBA_CPU_NAME"}
+    feats = ll.get_host_cpu_features()
+    wanted = ("avx", "avx2", "fma", "bmi", "bmi2", "f16c", "lzcnt", "movbe")
+    if all(feats.get(f, False) for f in wanted):
+        numba.config.CPU_NAME = "x86-64-v3"
+        numba.config.CPU_FEATURES = ""
+        return {"name": "x86-64-v3", "features": "implied by the name", "host": host, "chosen_by": "sgcmg"}
+    return {"name": host, "features": "host", "host": host, "chosen_by": "host (no AVX2/FMA)"}
+
+
+#: The compile target: ``name`` (LLVM CPU), ``features``, ``host`` (LLVM's name for this CPU), ``chosen_by``.
+TARGET = _choose_target()
+
+
+def target_info() -> dict:
+    """The compile target and the codegen numba actually uses (for the benchmark and bug reports)."""
+    triple, cpu, features = cpu_target.target_context.codegen().magic_tuple()
+    return {**TARGET, "triple": triple, "codegen_cpu": cpu, "codegen_features": features or "(implied)"}
 
 
 def _cache_dir() -> str:
     package = Path(__file__).resolve().parent
-    digest = hashlib.sha1(numba.__version__.encode())
-    for path in [package / "_jit.py", *sorted((package / "models").glob("*.py")),
-                 package / "sim" / "kernel.py", package / "sim" / "layout.py"]:
+    digest = hashlib.sha1(f"{numba.__version__}|{TARGET['name']}|{TARGET['features']}".encode())
+    sources = [package / "_jit.py"] + sorted(p for d in ("models", "control", "sim") for p in (package / d).rglob("*.py"))
+    for path in sources:
+        digest.update(path.relative_to(package).as_posix().encode())
         digest.update(path.read_bytes())
     root = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "sgcmg"
     here = root / f"numba-{digest.hexdigest()[:16]}"
@@ -31,9 +94,6 @@ def _cache_dir() -> str:
 
 def _drop_stale(root: Path, max_age_s: float = 7 * 86400) -> None:
     """Remove caches of other kernel versions unused for a week (best effort)."""
-    import shutil
-    import time
-
     for old in root.glob("numba-*"):
         try:
             if time.time() - old.stat().st_mtime > max_age_s:
@@ -42,8 +102,42 @@ def _drop_stale(root: Path, max_age_s: float = 7 * 86400) -> None:
             pass
 
 
+class _PackageCacheLocator(caching._SourceFileBackedLocatorMixin, caching._CacheLocator):
+    """Caches of sgcmg's kernels in :func:`_cache_dir`, filed by module path inside the package.
+
+    Numba files a cache under a hash of the source file's absolute path, so the
+    same sources installed elsewhere (a new virtual environment) compile again;
+    filed by the path inside the package, a reinstall finds its kernels.  Each
+    entry still checks the source file's content hash and the compile target.
+    """
+
+    _root = Path(__file__).resolve().parent
+
+    def __init__(self, py_func, py_file):
+        self._py_file = py_file
+        self._lineno = py_func.__code__.co_firstlineno
+        rel = Path(py_file).resolve().relative_to(self._root).with_suffix("")
+        self._cache_path = os.path.join(_CACHE_DIR, *rel.parts)
+
+    def get_cache_path(self):
+        return self._cache_path
+
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        try:
+            Path(py_file).resolve().relative_to(cls._root)
+        except ValueError:
+            return None
+        return super().from_function(py_func, py_file)
+
+
 if not os.environ.get("NUMBA_CACHE_DIR"):
-    numba.config.CACHE_DIR = _cache_dir()
+    _CACHE_DIR = _cache_dir()
+    # Numba's list of cache locators (numba.core.caching.CacheImpl); where a numba release
+    # renames it, numba's own locator files the caches as before.
+    _impl = getattr(caching, "CacheImpl", None) or getattr(caching, "_CacheImpl", None)
+    if _impl is not None and isinstance(getattr(_impl, "_locator_classes", None), list):
+        _impl._locator_classes.insert(0, _PackageCacheLocator)
 
 #: The one floating-point licence the kernels take: a·b + c may become one fused
 #: multiply-add, rounded once instead of twice (at least as accurate, and about
@@ -52,16 +146,18 @@ if not os.environ.get("NUMBA_CACHE_DIR"):
 #: break the divergence checks).
 FASTMATH = {"contract"}
 
-#: Small physical laws and the right-hand side, inlined at the numba IR level
-#: into their caller: numba does not inline across separately compiled
-#: functions, and a call per law per RK stage costs more than the law itself.
-law = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FASTMATH)
+_OPTIONS = dict(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
 
-#: Blocks of the tick loop (an integrator step, a controller update): called,
-#: not inlined, which keeps compile time to seconds at a call per tick.
-block = numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+law = numba.njit(**_OPTIONS)
+inline = numba.njit(inline="always", **_OPTIONS)
+block = numba.njit(**_OPTIONS)
+batch_kernel = numba.njit(**_OPTIONS)
 
-#: Entry points called from Python.  They release the GIL, so the engine runs
-#: slices of a batch on plain threads, one per core (no numba threading layer,
-#: which keeps the kernels safe inside Dask worker processes).
-batch_kernel = numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+
+def vectorized(scalar_law):
+    """The array entry point of a scalar law: the compiled law applied element-wise (NumPy broadcasting).
+
+    One law, two entry points: the kernel calls the scalar law, analysis calls
+    this on arrays; both run the same compiled code.
+    """
+    return np.vectorize(scalar_law, otypes=[float])

@@ -1,4 +1,4 @@
-"""Command line: a thin table of subcommands over the library.
+"""Command line: a thin table of subcommands over :mod:`sgcmg.app`.
 
 Exit codes: 0 success; 2 bad input (file, key, value, option), one line on
 stderr; 1 any other failure (a diverged simulation, ...), with what and where.
@@ -8,25 +8,42 @@ from __future__ import annotations
 
 import argparse
 import math
-import shutil
 import signal
 import sys
 import threading
 import time
+import tomllib
+import warnings
 from pathlib import Path
 
-from .output import InputError, commit_output, prepare_output, write_json
+from .output import InputError
 from .params import ParameterError, load, parameter_table, to_toml, with_overrides
+from .params.schema import ScenarioParams, field_info
 
 EXIT_OK, EXIT_FAILURE, EXIT_INPUT = 0, 1, 2
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, exit 2, as the spec asks
+    def error(self, message):  # one line, exit 2
         raise InputError(f"{self.prog}: {message}")
 
 
+def _say(text: str) -> None:
+    print(f"sgcmg: {text}", file=sys.stderr, flush=True)
+
+
+def _warn(key: str, text: str) -> None:
+    _say(f"warning: {key}: {text}")
+
+
 # --- helpers ---------------------------------------------------------------
+
+def _parse_value(raw: str):
+    try:
+        return tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        return raw
+
 
 def _params_from_args(args):
     p = load(file=args.file, preset_name=args.preset)
@@ -47,26 +64,6 @@ def _params_from_args(args):
     return with_overrides(p, overrides, origin="command line") if overrides else p
 
 
-def _scenario(p):
-    """The run's scenario with its tables read; errors also name the parameter file."""
-    from .sim.scenarios import Scenario
-
-    try:
-        return Scenario.from_params(p.scenario)
-    except ParameterError as exc:
-        src = p.source if p.source and not p.source.startswith("preset") else ""
-        raise ParameterError(f"{src}: {exc}" if src and not str(exc).startswith(src) else str(exc)) from None
-
-
-def _parse_value(raw: str):
-    import tomllib
-
-    try:
-        return tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
-        return raw
-
-
 class Terminated(BaseException):
     """SIGTERM or SIGHUP arrived; unwinds like KeyboardInterrupt so staging folders are removed."""
 
@@ -80,6 +77,8 @@ def _raise_terminated(signum, frame):
 
 
 # --- subcommands -----------------------------------------------------------
+# Each imports sgcmg.app inside: the study, the report and the sweep engine bring SciPy,
+# python-control, matplotlib and Dask (several seconds), which `sgcmg params` does not need.
 
 def cmd_params(args) -> int:
     p = _params_from_args(args)
@@ -88,14 +87,13 @@ def cmd_params(args) -> int:
         return EXIT_OK
     rows = parameter_table(p)
     widths = {k: max(len(k), *(len(r[k]) for r in rows)) for k in ("key", "value", "unit", "symbol")}
-    head = f"{'key':<{widths['key']}}  {'value':>{widths['value']}}  {'unit':<{widths['unit']}}  " \
-           f"{'symbol':<{widths['symbol']}}  provenance"
     print(f"# {p.source}")
-    print(head)
+    print(f"{'key':<{widths['key']}}  {'value':>{widths['value']}}  {'unit':<{widths['unit']}}  "
+          f"{'symbol':<{widths['symbol']}}  provenance")
     for r in rows:
         line = (f"{r['key']:<{widths['key']}}  {r['value']:>{widths['value']}}  {r['unit']:<{widths['unit']}}  "
                 f"{r['symbol']:<{widths['symbol']}}  {r['provenance']}")
-        print(line + (f"   WARNING: {r['warning']}" if r["warning"] else ""))
+        print(line + (f"   {r['warning']}" if r["warning"] else ""))
     d = p.derived()
     print(f"# derived: N = {d.ratio:g}, J_gwz = {d.load_inertia:g} kg·m², h = {d.angular_momentum:.1f} N·m·s, "
           f"K_t = {d.torque_constant:.4g} N·m/A, speed PI kp = {d.speed_kp:.4g} A·s/rad, ki = {d.speed_ki:.4g} A/rad"
@@ -104,75 +102,82 @@ def cmd_params(args) -> int:
 
 
 def cmd_validate(args) -> int:
+    from .app import check_run  # deferred: see above
+
     p = load(file=args.file)
-    from .analysis.steady import band_step_warnings, check_case_limits
-
-    demand = check_case_limits(p, max_duration=None, scenario=_scenario(p))
-    from .params import sanity_warnings
-
-    for key, text in {**sanity_warnings(p), **band_step_warnings(p, demand)}.items():
-        print(f"warning: {key}: {text}", file=sys.stderr)
+    for key, text in check_run(p).items():
+        _warn(key, text)
     print(f"{args.file}: valid ({p.drive.kind} drive, scenario '{p.scenario.name}')")
     return EXIT_OK
 
 
 def cmd_run(args) -> int:
-    from .sim.engine import SimulationError, simulate
-
-    from .analysis.steady import band_step_warnings, check_case_limits
+    from .app import check_run, write_run  # deferred: see above
 
     p = _params_from_args(args)
-    demand = check_case_limits(p, max_duration=None, scenario=_scenario(p))
-    for key, text in band_step_warnings(p, demand).items():
-        print(f"sgcmg: warning: {key} = {text}", file=sys.stderr)
-    out = Path(args.out)
-    stage = prepare_output(out, args.overwrite)
-    try:
-        t0 = time.perf_counter()
-        result = simulate(p, progress=not args.quiet and sys.stderr.isatty(), check=False)
-        wall = time.perf_counter() - t0
-        (stage / "params.toml").write_text(to_toml(result.params), encoding="utf-8")
-        result.to_dataframe().to_csv(stage / "timeseries.csv", index=False, float_format="%.10g")
-        if not result.success:
-            raise SimulationError(result.message)
-        metrics = result.metrics()
-        if args.check_convergence:
-            from .analysis.convergence import convergence_check
-
-            metrics["convergence"] = convergence_check(result.params, metrics)
-        write_json(stage / "metrics.json", metrics)
-        if not args.no_plots:
-            result.plot(stage / "signals.png")
-        commit_output(stage, out)
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
+    for key, text in check_run(p).items():
+        if not args.quiet:
+            _warn(key, text)
+    t0 = time.perf_counter()
+    result, metrics = write_run(p, Path(args.out), overwrite=args.overwrite, plots=not args.no_plots,
+                                check_convergence=args.check_convergence,
+                                progress=not args.quiet and sys.stderr.isatty(),
+                                say=None if args.quiet else _say)
+    wall = time.perf_counter() - t0
     if not args.quiet:
-        print(f"{p.drive.kind} drive, {p.scenario.name}, {result.t[-1]:.3g} s simulated in {wall:.3f} s; "
-              f"rate error rms {math.degrees(metrics['rate_error_rms']):.4g} deg/s -> {out}/")
+        kernel = result.stats["wall_time"]
+        print(f"{p.drive.kind} drive, {p.scenario.name}: {result.t[-1]:.3g} s simulated in {kernel:.3g} s "
+              f"({result.t[-1] / kernel:.0f}x real time; {wall:.1f} s with metrics and files); "
+              f"rate error RMS {math.degrees(metrics['rate_error_rms']):.4g} deg/s -> {args.out}/")
+        conv = metrics.get("convergence")
+        if conv is not None:
+            worst = conv.get("worst_metric")
+            verdict = "converged" if conv["converged"] else "NOT converged"
+            print(f"half the plant step: {verdict} (largest change {100 * conv['max_change']:.3g} % in {worst}, "
+                  f"tolerance {100 * conv['tolerance']:g} %)" if "error" not in conv else
+                  f"half the plant step: NOT converged ({conv['error']})")
     return EXIT_OK
 
 
 def cmd_paper(args) -> int:
-    from .studies.paper import run_paper
+    from .app import write_paper  # deferred: see above
 
-    return run_paper(args)
+    data = write_paper(Path(args.out), quick=args.quick, overwrite=args.overwrite)
+    held = sum(1 for c in data["checks"] if c["holds"] is True)
+    judged = sum(1 for c in data["checks"] if c["holds"] is not None)
+    sup = data["suppression_checks"]
+    print(f"seed study written to {args.out}/ (report.html, metrics.json, {len(data['figures'])} figures); "
+          f"{held}/{judged} of the seed's checks hold, {sum(c['holds'] for c in sup)}/{len(sup)} of the "
+          f"resonance-suppression checks; total time {data['total_time']:.1f} s", file=sys.stderr)
+    return EXIT_OK
 
 
 def cmd_sweep(args) -> int:
-    from .studies.sweep_cli import run_sweep_cli
+    from .app import sweep  # deferred: see above
 
-    return run_sweep_cli(args)
+    df, out = sweep(args.file, args.out, workers=args.workers, scheduler=args.scheduler, chunk_size=args.chunk_size,
+                    progress=not args.no_progress, check_convergence=args.check_convergence)
+    ok = int((df["status"] == "ok").sum())
+    print(f"{ok} ok, {len(df) - ok} failed -> {out / 'results.parquet'}", file=sys.stderr)
+    if args.check_convergence and "converged" in df.columns:
+        doubtful = df[(df["status"] == "ok") & (df["converged"] == False)]  # noqa: E712 - a column of bools
+        print(f"{len(doubtful)} case(s) whose metrics move more than 1 % at half the plant step"
+              + (f": case_id {', '.join(str(int(c)) for c in doubtful['case_id'][:10])}" if len(doubtful) else ""),
+              file=sys.stderr)
+    return EXIT_OK
 
 
 def cmd_plot_sweep(args) -> int:
-    from .studies.sweep_cli import plot_sweep_cli
+    from .app import plot_sweep_folder  # deferred: see above
 
-    return plot_sweep_cli(args)
+    metrics = [m.strip() for m in args.metrics.split(",")] if args.metrics else None
+    for path in plot_sweep_folder(Path(args.dir), Path(args.out) if args.out else None, metrics):
+        print(path)
+    return EXIT_OK
 
 
 def cmd_bench(args) -> int:
-    from .bench import run_bench
+    from .bench import run_bench  # deferred: see above
 
     return run_bench(args)
 
@@ -181,7 +186,7 @@ def cmd_bench(args) -> int:
 
 def _add_source(sp):
     sp.add_argument("file", nargs="?", help="parameter file (TOML)")
-    sp.add_argument("--preset", help="preset name: seed-harmonic or seed-direct")
+    sp.add_argument("--preset", help="preset name: seed-harmonic or seed-direct (default seed-harmonic)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -190,52 +195,59 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = sub.add_parser("params", help="print the resolved parameter set")
     _add_source(sp)
-    sp.add_argument("--format", choices=("table", "toml"), default="table")
+    sp.add_argument("--format", choices=("table", "toml"), default="table",
+                    help="'table': key, value, unit, symbol, provenance, warnings; 'toml': a complete file "
+                         "that loads back to the same set")
     sp.set_defaults(func=cmd_params)
 
     sp = sub.add_parser("validate", help="check a parameter file (exit 0 or 2)")
-    sp.add_argument("file")
+    sp.add_argument("file", help="parameter file (TOML)")
     sp.set_defaults(func=cmd_validate)
 
+    scenarios = field_info(ScenarioParams, "name").choices
     sp = sub.add_parser("run", help="simulate one case and write time series, metrics, parameters, figures")
     _add_source(sp)
-    sp.add_argument("--scenario", choices=("constant", "sine", "step", "table"))
+    sp.add_argument("--scenario", choices=scenarios, help="the command: " + ", ".join(scenarios))
     sp.add_argument("--duration", type=float, help="simulated time, s")
     sp.add_argument("--rate-deg-s", type=float, help="constant/step rate or sine amplitude, deg/s")
     sp.add_argument("--period", type=float, help="sine period, s")
     sp.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter, e.g. motor.resistance=1.2")
     sp.add_argument("--out", default="out/run", help="output folder (default out/run)")
-    sp.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
-    sp.add_argument("--check-convergence", action="store_true", help="rerun at half the plant step and report metric changes")
-    sp.add_argument("--no-plots", action="store_true")
-    sp.add_argument("--quiet", action="store_true")
+    sp.add_argument("--overwrite", action="store_true", help="replace an existing output folder written by sgcmg")
+    sp.add_argument("--check-convergence", action="store_true",
+                    help="rerun at half the plant step and report how much the metrics move")
+    sp.add_argument("--no-plots", action="store_true", help="do not draw signals.png")
+    sp.add_argument("--quiet", action="store_true", help="no progress, warnings or summary on the console")
     sp.set_defaults(func=cmd_run)
 
     sp = sub.add_parser("paper", help="the seed study: four cases (and variants), report.html")
-    sp.add_argument("--out", default="out/paper")
-    sp.add_argument("--overwrite", action="store_true")
-    sp.add_argument("--quick", action="store_true", help="shorter runs and coarser curves (for a first look)")
+    sp.add_argument("--out", default="out/paper", help="output folder (default out/paper)")
+    sp.add_argument("--overwrite", action="store_true", help="replace an existing output folder written by sgcmg")
+    sp.add_argument("--quick", action="store_true", help="shorter runs and coarser curves (a first look; "
+                                                         "numbers differ from the full study)")
     sp.set_defaults(func=cmd_paper)
 
     sp = sub.add_parser("sweep", help="run a parameter sweep into a Parquet table (resumable)")
-    sp.add_argument("file")
+    sp.add_argument("file", help="sweep file (TOML)")
     sp.add_argument("--out", help="output folder (default out/sweep-<file stem>)")
     sp.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
     sp.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786")
     sp.add_argument("--chunk-size", type=int, help="cases per task")
-    sp.add_argument("--no-progress", action="store_true")
+    sp.add_argument("--no-progress", action="store_true", help="no progress bar")
     sp.add_argument("--check-convergence", action="store_true",
                     help="rerun every case at half the plant step and flag metrics that move more than 1 %%")
     sp.set_defaults(func=cmd_sweep)
 
     sp = sub.add_parser("plot-sweep", help="design curves from a sweep folder")
-    sp.add_argument("dir")
+    sp.add_argument("dir", help="a sweep's output folder")
     sp.add_argument("--out", help="figure folder (default DIR/plots)")
     sp.add_argument("--metrics", help="comma-separated metric names")
     sp.set_defaults(func=cmd_plot_sweep)
 
     sp = sub.add_parser("bench", help="performance benchmark, JSON on stdout")
-    sp.add_argument("--quick", action="store_true")
+    sp.add_argument("--quick", action="store_true", help="fewer repetitions and shorter runs (about a minute)")
+    sp.add_argument("--only", action="append", metavar="FIGURE",
+                    help="measure only the figures whose group starts with this name (repeatable)")
     sp.set_defaults(func=cmd_bench)
     return parser
 
@@ -245,12 +257,10 @@ def _one_line(text) -> str:
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):
-    print(f"sgcmg: warning: {category.__name__}: {_one_line(message)}", file=sys.stderr)
+    _say(f"warning: {_one_line(message)}")
 
 
 def main(argv=None) -> int:
-    import warnings
-
     parser = build_parser()
     handlers = {}
     if threading.current_thread() is threading.main_thread():
@@ -278,6 +288,7 @@ def main(argv=None) -> int:
         sys.stderr.close()
         return EXIT_OK
     except Exception as exc:  # noqa: BLE001 - the CLI turns every other failure into exit 1 with a message
+        # Deferred with the verbs that raise them (see the note above the subcommands).
         from .sim.engine import SimulationError
         from .studies.sweep import SweepError
 

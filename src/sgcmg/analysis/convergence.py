@@ -26,13 +26,16 @@ flag (they count discrete events and may move by one sample).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 
-from ..params import ParameterError, Params, with_overrides
+import numpy as np
+
+from ..params import Params
+from ..sim.scenarios import Scenario
 
 __all__ = [
-    "CHECKED_METRICS", "REPORTED_METRICS", "RATE_FLOOR_FRACTION", "compare_metrics", "convergence_check",
-    "convergence_check_batch", "convergence_columns", "finer",
+    "CHECKED_METRICS", "REPORTED_METRICS", "RATE_FLOOR_FRACTION", "compare_metrics", "metric_floors",
+    "convergence_columns",
 ]
 
 #: Metrics whose relative change sets the ``converged`` flag.
@@ -47,14 +50,10 @@ REPORTED_METRICS = (
 )
 #: Floor of the relative-change denominator for rate-error metrics, as a fraction of max|δ̇_cmd|.
 RATE_FLOOR_FRACTION = 1e-3
-_MAX_SUBSTEPS = 1000  # the schema's upper bound of solver.substeps
 
 
-def _scales(p: Params) -> dict[str, float]:
-    from ..sim.scenarios import Scenario
-
-    import numpy as np
-
+def metric_floors(p: Params) -> dict[str, float]:
+    """Smallest denominator of each checked metric's relative change (absolute, in its unit)."""
     sc = Scenario.from_params(p.scenario)
     t = np.linspace(0.0, p.scenario.duration, 2001)
     w = float(np.max(np.abs(sc.command(t)))) or 1e-3
@@ -111,81 +110,6 @@ def compare_metrics(coarse: Mapping, fine: Mapping, tolerance: float = 0.01,
         "changes": changes,
         "fine": {k: fine.get(k) for k in changes},
     }
-
-
-def finer(p: Params) -> Params:
-    """``p`` with the plant step halved (``solver.substeps`` doubled)."""
-    n = 2 * p.solver.substeps
-    if n > _MAX_SUBSTEPS:
-        raise ParameterError(f"key 'solver.substeps' = {p.solver.substeps}: cannot be doubled for the "
-                             f"convergence check (at most {_MAX_SUBSTEPS})")
-    return with_overrides(p, {"solver.substeps": n}, origin="convergence check")
-
-
-def convergence_check(p: Params, metrics: Mapping, tolerance: float = 0.01) -> dict:
-    """Rerun ``p`` at half the plant step and compare its metrics with ``metrics``.
-
-    Parameters
-    ----------
-    p : Params
-        The parameter set of the run (``result.params``, duration included).
-    metrics : mapping
-        That run's metrics (``result.metrics()``).
-    tolerance : float
-        Largest relative change of a checked metric (:data:`CHECKED_METRICS`).
-
-    Returns
-    -------
-    dict
-        See :func:`compare_metrics`; plus ``substeps`` (coarse, fine).  When the
-        fine run diverges, ``converged`` is False and ``error`` says why.
-    """
-    from ..sim.engine import simulate
-
-    fine_p = finer(p)
-    res = simulate(fine_p, check=False)
-    if not res.success:
-        return {"converged": False, "tolerance": tolerance, "max_change": math.inf, "worst_metric": None,
-                "changes": {}, "fine": {}, "substeps": [p.solver.substeps, fine_p.solver.substeps],
-                "error": f"the run at half the plant step stopped: {res.message}"}
-    out = compare_metrics(metrics, res.metrics(linear=False), tolerance, _scales(p))
-    out["substeps"] = [p.solver.substeps, fine_p.solver.substeps]
-    return out
-
-
-def convergence_check_batch(params: Sequence[Params], metrics: Sequence[Mapping | None],
-                            tolerance: float = 0.01) -> list[dict | None]:
-    """:func:`convergence_check` for many cases in one batch (for studies and sweeps).
-
-    Cases whose ``metrics`` is None (failed runs) get None.  The fine runs
-    share one kernel call per tick schedule, like :func:`sgcmg.sim.engine.run_batch`.
-    """
-    from ..sim.engine import simulate_batch
-
-    out: list[dict | None] = [None] * len(params)
-    groups: dict = {}
-    for i, (p, m) in enumerate(zip(params, metrics)):
-        if m is None:
-            continue
-        try:
-            fp = finer(p)
-        except ParameterError as exc:
-            out[i] = {"converged": False, "tolerance": tolerance, "max_change": math.inf, "worst_metric": None,
-                      "changes": {}, "fine": {}, "error": str(exc)}
-            continue
-        key = (p.control.current_loop_rate, p.control.speed_loop_rate, p.solver.save_rate, p.scenario.duration)
-        groups.setdefault(key, []).append((i, fp))
-    for group in groups.values():
-        results = simulate_batch([fp for _, fp in group], signals=["gimbal_rate_cmd", "gimbal_rate", "output_torque"])
-        for (i, fp), res in zip(group, results):
-            if not res.success:
-                out[i] = {"converged": False, "tolerance": tolerance, "max_change": math.inf, "worst_metric": None,
-                          "changes": {}, "fine": {}, "error": f"the run at half the plant step stopped: {res.message}"}
-                continue
-            rep = compare_metrics(metrics[i], res.metrics(linear=False), tolerance, _scales(params[i]))
-            rep["substeps"] = [params[i].solver.substeps, fp.solver.substeps]
-            out[i] = rep
-    return out
 
 
 def convergence_columns(report: Mapping | None) -> dict:

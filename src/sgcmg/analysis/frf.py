@@ -15,18 +15,49 @@ import math
 import numpy as np
 from scipy import signal
 
-__all__ = ["chirp", "estimate_frf", "fit_resonance"]
+__all__ = ["chirp", "chirp_at", "estimate_frf", "closed_loop_frf", "fit_resonance"]
+
+
+def chirp_at(
+    t: np.ndarray, start: float, duration: float, f0_hz: float, f1_hz: float, amplitude: float
+) -> np.ndarray:
+    """Logarithmic sine sweep from f0 at ``start`` to f1 at ``start + duration``, 0 outside, at times t (s).
+
+    ``u(t) = A sin(2 pi f0 T ((f1/f0)**(tau/T) - 1) / ln(f1/f0))``, with
+    ``tau = t - start`` and ``T = duration``; the instantaneous frequency is
+    ``f0 (f1/f0)**(tau/T)``, so every octave gets the same time and the sweep
+    starts at u = 0 (no step).
+
+    Parameters
+    ----------
+    t : ndarray
+        Times (s), any shape.
+    start, duration : float
+        Start (s) and length (s, > 0) of the sweep.
+    f0_hz, f1_hz : float
+        Start and end frequency (Hz), both > 0 and different.
+    amplitude : float
+        Amplitude A, in the unit of the excitation (e.g. A of current).
+    """
+    for name, f in (("f0_hz", f0_hz), ("f1_hz", f1_hz)):
+        if not math.isfinite(f) or f <= 0.0:
+            raise ValueError(f"{name} must be a finite number > 0, got {f!r}")
+    if f0_hz == f1_hz:
+        raise ValueError("f1_hz must differ from f0_hz for a sweep")
+    if not math.isfinite(duration) or duration <= 0.0:
+        raise ValueError(f"duration must be a finite number > 0, got {duration!r}")
+    k = math.log(f1_hz / f0_hz)
+    T = duration
+    tau = np.asarray(t, dtype=float) - start
+    on = (tau >= 0.0) & (tau <= T)
+    tau_c = np.clip(tau, 0.0, T)
+    return np.where(on, amplitude * np.sin(2.0 * math.pi * f0_hz * T * (np.exp(k * tau_c / T) - 1.0) / k), 0.0)
 
 
 def chirp(
     t: np.ndarray, f0_hz: float, f1_hz: float, amplitude: float
 ) -> np.ndarray:
-    """Logarithmic sine sweep from f0 at ``t[0]`` to f1 at ``t[-1]``.
-
-    ``u(t) = A sin(2 pi f0 T ((f1/f0)**(tau/T) - 1) / ln(f1/f0))``, with
-    ``tau = t - t[0]`` and ``T = t[-1] - t[0]``; the instantaneous frequency
-    is ``f0 (f1/f0)**(tau/T)``, so every octave gets the same time and the
-    sweep starts at u = 0 (no step at t[0]).
+    """Logarithmic sine sweep from f0 at ``t[0]`` to f1 at ``t[-1]`` (:func:`chirp_at` over the whole of t).
 
     Parameters
     ----------
@@ -44,16 +75,7 @@ def chirp(
     t = np.asarray(t, dtype=float)
     if t.ndim != 1 or t.size < 2 or not np.all(np.diff(t) > 0):
         raise ValueError("t must be a 1-D increasing array of at least 2 samples")
-    for name, f in (("f0_hz", f0_hz), ("f1_hz", f1_hz)):
-        if not math.isfinite(f) or f <= 0.0:
-            raise ValueError(f"{name} must be a finite number > 0, got {f!r}")
-    if f0_hz == f1_hz:
-        raise ValueError("f1_hz must differ from f0_hz for a sweep")
-    tau = t - t[0]
-    T = tau[-1]
-    k = math.log(f1_hz / f0_hz)
-    phase = 2.0 * math.pi * f0_hz * T * (np.exp(k * tau / T) - 1.0) / k
-    return amplitude * np.sin(phase)
+    return chirp_at(t, t[0], t[-1] - t[0], f0_hz, f1_hz, amplitude)
 
 
 def estimate_frf(
@@ -111,6 +133,39 @@ def estimate_frf(
         H = g_uy / g_uu
         coh = np.abs(g_uy) ** 2 / (g_uu * g_yy)
     return freq, H, np.nan_to_num(coh)
+
+
+def closed_loop_frf(
+    r: np.ndarray, u: np.ndarray, y: np.ndarray, fs_hz: float, nperseg: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Plant FRF u → y measured inside a closed loop, by the indirect method ``H = G_ry / G_ru``.
+
+    r is an injected test signal (uncorrelated with the loop's disturbances and
+    noise), u the plant input it produced and y the plant output: the feedback
+    does not bias the ratio of the two cross-spectra with r, where ``G_uy/G_uu``
+    would be biased towards the controller's inverse (Ljung, *System
+    Identification*, 2nd ed., sec. 13.5).  Welch averages, Hann window, 50 %
+    overlap, linear detrend.
+
+    Returns
+    -------
+    freq : ndarray (Hz), H : ndarray of complex (y per unit of u), coherence : ndarray
+        The coherence is that of r and y (0..1).
+    """
+    r, u, y = (np.asarray(v, dtype=float) for v in (r, u, y))
+    if not (r.ndim == 1 and r.shape == u.shape == y.shape):
+        raise ValueError(f"r, u and y must be 1-D arrays of equal length, got {r.shape}, {u.shape}, {y.shape}")
+    if not 8 <= int(nperseg) <= r.size:
+        raise ValueError(f"nperseg must be an integer in [8, {r.size}], got {nperseg!r}")
+    kw = dict(fs=fs_hz, window="hann", nperseg=int(nperseg), detrend="linear")
+    freq, g_ry = signal.csd(r, y, **kw)
+    _, g_ru = signal.csd(r, u, **kw)
+    _, g_rr = signal.welch(r, **kw)
+    _, g_yy = signal.welch(y, **kw)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        H = g_ry / g_ru
+        coh = np.nan_to_num(np.abs(g_ry) ** 2 / (g_rr * g_yy))
+    return freq, H, coh
 
 
 def _fit_pole_zero_pair(

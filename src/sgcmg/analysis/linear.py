@@ -1,25 +1,23 @@
-"""Linear models of the gimbal servo and the discrete speed loop (python-control).
+"""Linear models of the gimbal servo and the one discrete speed-loop builder (python-control).
 
-Plant, harmonic-drive case, all referred to the motor shaft except the load
-(seed motor-side and gimbal-side equations, friction linearised to viscous
-terms, structural damping K_st and Stribeck terms off)::
+Plant (:mod:`sgcmg.models.two_inertia` gives its equations): the two-inertia
+model of motor, harmonic drive and gimbal with friction linearised to viscous
+terms, or for direct drive one rigid inertia
+``(J_m + J_L) d2d/dt2 = T_e - (c_m + c_L) d'`` with ``w_m = d'``.
 
-    J_m dw_m/dt  = T_e - c_m w_m - T_cfs / N        J_m = J_pw + J_hw
-    J_L d2d/dt2  = T_cfs - c_L d'                   J_L = J_gwz
-    T_cfs        = K (theta_m/N - delta) + c_tw (w_m/N - d')
-
-Direct drive: ``(J_m + J_L) d2d/dt2 = T_e - (c_m + c_L) d'`` with ``w_m = d'``.
-
-Speed loop (all rates in motor units, rad/s at the motor), sampled at f_s::
+Speed loop (all rates in motor units, rad/s at the motor), sampled at f_s,
+exactly the kernel's (:mod:`sgcmg.sim.controllers`)::
 
     e = w_ref - w_f
     u_pi = kp e + I,        I[k+1] = I[k] + ki Ts e[k]      (forward Euler)
-    i_q* = notch(u_pi) delayed by compute_delay_samples
+    i_q* = notch(u_pi + DOB) delayed by compute_delay_samples
     i_q / i_q* = w_ci / (s + w_ci),   T_e = K_t i_q         (continuous, ZOH input)
     w_meas[k] = (theta[k] - theta[k-1]) / Ts                (backward difference of angle)
     w_f[k] = w_f[k-1] + a (w_meas[k] - w_f[k-1])            (rate low-pass)
 
-For gimbal feedback ``theta = N delta`` (the gimbal encoder angle times N).
+For gimbal feedback ``theta = N delta`` (the gimbal encoder angle times N);
+the optional disturbance observer reads the motor encoder
+(:mod:`sgcmg.control.observer`).
 
 The backward difference of the sampled angle is modelled exactly: it is
 the mean rate over the last speed period, ``(1/Ts) * integral of w dt``,
@@ -38,15 +36,19 @@ from typing import Callable, Literal
 import control
 import numpy as np
 
-from sgcmg.control.filters import lowpass_coefficient
+from .._checks import require_nonnegative_finite, require_positive_finite
+from ..control.filters import lowpass_coefficient
+from ..models.two_inertia import state_matrices
 
 __all__ = [
     "two_inertia_plant",
     "rigid_plant",
-    "resonance_frequencies",
     "modal_damping",
     "SpeedLoop",
     "speed_loop",
+    "dob_transfer_functions",
+    "loop_margins",
+    "siso_response",
     "bandwidth_for_margins",
     "margin_to_json",
 ]
@@ -55,41 +57,12 @@ _INPUTS = ["torque_em"]
 _OUTPUTS = ["motor_speed", "gimbal_rate"]
 
 
-def _require_positive_finite(name: str, value: float) -> float:
-    value = float(value)
-    if not math.isfinite(value) or value <= 0.0:
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    return value
-
-
-def _require_nonnegative_finite(name: str, value: float) -> float:
-    value = float(value)
-    if not math.isfinite(value) or value < 0.0:
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-    return value
-
-
 def _two_inertia_matrices(J_m, J_L, K, N, c_m, c_L, c_tw):
-    J_m = _require_positive_finite("J_m", J_m)
-    J_L = _require_positive_finite("J_L", J_L)
-    K = _require_positive_finite("K", K)
-    N = _require_positive_finite("N", N)
-    c_m = _require_nonnegative_finite("c_m", c_m)
-    c_L = _require_nonnegative_finite("c_L", c_L)
-    c_tw = _require_nonnegative_finite("c_tw", c_tw)
-    # State x = [twist = theta_m/N - delta, w_m, d'];
-    # T_cfs = K twist + c_tw (w_m/N - d').
-    A = np.array(
-        [
-            [0.0, 1.0 / N, -1.0],
-            [-K / (N * J_m), -(c_m + c_tw / N**2) / J_m, c_tw / (N * J_m)],
-            [K / J_L, c_tw / (N * J_L), -(c_L + c_tw) / J_L],
-        ]
-    )
-    B = np.array([[0.0], [1.0 / J_m], [0.0]])
-    C = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
-    D = np.zeros((2, 1))
-    return A, B, C, D
+    return state_matrices(
+        require_positive_finite("J_m", J_m), require_positive_finite("J_L", J_L),
+        require_positive_finite("K", K), require_positive_finite("N", N),
+        require_nonnegative_finite("c_m", c_m), require_nonnegative_finite("c_L", c_L),
+        require_nonnegative_finite("c_tw", c_tw))
 
 
 def two_inertia_plant(
@@ -101,7 +74,7 @@ def two_inertia_plant(
     c_L: float = 0.0,
     c_tw: float = 0.0,
 ) -> control.StateSpace:
-    """Two-inertia model of motor, harmonic drive and gimbal.
+    """Two-inertia model of motor, harmonic drive and gimbal (:mod:`sgcmg.models.two_inertia`).
 
     Parameters
     ----------
@@ -153,40 +126,13 @@ def rigid_plant(J: float, c: float = 0.0) -> control.StateSpace:
         Input ``torque_em`` (N m); outputs ``motor_speed`` and
         ``gimbal_rate`` (rad/s), both equal to d'; one state ``gimbal_rate``.
     """
-    J = _require_positive_finite("J", J)
-    c = _require_nonnegative_finite("c", c)
+    J = require_positive_finite("J", J)
+    c = require_nonnegative_finite("c", c)
     return control.ss(
         [[-c / J]], [[1.0 / J]], [[1.0], [1.0]], [[0.0], [0.0]],
         inputs=_INPUTS, outputs=_OUTPUTS, states=["gimbal_rate"],
         name="rigid_plant",
     )
-
-
-def resonance_frequencies(
-    J_m: float, J_L: float, K: float, N: float
-) -> tuple[float, float]:
-    """Undamped anti-resonance and resonance of motor_speed / torque_em.
-
-    ``w_a = sqrt(K / J_L)`` (motor locked), ``w_r = sqrt(K (1/J_L + 1/(J_m N^2)))``
-    (parameters.md V3).
-
-    Parameters
-    ----------
-    J_m, J_L, K, N : float
-        As in :func:`two_inertia_plant` (kg m^2, kg m^2, N m/rad, -).
-
-    Returns
-    -------
-    f_antiresonance_hz, f_resonance_hz : float
-        (Hz).
-    """
-    J_m = _require_positive_finite("J_m", J_m)
-    J_L = _require_positive_finite("J_L", J_L)
-    K = _require_positive_finite("K", K)
-    N = _require_positive_finite("N", N)
-    w_a = math.sqrt(K / J_L)
-    w_r = math.sqrt(K * (1.0 / J_L + 1.0 / (J_m * N * N)))
-    return w_a / (2.0 * math.pi), w_r / (2.0 * math.pi)
 
 
 def modal_damping(
@@ -287,52 +233,72 @@ class SpeedLoop:
         }
 
 
-def _discrete_plant(plant, K_t, w_ci, Ts, feedback, N):
-    """ZOH model from i_q* to [w_meas, motor_speed, gimbal_rate] at period Ts.
+def dob_transfer_functions(J_n: float, K_t: float, f_q: float, fs: float, beta: float = 1.0):
+    """The observer's two transfer functions to the compensating current (A), discrete at f_s.
 
-    States: [i_q, plant states..., w_meas]. The angle theta of the fed-back
-    shaft is added as a continuous state, discretised with the plant and then
-    eliminated: ``theta[k+1] - theta[k]`` depends only on the other states
-    and the input because theta feeds nothing back.
+    Returns
+    -------
+    from_current, from_rate : control.TransferFunction
+        ``i*_comp = from_current·i* + from_rate·r`` (r: raw motor rate, rad/s).
+    """
+    Ts = 1.0 / fs
+    a = lowpass_coefficient(f_q, fs)
+    q = control.tf([a, 0.0], [1.0, a - 1.0], Ts)
+    from_current = beta * q * control.tf([0.5, 0.5], [1.0, 0.0, 0.0], Ts)
+    from_rate = -beta * J_n / (K_t * Ts) * q * control.tf([1.0, -1.0], [1.0, 0.0], Ts)
+    return from_current, from_rate
+
+
+def _discrete_plant_two_outputs(plant, K_t, w_ci, Ts, feedback, N):
+    """ZOH model from i_q* to [fed-back rate measurement, motor-rate measurement, motor speed, gimbal rate].
+
+    Both measurements are backward differences of the sampled angles, modelled
+    exactly as the mean rate over the last period (see :func:`speed_loop`).
     """
     Ap, Bp, Cp = (np.asarray(m, float) for m in (plant.A, plant.B, plant.C))
     n = Ap.shape[0]
-    if feedback == "motor":
-        c_fb = Cp[0]
-    else:
-        c_fb = N * Cp[1]
-    # Continuous augmented state [i_q, x_p, theta].
-    A = np.zeros((n + 2, n + 2))
+    c_fb = Cp[0] if feedback == "motor" else N * Cp[1]
+    c_m = Cp[0]
+    # Continuous augmented state [i_q, x_p, θ_fb, θ_m].
+    A = np.zeros((n + 3, n + 3))
     A[0, 0] = -w_ci
     A[1:n + 1, 0] = K_t * Bp[:, 0]
     A[1:n + 1, 1:n + 1] = Ap
     A[n + 1, 1:n + 1] = c_fb
-    B = np.zeros((n + 2, 1))
+    A[n + 2, 1:n + 1] = c_m
+    B = np.zeros((n + 3, 1))
     B[0, 0] = w_ci
-    C = np.eye(n + 2)
-    cont = control.ss(A, B, C, np.zeros((n + 2, 1)))
-    disc = control.sample_system(cont, Ts, method="zoh")
+    disc = control.sample_system(control.ss(A, B, np.eye(n + 3), np.zeros((n + 3, 1))), Ts, method="zoh")
     Phi, Gam = np.asarray(disc.A), np.asarray(disc.B)
     nx = n + 1
-    Ad = np.zeros((nx + 1, nx + 1))
+    # States [i_q, x_p, r_fb, r_m]; the angles are replaced by their differences / Ts.
+    Ad = np.zeros((nx + 2, nx + 2))
     Ad[:nx, :nx] = Phi[:nx, :nx]
     Ad[nx, :nx] = Phi[nx, :nx] / Ts
-    Bd = np.zeros((nx + 1, 1))
+    Ad[nx + 1, :nx] = Phi[nx + 1, :nx] / Ts
+    Bd = np.zeros((nx + 2, 1))
     Bd[:nx, 0] = Gam[:nx, 0]
     Bd[nx, 0] = Gam[nx, 0] / Ts
-    Cd = np.zeros((3, nx + 1))
+    Bd[nx + 1, 0] = Gam[nx + 1, 0] / Ts
+    Cd = np.zeros((4, nx + 2))
     Cd[0, nx] = 1.0
-    Cd[1, 1:nx] = Cp[0]
-    Cd[2, 1:nx] = Cp[1]
-    states = ["current_q"] + [f"plant_{s}" for s in plant.state_labels] + [
-        "rate_meas"
-    ]
-    return control.ss(
-        Ad, Bd, Cd, np.zeros((3, 1)), Ts,
-        inputs=["current_ref_applied"],
-        outputs=["rate_meas", "motor_speed", "gimbal_rate"],
-        states=states, name="plant_d",
-    )
+    Cd[1, nx + 1] = 1.0
+    Cd[2, 1:nx] = Cp[0]
+    Cd[3, 1:nx] = Cp[1]
+    return control.ss(Ad, Bd, Cd, np.zeros((4, 1)), Ts, inputs=["current_ref_applied"],
+                      outputs=["rate_meas", "rate_meas_motor", "motor_speed", "gimbal_rate"], name="plant_d")
+
+
+def _delay_block(samples: int, Ts: float) -> control.StateSpace:
+    """z**-samples as a state-space block (the identity for 0)."""
+    if samples == 0:
+        return control.ss([], [], [], [[1.0]], Ts)
+    A = np.eye(samples, k=-1)
+    B = np.zeros((samples, 1))
+    B[0, 0] = 1.0
+    C = np.zeros((1, samples))
+    C[0, -1] = 1.0
+    return control.ss(A, B, C, [[0.0]], Ts)
 
 
 def speed_loop(
@@ -346,17 +312,18 @@ def speed_loop(
     feedback: Literal["motor", "gimbal"] = "motor",
     N: float = 1.0,
     notch: tuple[np.ndarray, np.ndarray] | None = None,
+    dob: tuple[float, float, float] | None = None,
     compute_delay_samples: int = 0,
 ) -> SpeedLoop:
-    """Build the discrete speed loop and compute its margins.
+    """The discrete speed loop with its optional notch and disturbance observer, and its margins.
 
     The continuous plant plus the first-order current loop is discretised
     with a zero-order hold at the speed period ``Ts = 1/speed_rate_hz``.
     The rate measurement is the backward difference of the sampled encoder
     angle, modelled exactly as the mean rate over the last period (see the
     module docstring), then the low-pass ``a z/(z - 1 + a)``, the PI
-    ``kp + ki Ts/(z - 1)``, the optional notch on the PI output and
-    ``z**-compute_delay_samples``.
+    ``kp + ki Ts/(z - 1)``, the observer's compensation added to the PI
+    output, the notch, and ``z**-compute_delay_samples``.
 
     Parameters
     ----------
@@ -368,7 +335,7 @@ def speed_loop(
     kp : float
         Speed PI proportional gain (A/(rad/s), motor units).
     ki : float
-        Speed PI integral gain (A/rad, motor units), >= 0.
+        Speed PI integral gain (A/rad, motor units), >= 0 (0: a P controller).
     speed_rate_hz : float
         Speed-loop sampling rate f_s (Hz).
     current_bandwidth_hz : float
@@ -380,64 +347,60 @@ def speed_loop(
     N : float, optional
         Ratio used to scale the gimbal feedback to motor units (-).
     notch : (b, a) or None
-        Biquad on the PI output, coefficients in ``z**-1`` at f_s
+        Biquad on i_q*, coefficients in ``z**-1`` at f_s
         (:func:`sgcmg.control.filters.notch_coefficients`).
+    dob : (J_n, f_q, beta) or None
+        Observer nominal inertia (kg·m², motor shaft), bandwidth (Hz) and
+        feedback fraction (-) (:mod:`sgcmg.control.observer`); None for none.
     compute_delay_samples : int, optional
         Whole speed periods between sampling and applying i_q* (>= 0).
 
     Returns
     -------
     SpeedLoop
-        Open loop L(z), closed loop, margins and stability flag.
+        ``open_loop`` is L(z) broken at i_q* (the observer's internal use of
+        i_q* closed inside the controller); ``closed_loop`` from ``rate_ref``
+        to ``controlled_rate``, ``motor_speed``, ``gimbal_rate``, ``current_ref``.
 
     Raises
     ------
     ValueError
         For out-of-range arguments; the message names the argument.
     """
-    K_t = _require_positive_finite("K_t", K_t)
-    kp = _require_positive_finite("kp", kp)
-    ki = _require_nonnegative_finite("ki", ki)
-    fs = _require_positive_finite("speed_rate_hz", speed_rate_hz)
-    f_ci = _require_positive_finite("current_bandwidth_hz", current_bandwidth_hz)
-    N = _require_positive_finite("N", N)
+    K_t = require_positive_finite("K_t", K_t)
+    kp = require_positive_finite("kp", kp)
+    ki = require_nonnegative_finite("ki", ki)
+    fs = require_positive_finite("speed_rate_hz", speed_rate_hz)
+    f_ci = require_positive_finite("current_bandwidth_hz", current_bandwidth_hz)
+    N = require_positive_finite("N", N)
     if feedback not in ("motor", "gimbal"):
         raise ValueError(f"feedback must be 'motor' or 'gimbal', got {feedback!r}")
     if int(compute_delay_samples) != compute_delay_samples or compute_delay_samples < 0:
-        raise ValueError(
-            "compute_delay_samples must be an integer >= 0, "
-            f"got {compute_delay_samples!r}"
-        )
-    compute_delay_samples = int(compute_delay_samples)
+        raise ValueError(f"compute_delay_samples must be an integer >= 0, got {compute_delay_samples!r}")
     if not isinstance(plant, control.StateSpace) or not plant.isctime(strict=True):
         raise ValueError("plant must be a continuous-time control.StateSpace")
     if plant.ninputs != 1 or plant.noutputs != 2:
-        raise ValueError(
-            "plant must have 1 input (torque_em) and 2 outputs "
-            f"(motor_speed, gimbal_rate), got {plant.ninputs} and {plant.noutputs}"
-        )
+        raise ValueError("plant must have 1 input (torque_em) and 2 outputs "
+                         f"(motor_speed, gimbal_rate), got {plant.ninputs} and {plant.noutputs}")
+    if dob is not None:
+        J_n, f_q, beta = dob
+        require_positive_finite("dob J_n", J_n)
+        require_positive_finite("dob f_q", f_q)
+        require_nonnegative_finite("dob beta", beta)
     Ts = 1.0 / fs
-    w_ci = 2.0 * math.pi * f_ci
-
-    plant_d = _discrete_plant(plant, K_t, w_ci, Ts, feedback, N)
-
+    plant_d = _discrete_plant_two_outputs(plant, K_t, 2.0 * math.pi * f_ci, Ts, feedback, N)
     if rate_filter_hz is None:
         lpf = control.ss([], [], [], [[1.0]], Ts)
     else:
-        a = lowpass_coefficient(
-            _require_positive_finite("rate_filter_hz", rate_filter_hz), fs
-        )
+        a = lowpass_coefficient(require_positive_finite("rate_filter_hz", rate_filter_hz), fs)
         lpf = control.ss(control.tf([a, 0.0], [1.0, a - 1.0], Ts))
     lpf = control.ss(lpf, inputs=["rate_meas"], outputs=["rate_filt"], name="lpf")
-
     if ki == 0.0:
-        # A P-only controller: kp (z-1)/(z-1) would leave an uncontrollable
-        # integrator at z = 1 in the closed loop.
+        # A P-only controller: kp (z-1)/(z-1) would leave an uncontrollable integrator at z = 1.
         pi = control.ss([], [], [], [[kp]], Ts)
     else:
         pi = control.ss(control.tf([kp, ki * Ts - kp], [1.0, -1.0], Ts))
     pi = control.ss(pi, inputs=["error"], outputs=["current_pi"], name="pi")
-
     if notch is None:
         nf = control.ss([], [], [], [[1.0]], Ts)
     else:
@@ -445,58 +408,43 @@ def speed_loop(
         if b.shape != (3,) or a_n.shape != (3,) or a_n[0] == 0.0:
             raise ValueError("notch must be (b, a), two length-3 arrays with a[0] != 0")
         nf = control.ss(control.tf(b, a_n, Ts))
-    nf = control.ss(nf, inputs=["current_pi"], outputs=["current_ref"], name="notch")
-
-    if compute_delay_samples == 0:
-        delay = control.ss([], [], [], [[1.0]], Ts)
+    nf = control.ss(nf, inputs=["current_sum"], outputs=["current_ref"], name="notch")
+    delay = control.ss(_delay_block(int(compute_delay_samples), Ts), inputs=["current_ref"],
+                       outputs=["current_ref_delayed"], name="delay")
+    ctrl_blocks = [lpf, pi, nf, delay, control.summing_junction(inputs=["rate_ref", "-rate_filt"], output="error",
+                                                                dt=Ts, name="err")]
+    if dob is None:
+        # The motor-rate input is unused without the observer (a zero gain keeps the signal defined).
+        ctrl_blocks += [control.ss([], [], [], [[0.0]], Ts, inputs=["rate_meas_motor"], outputs=["comp_r"], name="dob_r"),
+                        control.summing_junction(inputs=["current_pi", "comp_r"], output="current_sum", dt=Ts,
+                                                 name="add")]
     else:
-        d = compute_delay_samples
-        Adel = np.eye(d, k=-1)
-        Bdel = np.zeros((d, 1))
-        Bdel[0, 0] = 1.0
-        Cdel = np.zeros((1, d))
-        Cdel[0, -1] = 1.0
-        delay = control.ss(Adel, Bdel, Cdel, [[0.0]], Ts)
-    delay = control.ss(
-        delay, inputs=["current_ref"], outputs=["current_ref_applied"], name="delay"
-    )
-
-    # Open loop L = C N D P_meas F, computed as one SISO chain; the negative
-    # sign of the summing junction is the (1 + L) convention of
-    # stability_margins.
-    open_loop = control.series(delay, plant_d[0, 0], lpf)
-    open_loop = control.series(nf, open_loop)
-    open_loop = control.series(pi, open_loop)
-
-    sumblk = control.summing_junction(
-        inputs=["rate_ref", "-rate_filt"], output="error", dt=Ts
-    )
-    # The controlled rate in motor units: w_m, or N d' for gimbal feedback.
+        f_cur, f_rate = dob_transfer_functions(J_n, K_t, f_q, fs, beta)
+        # The observer reads the controller's own output i_q* (a copy of the notch output).
+        ctrl_blocks += [
+            control.ss(f_cur, inputs=["current_ref"], outputs=["comp_i"], name="dob_i"),
+            control.ss(f_rate, inputs=["rate_meas_motor"], outputs=["comp_r"], name="dob_r"),
+            control.summing_junction(inputs=["current_pi", "comp_i", "comp_r"], output="current_sum", dt=Ts,
+                                     name="add"),
+        ]
+    ctrl = control.interconnect(ctrl_blocks, inputs=["rate_ref", "rate_meas", "rate_meas_motor"],
+                                outputs=["current_ref_delayed"], check_unused=False, name="controller")
+    # Open loop at i_q*: L = −K_y·P_y (the sign of the summing junction removed), K_y the
+    # controller from the two measurements.
+    open_loop = control.ss(-control.series(plant_d[[0, 1], 0], ctrl[0, [1, 2]]))
+    ctrl_cl = control.ss(ctrl, inputs=["rate_ref", "rate_meas", "rate_meas_motor"], outputs=["current_ref_applied"])
     weights = [[N, 0.0]] if feedback == "gimbal" else [[0.0, 1.0]]
-    sel = control.ss(
-        [], [], [], weights, Ts,
-        inputs=["gimbal_rate", "motor_speed"], outputs=["controlled_rate"],
-        name="select",
-    )
-    closed_loop = control.interconnect(
-        [plant_d, lpf, pi, nf, delay, sumblk, sel],
-        inputs=["rate_ref"],
-        outputs=["controlled_rate", "motor_speed", "gimbal_rate", "current_ref"],
-        name="speed_loop", check_unused=False,
-    )
+    sel = control.ss([], [], [], weights, Ts, inputs=["gimbal_rate", "motor_speed"], outputs=["controlled_rate"],
+                     name="select")
+    closed_loop = control.interconnect([plant_d, ctrl_cl, sel], inputs=["rate_ref"],
+                                       outputs=["controlled_rate", "motor_speed", "gimbal_rate", "current_ref_applied"],
+                                       check_unused=False, name="speed_loop")
+    closed_loop = control.ss(closed_loop, outputs=["controlled_rate", "motor_speed", "gimbal_rate", "current_ref"],
+                             name="speed_loop")
     stable = bool(np.all(np.abs(closed_loop.poles()) < 1.0))
-
-    gm, pm, sm, _wpc, wgc = _margins(open_loop)
-    return SpeedLoop(
-        open_loop=open_loop,
-        closed_loop=closed_loop,
-        gain_margin_db=gm,
-        phase_margin_deg=pm,
-        crossover_hz=wgc / (2.0 * math.pi),
-        stability_margin=sm,
-        stable=stable,
-        Ts=Ts,
-    )
+    gm, pm, sm, _wpc, wgc = loop_margins(open_loop)
+    return SpeedLoop(open_loop=open_loop, closed_loop=closed_loop, gain_margin_db=gm, phase_margin_deg=pm,
+                     crossover_hz=wgc / (2.0 * math.pi), stability_margin=sm, stable=stable, Ts=Ts)
 
 
 def _frequency_grid(L: control.StateSpace) -> np.ndarray:
@@ -521,7 +469,7 @@ def _frequency_grid(L: control.StateSpace) -> np.ndarray:
     return np.unique(w[(w > 0.0) & (w < w_nyq)])
 
 
-def _siso_response(L: control.StateSpace, z: np.ndarray) -> np.ndarray:
+def siso_response(L: control.StateSpace, z: np.ndarray) -> np.ndarray:
     """``C (zI - A)^-1 B + D`` of a SISO state-space model at points ``z``."""
     A, B, C, D = (np.asarray(m, float) for m in (L.A, L.B, L.C, L.D))
     M = z[:, None, None] * np.eye(A.shape[0]) - A
@@ -529,7 +477,7 @@ def _siso_response(L: control.StateSpace, z: np.ndarray) -> np.ndarray:
     return (C @ x)[:, 0, 0] + D[0, 0]
 
 
-def _margins(L: control.StateSpace) -> tuple[float, float, float, float, float]:
+def loop_margins(L: control.StateSpace) -> tuple[float, float, float, float, float]:
     """Margins of a discrete SISO loop: (gm_db, pm_deg, sm, w_pc, w_gc).
 
     The polynomial method of ``stability_margins`` loses the crossings of
@@ -541,7 +489,7 @@ def _margins(L: control.StateSpace) -> tuple[float, float, float, float, float]:
     cross 1 several times.
     """
     w = _frequency_grid(L)
-    resp = _siso_response(L, np.exp(1j * w * L.dt))
+    resp = siso_response(L, np.exp(1j * w * L.dt))
     mag = np.abs(resp)
     phase_deg = np.degrees(np.unwrap(np.angle(resp)))
     gm, pm, sm, wpc, wgc, _wms = control.stability_margins((mag, phase_deg, w))
@@ -595,13 +543,13 @@ def bandwidth_for_margins(
         crossover); ``f_hi`` if the top of the range passes; None if no grid
         point passes.
     """
-    f_lo = _require_positive_finite("f_lo", f_lo)
-    f_hi = _require_positive_finite("f_hi", f_hi)
+    f_lo = require_positive_finite("f_lo", f_lo)
+    f_hi = require_positive_finite("f_hi", f_hi)
     if f_hi <= f_lo:
         raise ValueError(f"f_hi must be > f_lo = {f_lo:g} Hz, got {f_hi:g}")
     if int(n_grid) < 2:
         raise ValueError(f"n_grid must be an integer >= 2, got {n_grid!r}")
-    rtol = _require_positive_finite("rtol", rtol)
+    rtol = require_positive_finite("rtol", rtol)
 
     def ok(f: float) -> bool:
         return make_loop(f).meets(gm_min_db, pm_min_deg)

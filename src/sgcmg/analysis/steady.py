@@ -1,53 +1,31 @@
-"""Steady-state torque balance and the feasibility checks made before a run.
+"""Steady-state torque balance of the servo at a constant gimbal rate (docs/parameters.md §V6).
 
-At a constant gimbal rate δ̇ (no acceleration) the seed's equations reduce to
-(parameters.md V6)::
+At a constant gimbal rate δ̇ (no acceleration) the seed's equations reduce to::
 
     T_cfs = T_fg(δ̇) + T_gw                       (gimbal side)
     T_e   = T_fp(N·δ̇) + T_fh(N·δ̇) + T_cfs / N    (motor side, harmonic drive)
     T_e   = T_fp(δ̇) + T_fg(δ̇) + T_gw             (direct drive)
 
-with the friction laws of :mod:`sgcmg.models.friction` at their sliding
-values: T_fp = T_c,m·sgn + B_m·ω_m, T_fh the Stribeck curve, and the bearing
-T_fg = 2·K_c·sgn + K_v·δ̇ when ``bearing.friction_model = 'sum'`` (Coulomb plus
-a saturated Dahl state) or K_c·sgn + K_v·δ̇ for ``'dahl'``.
-
-A run whose steady torque exceeds K_t·current_limit, or whose steady voltage
-exceeds the inverter's linear range, cannot follow its command however the
-loops are tuned; :func:`check_feasible` rejects it before any work starts,
-naming the key to change.  :func:`check_case_limits` adds the limits of a
-sweep case (its duration and the memory its saved series need).
+with the kernel's own friction laws (:mod:`sgcmg.models.friction`, their
+array entry points) at their sliding values: the bearing's Dahl state
+saturated at K_c·sgn(δ̇), so T_fg = K_c·sgn + K_v·δ̇ plus, in the 'sum'
+reading, the Coulomb term K_c·sgn once more.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from ..params import ParameterError, Params
+from ..models.friction import coulomb_viscous_array, stribeck_torque_array
+from ..models.gimbal import base_coupling_torque_array
+from ..params import Params
+from ..sim.scenarios import Scenario
 
-__all__ = [
-    "steady_motor_torque", "gimbal_load_torque", "base_torque_along", "scenario_demand", "check_feasible", "check_step",
-    "band_rates", "band_step_warnings",
-    "check_case_limits",
-    "SWEEP_MAX_DURATION", "MAX_SAVED_VALUES",
-]
-
-#: Longest simulated duration of one sweep case, s (a guard against a typo such as 36000 for 3600).
-SWEEP_MAX_DURATION = 3600.0
-#: Most saved values (samples x signals) of one run kept in memory: 2e9 values = 16 GB of float64.
-MAX_SAVED_VALUES = 2.0e9
-_MIN_SAVED = 4  # saved samples a run needs for its metrics (at least 2 in the window after metrics_start)
-_N_SIGNALS_RUN = 21  # signals a full run keeps (sgcmg.sim.layout.SIGNAL_NAMES), for the memory estimate
-
-
-def _sign(v):
-    return np.sign(v)
+__all__ = ["steady_motor_torque", "gimbal_load_torque", "base_torque_along", "scenario_demand"]
 
 
 def steady_motor_torque(p: Params, gimbal_rate, base_torque=0.0):
-    """Motor torque T_e that holds a constant gimbal rate, N·m (parameters.md V6).
+    """Motor torque T_e that holds a constant gimbal rate, N·m (docs/parameters.md §V6).
 
     Parameters
     ----------
@@ -64,55 +42,51 @@ def steady_motor_torque(p: Params, gimbal_rate, base_torque=0.0):
     -------
     float or array
         T_e, N·m, signed like the friction it overcomes.  At δ̇ = 0 every
-        sign() is 0, as in the regularised model, so only ``base_torque`` remains.
+        friction law gives 0, as in the regularised model, so only ``base_torque`` remains.
     """
     w = np.asarray(gimbal_rate, dtype=float)
-    s = _sign(w)
-    m = p.motor
+    m, sv = p.motor, p.solver
+    inv_band = 1.0 / sv.motor_speed_band
     t_load = gimbal_load_torque(p, w, base_torque)
     if not p.harmonic:
-        t = m.coulomb_torque * s + m.viscous_coeff * w + t_load
+        t = coulomb_viscous_array(w, m.coulomb_torque, m.viscous_coeff, inv_band) + t_load
     else:
         hd = p.harmonic_drive
         n = hd.ratio
         w_m = n * w
-        shape = np.exp(-np.minimum((np.abs(w_m) / hd.stribeck_speed) ** hd.stribeck_exp, 700.0))
-        t_fh = (hd.coulomb_torque + (hd.stribeck_torque - hd.coulomb_torque) * shape) * s + hd.viscous_coeff * w_m
-        t_fp = m.coulomb_torque * s + m.viscous_coeff * w_m
+        t_fh = stribeck_torque_array(w_m, hd.coulomb_torque, hd.stribeck_torque, 1.0 / hd.stribeck_speed,
+                                     hd.stribeck_exp, hd.viscous_coeff, inv_band)
+        t_fp = coulomb_viscous_array(w_m, m.coulomb_torque, m.viscous_coeff, inv_band)
         t = t_fp + t_fh + t_load / n
+    t = np.asarray(t, dtype=float)
     return float(t) if t.ndim == 0 else t
 
 
 def gimbal_load_torque(p: Params, gimbal_rate, base_torque=0.0):
     """Torque the gimbal side needs in steady motion, T_fg + T_gw (N·m): the flexspline torque of a
-    harmonic drive.  Bearing sliding friction (Coulomb counted twice in the 'sum' reading) + viscous."""
+    harmonic drive.  The bearing law at the sliding Dahl state K_c·sgn(δ̇)."""
     w = np.asarray(gimbal_rate, dtype=float)
     b = p.bearing
-    coulomb_g = b.coulomb_torque * (2.0 if b.friction_model == "sum" else 1.0)
-    return coulomb_g * _sign(w) + b.viscous_coeff * w + np.asarray(base_torque, dtype=float)
+    coulomb = b.coulomb_torque if b.friction_model == "sum" else 0.0
+    t = (coulomb_viscous_array(w, coulomb, b.viscous_coeff, 1.0 / p.solver.bearing_speed_band)
+         + b.coulomb_torque * np.sign(w) + np.asarray(base_torque, dtype=float))
+    return np.asarray(t, dtype=float)
 
 
-def base_torque_along(p: Params, t, base, delta):
+def base_torque_along(p: Params, base, delta):
     """T_gw along a trajectory, N·m.
 
     Parameters
     ----------
-    t : float[n]
-        Times, s (unused except for shape checks; ω̇_z comes in ``base``).
     base : float[n, 4]
         (ω_x, ω_y, ω_z, ω̇_z) of the base in {g0} (rad/s, rad/s²), as
         :meth:`sgcmg.sim.scenarios.Scenario.base` returns.
     delta : float[n]
         Gimbal angle δ, rad.
     """
-    g = p.gimbal
-    h = g.rotor_inertia[0] * g.rotor_spin_rate
-    j_g = g.rotor_inertia[2] + g.gimbal_inertia[2]
-    js_jt = (g.rotor_inertia[0] + g.gimbal_inertia[0]) - (g.rotor_inertia[1] + g.gimbal_inertia[1])
-    c, s = np.cos(delta), np.sin(delta)
-    w_s = base[:, 0] * c + base[:, 1] * s
-    w_t = -base[:, 0] * s + base[:, 1] * c
-    return j_g * base[:, 3] - js_jt * w_s * w_t - h * w_t
+    d = p.derived()
+    return base_coupling_torque_array(delta, base[:, 0], base[:, 1], base[:, 3], d.load_inertia, d.js_minus_jt,
+                                      d.angular_momentum)
 
 
 def scenario_demand(p: Params, scenario=None, n_points: int = 20001) -> dict:
@@ -131,8 +105,6 @@ def scenario_demand(p: Params, scenario=None, n_points: int = 20001) -> dict:
         ``load_torque`` (N·m, the largest steady |T_fg + T_gw| the gimbal side needs:
         the flexspline torque of a harmonic drive).
     """
-    from ..sim.scenarios import Scenario
-
     sc = scenario if scenario is not None else Scenario.from_params(p.scenario)
     duration = p.scenario.duration
     t = np.linspace(0.0, duration, n_points)
@@ -146,7 +118,7 @@ def scenario_demand(p: Params, scenario=None, n_points: int = 20001) -> dict:
         t = np.union1d(t, e[(e >= 0.0) & (e <= duration)])
     rate = sc.command(t)
     delta = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))])
-    t_gw = base_torque_along(p, t, sc.base(t), delta) if sc.moving_base else 0.0
+    t_gw = base_torque_along(p, sc.base(t), delta) if sc.moving_base else 0.0
     load = np.abs(gimbal_load_torque(p, rate, t_gw) * np.ones_like(rate))
     with np.errstate(over="ignore", invalid="ignore"):
         torque = np.abs(steady_motor_torque(p, rate, t_gw)) * np.ones_like(rate)
@@ -162,191 +134,3 @@ def scenario_demand(p: Params, scenario=None, n_points: int = 20001) -> dict:
             "voltage": float(volt[kv]), "voltage_rate": float(rate[kv]), "load_torque": float(np.max(load))}
 
 
-def check_feasible(p: Params, scenario=None) -> dict:
-    """Raise :class:`ParameterError` when the servo cannot hold its command in steady state.
-
-    Checks the steady torque against K_t·``motor.current_limit`` and the
-    steady dq voltage against the inverter's linear range (``motor.dc_bus_voltage``/√3).
-    Returns the demand (see :func:`scenario_demand`) when it fits.
-    """
-    d = p.derived()
-    dem = scenario_demand(p, scenario)
-    t_max = d.torque_constant * d.current_limit
-    where = f"{p.source}: " if p.source and not p.source.startswith("preset") else ""
-    sp = p.scenario
-    src = (f"the command of scenario.table '{sp.table}'" if sp.name == "table"
-           else f"scenario '{sp.name}', scenario.rate_deg_s = {math.degrees(sp.rate):g}")
-    if sc_base := (sp.base_rate_table or (any(sp.base_rate) and "scenario.base_rate")):
-        src += f", base motion {sc_base}"
-    if not math.isfinite(dem["torque"]) or dem["torque"] > t_max:
-        need = dem["torque"] / d.torque_constant / (d.current_limit / p.motor.current_limit)
-        raise ParameterError(
-            f"{where}key 'motor.current_limit' = {p.motor.current_limit:g}: cannot hold the steady load torque "
-            f"{dem['torque']:.4g} N·m (at {math.degrees(dem['rate']):.4g} deg/s, t = {dem['time']:.4g} s); "
-            f"K_t·current_limit = {t_max:.4g} N·m; allowed: a current limit >= {need:.4g} A "
-            f"(or a smaller command or less friction); {src}")
-    if not math.isfinite(dem["voltage"]) or dem["voltage"] > d.voltage_limit:
-        raise ParameterError(
-            f"{where}key 'motor.dc_bus_voltage' = {p.motor.dc_bus_voltage:g}: the steady voltage "
-            f"{dem['voltage']:.4g} V at {math.degrees(dem['voltage_rate']):.4g} deg/s exceeds the inverter's "
-            f"linear range {d.voltage_limit:.4g} V (V_dc/√3); allowed: a bus voltage >= "
-            f"{dem['voltage'] * p.motor.dc_bus_voltage / d.voltage_limit:.4g} V (or a smaller command); {src}")
-    return dem
-
-
-#: Largest h·|λ| of the explicit plant integrators on the linear modes checked by :func:`check_step`
-#: (RK4's stability region reaches 2.79 on the real and 2.83 on the imaginary axis; Heun's 2.0 on the real one).
-_STEP_LIMIT = {"rk4": 2.5, "rk2": 1.8}
-
-
-def check_step(p: Params) -> None:
-    """Raise :class:`ParameterError` when the plant step is too long for a linear mode of the plant.
-
-    Three modes are checked, each linear (near rest) so an explicit integrator
-    surely blows up past its stability limit: the electrical pole R_s/L (the
-    stiffer of the d and q axes), the two-inertia resonance ω_r of the harmonic
-    drive and the Dahl bristle mode sqrt(σ/J) of the bearing.
-    Friction regularisation bands are nonlinear (they saturate) and are not checked.
-    """
-    d = p.derived()
-    h = 1.0 / (p.control.current_loop_rate * p.solver.substeps)
-    limit = _STEP_LIMIT[p.solver.method]
-    lq = min(p.motor.inductance_d, p.motor.inductance_q)
-    l_key = "motor.inductance_d" if p.motor.inductance_d <= p.motor.inductance_q else "motor.inductance_q"
-    modes = [(l_key, lq, "the electrical pole R_s/L", p.motor.resistance / lq)]
-    if p.harmonic and d.resonance_frequency is not None:
-        modes.append(("harmonic_drive.stiffness", p.harmonic_drive.stiffness, "the harmonic-drive resonance",
-                      2 * math.pi * d.resonance_frequency))
-    if p.bearing.coulomb_torque > 0.0:
-        # Near rest the Dahl state is a spring σ on the gimbal: dT/dt = σ·δ̇.
-        j = d.load_inertia if p.harmonic else d.motor_side_inertia
-        modes.append(("bearing.dahl_stiffness", p.bearing.dahl_stiffness, "the Dahl bristle mode sqrt(σ/J_gwz)",
-                      math.sqrt(p.bearing.dahl_stiffness / j)))
-    where = f"{p.source}: " if p.source and not p.source.startswith("preset") else ""
-    for key, value, what, lam in modes:
-        if h * lam <= limit:
-            continue
-        need = math.ceil(p.solver.substeps * h * lam / limit)
-        detail = (f"the plant step {h:.3g} s is too long for {what} (rate {lam:.4g} 1/s, "
-                  f"h·rate = {h * lam:.3g} > {limit:g} for solver.method = '{p.solver.method}')")
-        if need <= 1000:
-            raise ParameterError(f"{where}key 'solver.substeps' = {p.solver.substeps}: {detail}; "
-                                 f"allowed: substeps >= {need}")
-        raise ParameterError(f"{where}key '{key}' = {value:g}: {detail} even at the most solver.substeps (1000); "
-                             f"allowed: a value that keeps the rate below {limit * 1000 / h / p.solver.substeps:.4g} 1/s")
-
-
-#: Real-axis stability limits h·λ of the plant integrators (RK4 2.785, Heun 2).
-_BAND_LIMIT = {"rk4": 2.785, "rk2": 2.0}
-#: Peak over steady flexspline torque assumed for the twist-rate band (measured 19 against 12.6 N·m
-#: on the seed sine with a 0.01 rad/s base rate).
-PEAK_OVER_STEADY = 1.5
-
-
-def band_rates(p: Params, load_torque: float) -> dict[str, tuple[float, str]]:
-    """Rates λ (1/s) of the friction regularisation bands, where each acts as a stiff damper.
-
-    Inside ±band a regularised sign is linear, so the friction there is a damper of
-    slope T/band on its inertia: motor band (T_fp + the larger of T_c, T_s)/band/J_m,
-    bearing band K_c/band/J_gwz (the Coulomb term of the 'sum' reading), and the
-    twist-rate band K_st·|Δθ|^α/band on the two-inertia mode, with Δθ = T/K1 at
-    ``load_torque`` (N·m, flexspline) and the mode's inverse inertia 1/J_gwz + 1/(N²·J_m).
-    Returns ``{solver key: (λ, what)}``.
-    """
-    d, sv, m, b = p.derived(), p.solver, p.motor, p.bearing
-    j_load = d.load_inertia if p.harmonic else d.motor_side_inertia
-    out = {}
-    motor = m.coulomb_torque
-    if p.harmonic:
-        motor += max(p.harmonic_drive.coulomb_torque, p.harmonic_drive.stribeck_torque)
-    if motor > 0.0:
-        out["solver.motor_speed_band"] = (motor / sv.motor_speed_band / d.motor_side_inertia,
-                                          "the motor-speed friction band")
-    if b.friction_model == "sum" and b.coulomb_torque > 0.0:
-        lam = b.coulomb_torque / sv.bearing_speed_band / j_load
-        what = "the bearing-speed friction band"
-        if not p.harmonic and "solver.motor_speed_band" in out:
-            # A direct drive's motor and bearing bands damp the same shaft: their rates add.
-            lam += out.pop("solver.motor_speed_band")[0]
-            what = "the bearing- and motor-speed friction bands (one shaft)"
-        out["solver.bearing_speed_band"] = (lam, what)
-    hd = p.harmonic_drive
-    if p.harmonic and hd.hysteresis_coeff > 0.0:
-        twist = load_torque / hd.stiffness
-        inv_j = 1.0 / d.load_inertia + 1.0 / (d.ratio**2 * d.motor_side_inertia)
-        out["solver.twist_rate_band"] = (hd.hysteresis_coeff * twist**hd.hysteresis_exp / sv.twist_rate_band * inv_j,
-                                         f"the twist-rate band at {load_torque:.3g} N·m through the flexspline")
-    return out
-
-
-def band_step_warnings(p: Params, demand: dict) -> dict[str, str]:
-    """Warnings, keyed ``solver.substeps``, when a friction band is too stiff for the plant step.
-
-    Past its stability limit the integrator overshoots inside the band; the sign function then
-    saturates, so the run does not blow up but chatters there (with a 0.01 rad/s base rate the
-    flexspline torque was 2 N·m off at one substep and converged at two).  The twist band is
-    checked at :data:`PEAK_OVER_STEADY` times the steady load of ``demand``
-    (:func:`scenario_demand`).
-    """
-    h = 1.0 / (p.control.current_loop_rate * p.solver.substeps)
-    limit = _BAND_LIMIT[p.solver.method]
-    worst = None
-    for key, (lam, what) in band_rates(p, PEAK_OVER_STEADY * demand.get("load_torque", 0.0)).items():
-        if h * lam > limit and (worst is None or lam > worst[1]):
-            worst = (key, lam, what)
-    if worst is None:
-        return {}
-    key, lam, what = worst
-    need = math.ceil(p.solver.substeps * h * lam / limit)
-    return {"solver.substeps": (
-        f"{p.solver.substeps}: {what} is a damper of rate {lam:.3g} 1/s, h·rate = {h * lam:.3g} > {limit:g} "
-        f"for solver.method = '{p.solver.method}': the run stays bounded but chatters inside the band; "
-        f"use solver.substeps >= {need} (or a wider {key})")}
-
-
-def check_case_limits(p: Params, *, max_duration: float | None = SWEEP_MAX_DURATION,
-                      n_signals: int = _N_SIGNALS_RUN, scenario=None) -> dict:
-    """All checks a case must pass before it is run (CLI ``run``/``validate`` and sweep cases).
-
-    Parameters
-    ----------
-    p : Params
-    max_duration : float or None
-        Longest allowed ``scenario.duration``, s (None: no limit beyond the
-        schema's); the sweep uses :data:`SWEEP_MAX_DURATION`.
-    n_signals : int
-        Signals kept per saved sample (for the memory estimate).
-    scenario : Scenario, optional
-        Already built from ``p.scenario`` (tables read once).
-
-    Raises
-    ------
-    ParameterError
-        Naming the key, its value and what is allowed.
-    """
-    from ..sim.engine import schedule
-
-    dur = p.scenario.duration
-    where = f"{p.source}: " if p.source and not p.source.startswith("preset") else ""
-    if max_duration is not None and dur > max_duration:
-        raise ParameterError(f"{where}key 'scenario.duration' = {dur:g}: longer than the {max_duration:g} s "
-                             f"a sweep case may last; allowed: a number > 0 and <= {max_duration:g} [s]")
-    try:
-        sched = schedule(p, dur)
-    except ParameterError as exc:
-        raise ParameterError(f"{where}{exc}") from None
-    n_saved = sched["n_ticks"] // sched["save_div"]
-    if n_saved < _MIN_SAVED:
-        need = _MIN_SAVED * sched["save_div"] * sched["dt"]
-        need = math.ceil(need / (sched["unit"] * sched["dt"]) - 1e-9) * sched["unit"] * sched["dt"]
-        raise ParameterError(f"{where}key 'scenario.duration' = {dur:g}: gives {n_saved} saved sample(s), too few "
-                             f"for the metrics; allowed: a duration >= {need:g} s at solver.save_rate = "
-                             f"{p.solver.save_rate:g} Hz")
-    values = n_saved * n_signals
-    if values > MAX_SAVED_VALUES:
-        most = MAX_SAVED_VALUES / n_signals / p.solver.save_rate
-        raise ParameterError(f"{where}key 'scenario.duration' = {dur:g}: {values:.3g} saved values at "
-                             f"solver.save_rate = {p.solver.save_rate:g} Hz do not fit in memory; allowed: "
-                             f"a duration <= {most:.4g} s at this save rate (or lower solver.save_rate)")
-    check_step(p)
-    return check_feasible(p, scenario)

@@ -16,19 +16,16 @@ import math
 
 import numpy as np
 
+from .._checks import require_positive_finite
+from .._jit import law
+
 __all__ = [
+    "notch_biquad",
     "notch_coefficients",
     "notch_response_analytic",
     "biquad_response",
     "lowpass_coefficient",
 ]
-
-
-def _require_positive_finite(name: str, value: float) -> float:
-    value = float(value)
-    if not math.isfinite(value) or value <= 0.0:
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    return value
 
 
 def _notch_dampings(depth_db: float, width: float) -> tuple[float, float]:
@@ -38,7 +35,7 @@ def _notch_dampings(depth_db: float, width: float) -> tuple[float, float]:
         raise ValueError(
             f"depth_db must be a finite number >= 0 dB, got {depth_db!r}"
         )
-    width = _require_positive_finite("width", width)
+    width = require_positive_finite("width", width)
     zeta_p = 0.5 * width
     zeta_z = zeta_p * 10.0 ** (-depth_db / 20.0)
     return zeta_z, zeta_p
@@ -84,31 +81,45 @@ def notch_coefficients(
     ValueError
         If an argument is outside its allowed range; the message names it.
     """
-    fs_hz = _require_positive_finite("fs_hz", fs_hz)
-    f0_hz = _require_positive_finite("f0_hz", f0_hz)
+    fs_hz = require_positive_finite("fs_hz", fs_hz)
+    f0_hz = require_positive_finite("f0_hz", f0_hz)
     if f0_hz >= 0.5 * fs_hz:
         raise ValueError(
             f"f0_hz must satisfy 0 < f0_hz < fs_hz/2 = {0.5 * fs_hz:g} Hz, "
             f"got {f0_hz:g}"
         )
     zeta_z, zeta_p = _notch_dampings(depth_db, width)
-    w0 = 2.0 * math.pi * f0_hz
-    ts = 1.0 / fs_hz
-    c = w0 / math.tan(0.5 * w0 * ts)
-    # Substituting s = c (z-1)/(z+1) into s^2 + 2 zeta w0 s + w0^2 and
-    # multiplying by (z+1)^2 / z^2 gives these coefficients of z^0, z^-1, z^-2.
-    def quad(zeta: float) -> np.ndarray:
-        return np.array(
-            [
-                c * c + 2.0 * zeta * w0 * c + w0 * w0,
-                2.0 * (w0 * w0 - c * c),
-                c * c - 2.0 * zeta * w0 * c + w0 * w0,
-            ]
-        )
+    b0, b1, b2, a1, a2 = notch_biquad(f0_hz, zeta_z, zeta_p, 1.0 / fs_hz)
+    return np.array([b0, b1, b2]), np.array([1.0, a1, a2])
 
-    num = quad(zeta_z)
-    den = quad(zeta_p)
-    return num / den[0], den / den[0]
+
+@law
+def notch_biquad(f0, zeta_z, zeta_p, ts):
+    """Biquad (b0, b1, b2, a1, a2) of the notch at f0 (Hz), Tustin pre-warped at f0; a0 = 1.
+
+    The discrete image of ``(s² + 2ζ_z ω0 s + ω0²)/(s² + 2ζ_p ω0 s + ω0²)``
+    under ``s = k (z − 1)/(z + 1)``, ``k = ω0 / tan(ω0 T/2)``: substituting and
+    multiplying by (z + 1)²/z² gives the coefficients of z⁰, z⁻¹, z⁻² below,
+    normalised by the leading denominator term.  The kernel calls it for the
+    scheduled notch, :func:`notch_coefficients` for the fixed one.
+
+    Parameters
+    ----------
+    f0 : float
+        Centre, Hz, below the Nyquist frequency 1/(2·ts).
+    zeta_z, zeta_p : float
+        Damping ratios of the zeros and the poles.
+    ts : float
+        Sample period, s.
+    """
+    w0 = 2.0 * math.pi * f0
+    k = w0 / math.tan(0.5 * w0 * ts)
+    kk = k * k
+    ww = w0 * w0
+    den0 = kk + 2.0 * zeta_p * w0 * k + ww
+    b1 = 2.0 * (ww - kk) / den0
+    return ((kk + 2.0 * zeta_z * w0 * k + ww) / den0, b1, (kk - 2.0 * zeta_z * w0 * k + ww) / den0,
+            b1, (kk - 2.0 * zeta_p * w0 * k + ww) / den0)
 
 
 def notch_response_analytic(
@@ -128,7 +139,7 @@ def notch_response_analytic(
     ndarray of complex
         ``N(j 2 pi f)``, same shape as ``f_hz``.
     """
-    f0_hz = _require_positive_finite("f0_hz", f0_hz)
+    f0_hz = require_positive_finite("f0_hz", f0_hz)
     zeta_z, zeta_p = _notch_dampings(depth_db, width)
     w0 = 2.0 * math.pi * f0_hz
     s = 2j * math.pi * np.asarray(f_hz, dtype=float)
@@ -156,7 +167,7 @@ def biquad_response(
     ndarray of complex
         ``B(z)/A(z)``, same shape as ``f_hz``.
     """
-    fs_hz = _require_positive_finite("fs_hz", fs_hz)
+    fs_hz = require_positive_finite("fs_hz", fs_hz)
     zinv = np.exp(-2j * math.pi * np.asarray(f_hz, dtype=float) / fs_hz)
     # np.polyval wants the highest power first; in z^-1 that is the last term.
     return np.polyval(np.asarray(b, float)[::-1], zinv) / np.polyval(
@@ -183,6 +194,6 @@ def lowpass_coefficient(f_hz: float, fs_hz: float) -> float:
     float
         ``a`` in (0, 1) (dimensionless).
     """
-    f_hz = _require_positive_finite("f_hz", f_hz)
-    fs_hz = _require_positive_finite("fs_hz", fs_hz)
+    f_hz = require_positive_finite("f_hz", f_hz)
+    fs_hz = require_positive_finite("fs_hz", fs_hz)
     return 1.0 - math.exp(-2.0 * math.pi * f_hz / fs_hz)

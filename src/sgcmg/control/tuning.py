@@ -1,22 +1,18 @@
-"""Reference PI tunings of the cascade (parameters.md V7, V8).
+"""Reference PI tunings of the cascade (docs/parameters.md §V7, V8).
 
 Both rules are the textbook rigid-body / pole-zero-cancellation designs.
 They ignore the harmonic-drive compliance; :mod:`sgcmg.analysis.linear`
-checks the margins they actually give on the flexible plant.
+checks the margins they actually give on the flexible plant.  The derived
+gains of a parameter set (:class:`sgcmg.params.Derived`) follow the same rules.
 """
 
 from __future__ import annotations
 
 import math
 
+from .._checks import require_positive_finite
+
 __all__ = ["speed_pi_gains", "current_pi_gains"]
-
-
-def _require_positive_finite(name: str, value: float) -> float:
-    value = float(value)
-    if not math.isfinite(value) or value <= 0.0:
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    return value
 
 
 def speed_pi_gains(
@@ -27,7 +23,7 @@ def speed_pi_gains(
     With the plant ``w/i_q = K_t / (J s)`` the proportional gain
     ``kp = J w_c / K_t`` puts the crossover at ``w_c = 2 pi bandwidth_hz``;
     the integral zero is placed ``integral_ratio`` below it,
-    ``ki = kp w_c / integral_ratio`` (parameters.md V8).
+    ``ki = kp w_c / integral_ratio`` (docs/parameters.md §V8).
 
     Parameters
     ----------
@@ -52,10 +48,10 @@ def speed_pi_gains(
     --------
     >>> kp, ki = speed_pi_gains(2.125e-4, 0.30, 5.0)   # V8: 0.0223, 0.175
     """
-    J_total = _require_positive_finite("J_total", J_total)
-    K_t = _require_positive_finite("K_t", K_t)
-    bandwidth_hz = _require_positive_finite("bandwidth_hz", bandwidth_hz)
-    integral_ratio = _require_positive_finite("integral_ratio", integral_ratio)
+    J_total = require_positive_finite("J_total", J_total)
+    K_t = require_positive_finite("K_t", K_t)
+    bandwidth_hz = require_positive_finite("bandwidth_hz", bandwidth_hz)
+    integral_ratio = require_positive_finite("integral_ratio", integral_ratio)
     w_c = 2.0 * math.pi * bandwidth_hz
     kp = J_total * w_c / K_t
     return kp, kp * w_c / integral_ratio
@@ -65,7 +61,7 @@ def current_pi_gains(L: float, R: float, bandwidth_hz: float) -> tuple[float, fl
     """Current PI gains by pole-zero cancellation of the R-L winding.
 
     ``kp = L w_ci``, ``ki = R w_ci`` cancels the winding pole ``R/L`` and
-    gives ``i/i* = w_ci / (s + w_ci)`` (parameters.md V7).
+    gives ``i/i* = w_ci / (s + w_ci)`` (docs/parameters.md §V7).
 
     Parameters
     ----------
@@ -83,8 +79,8 @@ def current_pi_gains(L: float, R: float, bandwidth_hz: float) -> tuple[float, fl
     ki : float
         Integral gain (V/(A s)).
     """
-    L = _require_positive_finite("L", L)
-    R = _require_positive_finite("R", R)
-    bandwidth_hz = _require_positive_finite("bandwidth_hz", bandwidth_hz)
+    L = require_positive_finite("L", L)
+    R = require_positive_finite("R", R)
+    bandwidth_hz = require_positive_finite("bandwidth_hz", bandwidth_hz)
     w_ci = 2.0 * math.pi * bandwidth_hz
     return L * w_ci, R * w_ci

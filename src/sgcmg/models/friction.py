@@ -5,12 +5,19 @@ Zero velocity: every ``sign(v)`` in a stateless friction law is replaced by
 band" keeps the right-hand side Lipschitz so a fixed-step explicit integrator
 stays stable; inside the band the contact behaves as a very stiff viscous
 damper (slope ``T/band``), so a "stuck" body creeps at less than ``band``.
-The Dahl torque is a true state whose rate is given by :func:`dahl_rate`.
+The Dahl torque is a true state whose rate is given by :func:`dahl_rate`;
+:func:`dahl_after` is its exact solution over an interval at a held rate.
+
+Each law takes scalars (the kernel calls it); its ``*_array`` twin applies the
+same compiled law element-wise to arrays (analysis calls that).
 """
 
 import math
 
-from .._jit import law
+from .._jit import law, vectorized
+
+__all__ = ["sat_sign", "coulomb_viscous", "stribeck_torque", "dahl_rate", "dahl_after",
+           "coulomb_viscous_array", "stribeck_torque_array"]
 
 
 @law
@@ -109,3 +116,33 @@ def dahl_rate(t_dahl, v, inv_k_c, sigma, lam):
     if z >= 0.0:
         return sigma * z ** lam * v
     return -sigma * (-z) ** lam * v
+
+
+@law
+def dahl_after(z, v, dt, k_c, inv_k_c, sigma, lam):
+    """The Dahl torque (N·m) dt seconds after z at a held rate v (rad/s): :func:`dahl_rate` solved exactly.
+
+    With u = 1 − z·sgn(v)/K_c the law is u' = −a·u^λ, a = σ·|v|/K_c, so
+    u = u₀·exp(−a·dt) for λ = 1 and u = (u₀^(1−λ) + (λ−1)·a·dt)^(1/(1−λ))
+    otherwise (0 once λ < 1 has reached the saturation).  Exact for |z| ≤ K_c,
+    which the state keeps from z = 0; a state beyond K_c is taken back to it at
+    once.  ``inv_k_c = 0`` (no Dahl torque) or v = 0 hold z.
+    """
+    if inv_k_c == 0.0 or v == 0.0:
+        return z
+    s = 1.0 if v > 0.0 else -1.0
+    a = sigma * abs(v) * inv_k_c * dt
+    u0 = max(0.0, 1.0 - z * s * inv_k_c)
+    if lam == 1.0:
+        u = u0 * math.exp(-a)
+    elif u0 == 0.0:
+        u = 0.0
+    else:
+        base = u0 ** (1.0 - lam) + (lam - 1.0) * a
+        u = base ** (1.0 / (1.0 - lam)) if base > 0.0 else 0.0
+    return s * k_c * (1.0 - u)
+
+
+#: Array entry points: the same compiled laws, element-wise.
+coulomb_viscous_array = vectorized(coulomb_viscous)
+stribeck_torque_array = vectorized(stribeck_torque)

@@ -8,12 +8,14 @@ the base rate resolved in {g} as ω_s = ω_x·cosδ + ω_y·sinδ,
 
     T_gw = J_g·ω̇_z − (J_s − J_t)·ω_s·ω_t − h·ω_t,   h = I_w,x·Ω
 
-(Schaub, Vadali & Junkins 1998, the VSCMG gimbal equation; parameters.md V2).
+(Schaub, Vadali & Junkins 1998, the VSCMG gimbal equation; docs/parameters.md §V2).
 """
 
 import math
 
-from .._jit import law
+from .._jit import law, vectorized
+
+__all__ = ["base_coupling_torque", "output_torque", "base_coupling_torque_array"]
 
 
 @law
@@ -48,3 +50,7 @@ def output_torque(h, delta_rate, w_z):
     ``h·(δ̇ + ω_z)`` about −y_g.
     """
     return h * (delta_rate + w_z)
+
+
+#: Array entry point: the same compiled law, element-wise.
+base_coupling_torque_array = vectorized(base_coupling_torque)

@@ -4,12 +4,21 @@
 flexspline deflection on the output side, where the catalogue stiffness K1
 is defined.  The mesh friction T_fh is :func:`sgcmg.models.friction.stribeck_torque`
 at the wave-generator speed.
+
+The flexspline law is also read backwards here: the twist on the loading
+branch under a torque (:func:`loaded_twist`), the twist the law gives over
+time under a held torque (:func:`twist_under_torque`), the tangent stiffness
+that sets the loaded resonance (:func:`tangent_stiffness`) and the lost-motion
+jump at a load reversal (:func:`reversal_jump`).
 """
 
 import math
 
 from .._jit import law
 from .friction import sat_sign
+
+__all__ = ["twist", "flexspline_torque", "branch_turning_twist", "branch_root", "loaded_twist",
+           "tangent_stiffness", "twist_under_torque", "reversal_jump"]
 
 
 @law
@@ -56,7 +65,7 @@ def branch_turning_twist(k1, k_st, alpha):
 
 
 @law
-def _branch_root(torque, lo, hi, k1, k_st, alpha, direction):
+def branch_root(torque, lo, hi, k1, k_st, alpha, direction):
     """The twist in [lo, hi] (rad) where the branch of :func:`flexspline_torque` with Δθ̇ of sign
     ``direction``, increasing there, equals torque (N·m); bisection to the last bit (60 halvings of
     at most a few mrad)."""
@@ -67,6 +76,34 @@ def _branch_root(torque, lo, hi, k1, k_st, alpha, direction):
         else:
             hi = mid
     return 0.5 * (lo + hi)
+
+
+@law
+def loaded_twist(torque, k1, k_st, alpha):
+    """Twist Δθ ≥ 0 (rad) on the loading curve ``K1·Δθ + K_st·Δθ^α = |T|`` (monotone loading, Δθ̇ > 0).
+
+    The root lies in [0, |T|/K1] because the hysteresis term is not negative there.
+    """
+    t = abs(torque)
+    if t == 0.0:
+        return 0.0
+    if k_st == 0.0:
+        return t / k1
+    return branch_root(t, 0.0, t / k1, k1, k_st, alpha, 1.0)
+
+
+@law
+def tangent_stiffness(torque, k1, k_st, alpha):
+    """Slope dT/dΔθ = K1 + α·K_st·Δθ^(α−1) of the loading curve at flexspline torque |T| (N·m/rad).
+
+    Infinite at T = 0 when α < 1 (the curve starts vertical).
+    """
+    if k_st == 0.0 or alpha == 1.0:
+        return k1 + (k_st if alpha == 1.0 else 0.0)
+    tw = loaded_twist(torque, k1, k_st, alpha)
+    if tw == 0.0:
+        return math.inf if alpha < 1.0 else k1
+    return k1 + alpha * k_st * tw ** (alpha - 1.0)
 
 
 @law
@@ -95,9 +132,21 @@ def twist_under_torque(dtheta, torque, dt, k1, k_st, alpha, inv_band):
     d, t = s * dtheta, s * torque
     d_m = branch_turning_twist(k1, k_st, alpha)
     if d < -d_m and t <= flexspline_torque(-d_m, 1.0, k1, k_st, alpha, 1.0):
-        return s * _branch_root(t, d, -d_m, k1, k_st, alpha, 1.0)
+        return s * branch_root(t, d, -d_m, k1, k_st, alpha, 1.0)
     lo = max(d, 0.0)
     hi = lo + abs(t) / k1 + 1e-12
     while flexspline_torque(hi, 1.0, k1, k_st, alpha, 1.0) < t:
         hi *= 2.0
-    return s * _branch_root(t, lo, hi, k1, k_st, alpha, 1.0)
+    return s * branch_root(t, lo, hi, k1, k_st, alpha, 1.0)
+
+
+@law
+def reversal_jump(k1, k_st, alpha):
+    """Lost-motion jump (rad) of the hysteretic twist at a load reversal: from the loading branch's top
+    at −d_m (:func:`branch_turning_twist`) to the twist on its rising part with the same torque
+    (42 µrad for the seed); 0 when the branch does not turn (α = 1 or K_st = 0)."""
+    d_m = branch_turning_twist(k1, k_st, alpha)
+    if d_m == 0.0:
+        return 0.0
+    t_top = flexspline_torque(-d_m, 1.0, k1, k_st, alpha, 1.0)
+    return d_m + twist_under_torque(0.0, t_top, 0.0, k1, k_st, alpha, 1.0)

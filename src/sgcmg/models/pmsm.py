@@ -12,6 +12,14 @@ import math
 
 from .._jit import law
 
+__all__ = ["torque_factor", "current_rates", "electromagnetic_torque", "ripple_torque", "sincos_small",
+           "cogging_phase", "SERIES_LIMIT"]
+
+
+def torque_factor(dq_convention: str) -> float:
+    """k of ``T_e = k·p_n·(ψ_d i_q − ψ_q i_d)``: 3/2 amplitude-invariant, 1 power-invariant."""
+    return 1.0 if dq_convention == "power-invariant" else 1.5
+
 
 @law
 def current_rates(i_d, i_q, u_d, u_q, w_e, r_s, l_d, l_q, inv_ld, inv_lq, psi_f):

@@ -1,8 +1,11 @@
-"""Parameter sets: schema, presets, TOML files."""
+"""Parameter sets: schema, presets, overrides, TOML files, the parameter table."""
 
 from .core import Derived, Params
-from .io import PRESETS, dotted_keys, load, load_file, parameter_table, preset, sanity_warnings, to_toml, with_overrides
+from .io import load, load_file, to_toml
+from .overrides import dotted_keys, with_overrides
+from .presets import PRESETS, preset
 from .schema import SECTIONS, ParameterError
+from .table import parameter_table, sanity_warnings
 
 __all__ = [
     "Params", "Derived", "ParameterError", "SECTIONS", "PRESETS", "preset", "load", "load_file",

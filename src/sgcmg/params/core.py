@@ -6,10 +6,13 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
+from ..models.pmsm import torque_factor
+from ..models.sensors import encoder_lsb
+from ..models.two_inertia import frequencies
 from .schema import (
     BearingParams, CompensationParams, ControlParams, DriveParams, FilterParams, GimbalParams,
     HarmonicDriveParams, MetricsParams, MotorParams, ParameterError, ScenarioParams,
-    SensorParams, SolverParams,
+    SensorParams, SetupParams, SolverParams,
 )
 
 __all__ = ["Params", "Derived"]
@@ -41,6 +44,17 @@ class Derived:
         Current PI gains (V/A, V/(A·s)).
     speed_kp, speed_ki : float
         Speed PI gains in motor units (A·s/rad, A/rad).
+    antiresonance_frequency, resonance_frequency : float or None
+        f_a and f_r of the linear two-inertia model, Hz (None for direct drive).
+    js_minus_jt : float
+        J_s − J_t, spin-axis minus transverse inertia of rotor and gimbal, kg·m².
+    speed_crossover : float
+        Rigid-body crossover ω_c = kp·K_t/J_tot of the speed loop, rad/s: 2π·control.speed_bandwidth
+        for the derived gains, what an explicit control.speed_kp gives otherwise.
+    motor_encoder_lsb, gimbal_encoder_lsb : float
+        One count of each encoder, rad (0 for an ideal encoder).
+    feedback_lsb : float
+        One count of the encoder the speed loop reads, rad (motor or gimbal encoder).
     """
 
     ratio: float
@@ -58,14 +72,20 @@ class Derived:
     speed_ki: float
     antiresonance_frequency: float | None
     resonance_frequency: float | None
+    js_minus_jt: float
+    speed_crossover: float
+    motor_encoder_lsb: float
+    gimbal_encoder_lsb: float
+    feedback_lsb: float
 
 
 @dataclass(frozen=True, slots=True)
 class Params:
     """A complete, validated gimbal-servo parameter set with its scenario.
 
-    ``provenance`` maps each dotted key to where its value came from, and
-    ``source`` names the preset or file the set was loaded from.
+    ``provenance`` maps each dotted key to where its value came from,
+    ``source`` names the preset or file the set was loaded from, and
+    ``preset`` the preset at the root of its chain of files.
     """
 
     drive: DriveParams = field(default_factory=DriveParams)
@@ -77,11 +97,13 @@ class Params:
     sensors: SensorParams = field(default_factory=SensorParams)
     filters: FilterParams = field(default_factory=FilterParams)
     compensation: CompensationParams = field(default_factory=CompensationParams)
+    setup: SetupParams = field(default_factory=SetupParams)
     solver: SolverParams = field(default_factory=SolverParams)
     scenario: ScenarioParams = field(default_factory=ScenarioParams)
     metrics: MetricsParams = field(default_factory=MetricsParams)
     provenance: dict = field(default_factory=dict, compare=False)
     source: str = field(default="", compare=False)
+    preset: str = field(default="seed-harmonic", compare=False)
 
     def __post_init__(self):
         _check_consistency(self)
@@ -106,7 +128,7 @@ class Params:
 
 
 def _derive(p: Params) -> Derived:
-    hd, m, g = p.harmonic_drive, p.motor, p.gimbal
+    hd, m, g, c = p.harmonic_drive, p.motor, p.gimbal, p.control
     harmonic = p.harmonic
     n = hd.ratio if harmonic else 1.0
     j_load = g.rotor_inertia[2] + g.gimbal_inertia[2]
@@ -116,28 +138,25 @@ def _derive(p: Params) -> Derived:
     else:
         j_motor = m.rotor_inertia + j_load
         j_total = j_motor
-    power_invariant = m.dq_convention == "power-invariant"
-    k = 1.0 if power_invariant else 1.5
+    k = torque_factor(m.dq_convention)
     k_t = k * m.pole_pairs * m.flux_linkage
     # The linear SVPWM range reaches V_dc/√3 in phase amplitude; the
     # power-invariant transform scales dq voltages and currents by √(3/2).
-    scale = math.sqrt(1.5) if power_invariant else 1.0
+    scale = math.sqrt(1.5) if m.dq_convention == "power-invariant" else 1.0
     v_lim = m.dc_bus_voltage / math.sqrt(3.0) * scale
     i_lim = m.current_limit * scale
-    w_ci = 2 * math.pi * p.control.current_bandwidth
-    w_cs = 2 * math.pi * p.control.speed_bandwidth
-    c = p.control
+    w_ci = 2 * math.pi * c.current_bandwidth
+    w_cs = 2 * math.pi * c.speed_bandwidth
     cur_kp = c.current_kp if c.current_kp is not None else m.inductance_q * w_ci
     cur_ki = c.current_ki if c.current_ki is not None else m.resistance * w_ci
     spd_kp = c.speed_kp if c.speed_kp is not None else j_total * w_cs / k_t
     spd_ki = c.speed_ki if c.speed_ki is not None else spd_kp * w_cs / c.speed_integral_ratio
-    if harmonic:
-        f_a = math.sqrt(hd.stiffness / j_load) / (2 * math.pi)
-        f_r = math.sqrt(hd.stiffness * (1 / j_load + 1 / (j_motor * n**2))) / (2 * math.pi)
-    else:
-        f_a = f_r = None
+    f_a, f_r = frequencies(j_motor, j_load, hd.stiffness, n) if harmonic else (None, None)
+    js_minus_jt = (g.rotor_inertia[0] + g.gimbal_inertia[0]) - (g.rotor_inertia[1] + g.gimbal_inertia[1])
+    lsb_m, lsb_g = encoder_lsb(p.sensors.motor_encoder_bits), encoder_lsb(p.sensors.gimbal_encoder_bits)
     return Derived(n, j_load, j_motor, j_total, g.rotor_inertia[0] * g.rotor_spin_rate, k_t, k,
-                   v_lim, i_lim, cur_kp, cur_ki, spd_kp, spd_ki, f_a, f_r)
+                   v_lim, i_lim, cur_kp, cur_ki, spd_kp, spd_ki, f_a, f_r, js_minus_jt,
+                   spd_kp * k_t / j_total, lsb_m, lsb_g, lsb_m if c.feedback == "motor" else lsb_g)
 
 
 def _check_consistency(p: Params) -> None:

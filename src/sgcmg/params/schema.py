@@ -5,7 +5,7 @@ provenance of its default value and the range it may take.  The range check
 lives in the metadata, so the parameter table, the TOML writer and the
 validation are all generated from this one description.
 
-Provenance tags follow ``shared/reference/parameters.md``: *seed* (stated in
+Provenance tags follow ``docs/parameters.md``: *seed* (stated in
 the seed document), *S*/*R* (a source), *E* (engineering estimate with the
 reasoning given in that file's section).
 """
@@ -30,6 +30,7 @@ __all__ = [
     "SensorParams",
     "FilterParams",
     "CompensationParams",
+    "SetupParams",
     "SolverParams",
     "ScenarioParams",
     "MetricsParams",
@@ -142,10 +143,10 @@ class _Section:
 
 
 SEED = "seed"
-E_1A = "E: parameters.md 1a (geared PMSM sizing)"
-E_1C = "E: parameters.md 1c"
-E_1D = "E: parameters.md 1d (preloaded bearing pair)"
-E_1E = "E: parameters.md 1e"
+E_1A = "E: docs/parameters.md §1a (geared PMSM sizing)"
+E_1C = "E: docs/parameters.md §1c"
+E_1D = "E: docs/parameters.md §1d (preloaded bearing pair)"
+E_1E = "E: docs/parameters.md §1e"
 
 
 @dataclass(frozen=True, slots=True)
@@ -187,11 +188,11 @@ class MotorParams(_Section):
     inductance_q: float = _p(2e-3, "H", "L_q", E_1A, "q-axis inductance", lo=0.0, lo_open=True, hi=100.0)
     flux_linkage: float = _p(0.05, "Wb", "ψ_f", E_1A, "permanent-magnet flux linkage (in the chosen dq convention)", lo=0.0, lo_open=True, hi=1e3)
     rotor_inertia: float = _p(5e-5, "kg·m²", "J_pw", E_1A, "motor rotor inertia", lo=0.0, lo_open=True, hi=1e4)
-    coulomb_torque: float = _p(2e-3, "N·m", "T_fp", "S (order): parameters.md 1a [S27]", "motor Coulomb friction (part of T_fp)", lo=0.0, hi=1e4)
-    viscous_coeff: float = _p(1e-5, "N·m·s/rad", "T_fp", "S (order): parameters.md 1a [S27]", "motor viscous friction (part of T_fp)", lo=0.0, hi=1e4)
+    coulomb_torque: float = _p(2e-3, "N·m", "T_fp", "S (order): docs/parameters.md §1a [S27]", "motor Coulomb friction (part of T_fp)", lo=0.0, hi=1e4)
+    viscous_coeff: float = _p(1e-5, "N·m·s/rad", "T_fp", "S (order): docs/parameters.md §1a [S27]", "motor viscous friction (part of T_fp)", lo=0.0, hi=1e4)
     current_limit: float = _p(6.0, "A", "", E_1A, "peak phase current limit (1.8 N·m peak torque / K_t)", lo=0.0, lo_open=True, hi=1e5)
-    dc_bus_voltage: float = _p(28.0, "V", "V_dc", "E/S: parameters.md 1a (28 V satellite bus)", "DC bus; SVPWM linear limit V_dc/√3", lo=0.0, lo_open=True, hi=1e5)
-    dq_convention: str = _p("amplitude-invariant", "-", "", "E: parameters.md V7 flag",
+    dc_bus_voltage: float = _p(28.0, "V", "V_dc", "E/S: docs/parameters.md §1a (28 V satellite bus)", "DC bus; SVPWM linear limit V_dc/√3", lo=0.0, lo_open=True, hi=1e5)
+    dq_convention: str = _p("amplitude-invariant", "-", "", "E: docs/parameters.md §V7 flag",
                             "Park transform: 'amplitude-invariant' (T = 1.5·p_n·(ψ_d i_q − ψ_q i_d)) or "
                             "'power-invariant' (T = p_n·(ψ_d i_q − ψ_q i_d), the seed's form)",
                             choices=("amplitude-invariant", "power-invariant"))
@@ -221,7 +222,7 @@ class BearingParams(_Section):
     viscous_coeff: float = _p(0.05, "N·m·s/rad", "K_v", E_1D, "viscous coefficient", lo=0.0, hi=1e5)
     dahl_stiffness: float = _p(3000.0, "N·m/rad", "σ", E_1D, "Dahl rest stiffness", lo=0.0, lo_open=True, hi=1e10)
     dahl_exp: float = _p(1.0, "-", "λ", "S: [S19]", "Dahl exponent", lo=0.0, lo_open=True, hi=10.0)
-    friction_model: str = _p("sum", "-", "", "seed (literal reading, parameters.md 1d (a))",
+    friction_model: str = _p("sum", "-", "", "seed (literal reading, docs/parameters.md §1d (a))",
                              "'sum': T_fg = T_cou + T_vis + T_dah as the seed writes it (sliding friction 2·K_c); "
                              "'dahl': T_fg = T_dah + T_vis (the Dahl state replaces the Coulomb term)",
                              choices=("sum", "dahl"))
@@ -235,8 +236,8 @@ class ControlParams(_Section):
     current_loop_rate: float = _p(20000.0, "Hz", "", E_1E, "current-loop sample rate (the tick clock)", lo=100.0, hi=1e6)
     speed_loop_rate: float = _p(2000.0, "Hz", "", E_1E, "speed-loop sample rate; current_loop_rate must be a whole multiple", lo=1.0, hi=1e6)
     current_bandwidth: float = _p(1000.0, "Hz", "", E_1E, "current-loop bandwidth (gains by pole-zero cancellation)", lo=0.0, lo_open=True, hi=1e6)
-    speed_bandwidth: float = _p(5.0, "Hz", "", E_1E, "speed-loop crossover (rigid-body gains, parameters.md V8)", lo=0.0, lo_open=True, hi=1e6)
-    speed_integral_ratio: float = _p(4.0, "-", "", "E: parameters.md V8", "ki = kp·ω_c/ratio", lo=0.0, lo_open=True, hi=1e6)
+    speed_bandwidth: float = _p(5.0, "Hz", "", E_1E, "speed-loop crossover (rigid-body gains, docs/parameters.md §V8)", lo=0.0, lo_open=True, hi=1e6)
+    speed_integral_ratio: float = _p(4.0, "-", "", "E: docs/parameters.md §V8", "ki = kp·ω_c/ratio", lo=0.0, lo_open=True, hi=1e6)
     feedback: str = _p("motor", "-", "", E_1E, "speed feedback from the 'motor' encoder or the 'gimbal' encoder", choices=("motor", "gimbal"))
     current_kp: float | None = _p(None, "V/A", "", "derived", "explicit current PI proportional gain (else L·ω_ci)", lo=0.0, lo_open=True, hi=1e6, optional=True)
     current_ki: float | None = _p(None, "V/(A·s)", "", "derived", "explicit current PI integral gain (else R·ω_ci)", lo=0.0, hi=1e9, optional=True)
@@ -261,8 +262,8 @@ class FilterParams(_Section):
     SECTION = "filters"
     notch: bool = _p(False, "-", "", "E", "enable the biquad notch on the speed-loop output i_q*")
     notch_frequency: float = _p(0.0, "Hz", "", "E", "notch centre; 0 = the predicted two-inertia resonance", lo=0.0, hi=1e6)
-    notch_depth: float = _p(20.0, "dB", "", "E: parameters.md 1e", "attenuation at the centre", lo=0.0, lo_open=True, hi=80.0)
-    notch_width: float = _p(0.5, "-", "", "E: parameters.md 1e", "notch width (2·ζ of the notch poles)", lo=0.0, lo_open=True, hi=4.0)
+    notch_depth: float = _p(20.0, "dB", "", "E: docs/parameters.md §1e", "attenuation at the centre", lo=0.0, lo_open=True, hi=80.0)
+    notch_width: float = _p(0.5, "-", "", "E: docs/parameters.md §1e", "notch width (2·ζ of the notch poles)", lo=0.0, lo_open=True, hi=4.0)
     notch_schedule: bool = _p(False, "-", "", "E: docs/resonance.md",
                               "schedule the notch centre on the estimated flexspline torque: f_r of the tangent "
                               "stiffness K1 + α·K_st·|Δθ|^(α−1) of the loading curve at that torque (runs the "
@@ -284,7 +285,7 @@ class CompensationParams(_Section):
                        "'none', or 'dob': a disturbance observer on the motor inertia whose estimate (friction, "
                        "cogging, ripple, flexspline reaction) is added to i_q*", choices=("none", "dob"))
     observer_bandwidth: float = _p(0.0, "Hz", "f_q", E_RES,
-                                   "observer low-pass corner; 0 = automatic, min(f_s/10, 10·f_r) (f_s: speed-loop "
+                                   "observer low-pass corner; 0 = automatic, min(0.15·f_s, 20·f_r) (f_s: speed-loop "
                                    "rate, f_r: predicted resonance)", lo=0.0, hi=1e5)
     observer_inertia: str = _p("motor", "-", "J_n", E_RES,
                                "nominal inertia of the observer: 'motor' = J_pw + J_hw (the flexspline torque is "
@@ -330,6 +331,20 @@ class CompensationParams(_Section):
                                         "times ω_c (0.0097 rad/s for the seed at 36.7 Hz) with twist_model = "
                                         "'hysteretic', else none; 0 = none (and the ramp goes to the PI "
                                         "alone)", lo=0.0, hi=1e3, optional=True)
+
+
+@dataclass(frozen=True, slots=True)
+class SetupParams(_Section):
+    """The test set-up: how the servo is held and driven (a flight servo, or a bench test)."""
+
+    SECTION = "setup"
+    mode: str = _p("speed", "-", "", "E: the flight servo",
+                   "'speed': the speed loop closed on the gimbal-rate command; 'torque': the speed loop open, "
+                   "the current loop following an i_q reference (scenario.input_table column i_q_cmd)",
+                   choices=("speed", "torque"))
+    locked_gimbal: bool = _p(False, "-", "", "E: the flight servo",
+                             "the gimbal clamped to the base (a bench test): δ and δ̇ stay 0, the flexspline "
+                             "twists against the clamp")
 
 
 @dataclass(frozen=True, slots=True)
@@ -394,6 +409,7 @@ SECTIONS: dict[str, type] = {
     "sensors": SensorParams,
     "filters": FilterParams,
     "compensation": CompensationParams,
+    "setup": SetupParams,
     "solver": SolverParams,
     "scenario": ScenarioParams,
     "metrics": MetricsParams,

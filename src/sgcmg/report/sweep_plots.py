@@ -31,7 +31,7 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from sgcmg.studies.sensitivity import R2, rank_sensitivity
+from ..analysis.sensitivity import R2, rank_sensitivity
 
 __all__ = ["plot_sweep"]
 

@@ -4,20 +4,26 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 import time
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from collections.abc import Sequence
 
+import numba
 import numpy as np
 
 from ..params import ParameterError, Params, load, with_overrides
-from . import layout as L
 from .kernel import run_cases
+from .layout import CTRL, NC, NP, NS, NX, SIGNAL_NAMES, STATE_NAMES, STATUS_NONFINITE
 from .pack import initial_controller, initial_state, pack_params
 from .result import SimulationResult
 from .scenarios import Scenario
 
-__all__ = ["SimulationError", "simulate", "simulate_batch", "run_batch", "run_batch_checked", "schedule"]
+__all__ = ["SimulationError", "simulate", "simulate_batch", "schedule", "prepare_kernel", "COMPILE_NOTICE"]
+
+#: What a first run says while the kernel compiles.
+COMPILE_NOTICE = ("compiling the simulation kernel (once per machine and sgcmg version: about a minute on a "
+                  "small machine; later runs start in under a second) ...")
 
 
 class SimulationError(RuntimeError):
@@ -56,7 +62,7 @@ def _likely_cause(p: Params) -> str:
     if c.current_ki is not None and d.current_ki * t_cur > d.current_kp:
         causes.append(f"control.current_ki = {d.current_ki:.4g} V/(A·s): integral action faster than the "
                       f"current-loop sample rate allows (ki·T > kp)")
-    w_c = d.speed_kp * d.torque_constant / d.total_inertia_at_motor
+    w_c = d.speed_crossover
     if c.speed_kp is not None and w_c / (2 * math.pi) > c.speed_loop_rate / 10:
         causes.append(f"control.speed_kp = {d.speed_kp:.4g} A·s/rad gives a speed-loop crossover of about "
                       f"{w_c / (2 * math.pi):.4g} Hz, above a tenth of control.speed_loop_rate ({c.speed_loop_rate:g} Hz)")
@@ -75,10 +81,10 @@ def _likely_cause(p: Params) -> str:
 
 
 def _failure_message(p: Params, code: int, tick: int, x: np.ndarray, dt: float) -> str:
-    what = "a state became non-finite" if code == L.STATUS_NONFINITE else (
+    what = "a state became non-finite" if code == STATUS_NONFINITE else (
         f"the current left ±{p.solver.divergence_current_factor:g} x the current limit")
-    state = ", ".join(f"{n}={v:.4g}" for n, v in zip(L.STATE_NAMES, x))
-    if code == L.STATUS_NONFINITE:
+    state = ", ".join(f"{n}={v:.4g}" for n, v in zip(STATE_NAMES, x))
+    if code == STATUS_NONFINITE:
         speed_div = round(p.control.current_loop_rate / p.control.speed_loop_rate)
         state = f"last finite state (t = {max(tick - speed_div, 0) * dt:.4f} s): {state}"
     return f"simulation stopped at t = {tick * dt:.4f} s: {what}; state: {state}; likely cause: {_likely_cause(p)}"
@@ -86,13 +92,13 @@ def _failure_message(p: Params, code: int, tick: int, x: np.ndarray, dt: float) 
 
 def _stats(c: np.ndarray, p: Params, sched: dict, wall: float) -> dict:
     ts = sched["dt"] * sched["speed_div"]
-    ticks = int(c[L.C_TICK])
+    ticks = int(c[CTRL.tick])
     return {
-        "voltage_saturation_time": float(c[L.C_VOLT_SAT_TICKS] * sched["dt"]),
-        "current_limit_time": float(c[L.C_CUR_SAT_SAMPLES] * ts),
-        "integrator_clamp_time": float(c[L.C_INT_CLAMP_SAMPLES] * ts),
-        "stick_events": int(c[L.C_STICK_EVENTS]),
-        "stick_time": float(c[L.C_STICK_SAMPLES] * ts),
+        "voltage_saturation_time": float(c[CTRL.volt_sat_ticks] * sched["dt"]),
+        "current_limit_time": float(c[CTRL.cur_sat_samples] * ts),
+        "integrator_clamp_time": float(c[CTRL.int_clamp_samples] * ts),
+        "stick_events": int(c[CTRL.stick_events]),
+        "stick_time": float(c[CTRL.stick_samples] * ts),
         "ticks": ticks,
         "plant_steps": ticks * p.solver.substeps,
         "wall_time": wall,
@@ -121,6 +127,39 @@ def _run_threads(P, X, C, cmd, base, inj, n, out, status, threads):
             for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
     for job in jobs:
         job.result()
+
+
+def prepare_kernel(say: Callable[[str], None] | None = None, after_s: float = 1.0) -> float:
+    """Load the compiled kernel, compiling it first where no cache has it; returns the seconds it took.
+
+    Runs call this on their own; calling it first lets a caller say what is
+    happening: ``say`` receives :data:`COMPILE_NOTICE` once loading has taken
+    ``after_s`` seconds (a cache hit takes a fraction of that), and a line with
+    the time once the kernel is ready.
+    """
+    if numba.config.DISABLE_JIT or run_cases.signatures:
+        return 0.0
+    p = Params()
+    sched = schedule(p, 1.0)
+    n = sched["unit"]
+    n_speed = n // sched["speed_div"]
+    timer = threading.Timer(after_s, say, args=(COMPILE_NOTICE,)) if say is not None else None
+    t0 = time.perf_counter()
+    if timer is not None:
+        timer.start()
+    try:
+        P = pack_params(p)[None, :]
+        X = initial_state(p)[None, :]
+        C = initial_controller(p, X[0])[None, :]
+        run_cases(P, X, C, np.zeros((1, n_speed)), np.zeros((0, n_speed, 4)), np.zeros((0, n_speed)), n,
+                  np.empty((1, n // sched["save_div"], NS)), np.zeros((1, 2), dtype=np.int64), 0, 1)
+    finally:
+        if timer is not None:
+            timer.cancel()
+    elapsed = time.perf_counter() - t0
+    if say is not None and elapsed > after_s:
+        say(f"kernel ready after {elapsed:.0f} s; it is cached, so later runs start at once")
+    return elapsed
 
 
 def simulate_batch(params: Sequence[Params], duration: float | None = None, *, signals: Sequence[str] | None = None,
@@ -165,16 +204,16 @@ def simulate_batch(params: Sequence[Params], duration: float | None = None, *, s
         if schedule(p, duration) != sched:
             raise ParameterError("cases of one batch need the same control.current_loop_rate, "
                                  "control.speed_loop_rate and solver.save_rate")
-    keep = list(L.SIGNAL_NAMES) if signals is None else list(dict.fromkeys(["t", *signals]))
-    keep_idx = [L.SIGNAL_NAMES.index(s) for s in keep]
+    keep = list(SIGNAL_NAMES) if signals is None else list(dict.fromkeys(["t", *signals]))
+    keep_idx = [SIGNAL_NAMES.index(s) for s in keep]
 
     scen_rows: dict = {}
     base_rows: dict = {}
     scenarios: list[Scenario] = []
     base_scenarios: list[Scenario] = []
-    P = np.empty((len(params), L.NP))
-    X = np.empty((len(params), L.NX))
-    C = np.empty((len(params), L.NC))
+    P = np.empty((len(params), NP))
+    X = np.empty((len(params), NX))
+    C = np.empty((len(params), NC))
     if current_injection is None or callable(current_injection):
         injections = [current_injection] * len(params)
     else:
@@ -203,10 +242,12 @@ def simulate_batch(params: Sequence[Params], duration: float | None = None, *, s
     n_save_total = n_total // save_div
     saved = np.empty((len(params), n_save_total, len(keep)))
     status = np.zeros((len(params), 2), dtype=np.int64)
-    buf = np.empty((len(params), chunk // save_div, L.NS))
+    buf = np.empty((len(params), chunk // save_div, NS))
     starts = range(0, n_total, chunk)
     bar = None
     if progress:
+        prepare_kernel()  # the bar's clock starts with the kernel ready
+        # Deferred: tqdm is needed only for a progress bar.
         from tqdm import tqdm
 
         bar = tqdm(total=n_total * dt, unit="sim-s", desc="simulating", leave=False,
@@ -221,7 +262,7 @@ def simulate_batch(params: Sequence[Params], duration: float | None = None, *, s
                 else np.zeros((0, t_spd.size, 4)))
         inj = (np.stack([np.broadcast_to(np.asarray(f(t_spd), float), t_spd.shape) for f in inj_funcs])
                if inj_funcs else np.zeros((0, t_spd.size)))
-        out = buf if n == chunk else np.empty((len(params), n // save_div, L.NS))
+        out = buf if n == chunk else np.empty((len(params), n // save_div, NS))
         _run_threads(P, X, C, cmd, base, inj, n, out, status, threads)
         s0 = tick0 // save_div
         for j, idx in enumerate(keep_idx):  # column by column: no temporary copy of the whole chunk
@@ -271,59 +312,3 @@ def simulate(params: Params | str | None = None, duration: float | None = None, 
     if check and not result.success:
         raise SimulationError(result.message)
     return result
-
-
-def run_batch_checked(base: str, scenario: dict, cases: list) -> list[dict]:
-    """:func:`run_batch` plus a rerun of every case at half the plant step (``sgcmg sweep --check-convergence``).
-
-    Each row gains ``converged`` (every metric within 1 %, see
-    :func:`sgcmg.analysis.convergence.compare_metrics`), ``convergence_max_change``
-    and ``convergence_worst_metric``.
-    """
-    return run_batch(base, scenario, cases, check_convergence=True)
-
-
-def run_batch(base: str, scenario: dict, cases: list, *, check_convergence: bool = False) -> list[dict]:
-    """Run sweep cases and return one row of metrics each (the sweep engine's worker function).
-
-    Parameters
-    ----------
-    base : str
-        Preset name or parameter-file path.
-    scenario : dict
-        Scenario keys (``name``, ``duration``, ...) applied to every case.
-    cases : list of (case_id, overrides)
-        Overrides map dotted keys to values.
-    """
-    base_p = load(file=base) if base.endswith(".toml") else load(preset_name=base)
-    scen = {f"scenario.{k}": v for k, v in scenario.items()}
-    rows: dict[int, dict] = {}
-    good = []
-    for case_id, overrides in cases:
-        try:
-            good.append((case_id, with_overrides(base_p, {**scen, **overrides}, origin="sweep")))
-        except ParameterError as exc:
-            rows[case_id] = {"case_id": case_id, "status": "failed", "error": str(exc)}
-    groups: dict = {}
-    for case_id, p in good:
-        groups.setdefault((p.control.current_loop_rate, p.control.speed_loop_rate, p.solver.save_rate), []).append((case_id, p))
-    for group in groups.values():
-        # One thread: the sweep already runs one worker process per core.
-        results = simulate_batch([p for _, p in group],
-                                 signals=["gimbal_rate_cmd", "gimbal_rate", "output_torque"], threads=1)
-        for (case_id, _), res in zip(group, results):
-            if res.success:
-                try:
-                    rows[case_id] = {"case_id": case_id, "status": "ok", "error": None, **res.metrics()}
-                except Exception as exc:  # a metric that cannot be computed fails this case only
-                    rows[case_id] = {"case_id": case_id, "status": "failed", "error": f"metrics: {exc}"}
-            else:
-                rows[case_id] = {"case_id": case_id, "status": "failed", "error": res.message}
-        if check_convergence:
-            from ..analysis.convergence import convergence_check_batch, convergence_columns
-
-            ok = [(case_id, p) for case_id, p in group if rows[case_id]["status"] == "ok"]
-            reports = convergence_check_batch([p for _, p in ok], [rows[case_id] for case_id, _ in ok])
-            for (case_id, _), rep in zip(ok, reports):
-                rows[case_id].update(convergence_columns(rep))
-    return [rows[case_id] for case_id, _ in cases]

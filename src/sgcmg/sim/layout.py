@@ -1,123 +1,238 @@
-"""Column layouts of the packed arrays shared by the packer and the kernel.
+"""Named layouts of the arrays the packer fills and the kernel reads.
 
-Each layout is defined once here as a tuple of names; the integer constants
-the kernel indexes with are generated from it, so a name and its column can
-never disagree.  Numba reads module-level integers as compile-time constants.
+Each layout is a ``NamedTuple`` class written out field by field, so the names
+are in the source for readers, linters and IDEs, and the lengths derive from
+them.  The kernel reads the packed parameters as a ``Packed`` tuple
+(``q.k1``), the plant state as a ``State`` tuple (``x.gimbal_rate``), and
+indexes the controller state and the saved signals through the instances
+``CTRL`` and ``SIG`` whose fields hold their own column numbers
+(``c[CTRL.speed_int]``, ``o[SIG.gimbal_rate]``).  Numba folds all of them
+into constants.
 """
 
-#: Packed parameters P[case, :], SI.
-PARAM_NAMES = (
-    "direct",            # 0: harmonic drive, 1: direct drive
-    "inv_ratio",         # 1/N
-    "ratio",             # N (1 for direct drive)
-    "k1", "k_st", "alpha",
-    "inv_j_m",           # 1/(J_pw + J_hw)  (direct: 1/(J_pw + J_gwz))
-    "inv_j_l",           # 1/J_gwz
-    "t_c", "t_s", "inv_w_s", "eps", "k_vh",
-    "r_s", "l_d", "l_q", "inv_ld", "inv_lq", "psi_f", "p_n", "k_torque",
-    "tfp_c", "tfp_v",
-    "cog_amp", "cog_periods", "ripple_frac", "ripple_order",
-    "k_c", "inv_k_c", "k_v", "sigma", "lam", "coulomb_on",
-    "h", "j_g", "js_minus_jt",
-    "dt", "substeps", "rk_order",
-    "v_lim", "i_lim",
-    "cur_kp", "cur_ki", "spd_kp", "spd_ki",
-    "speed_div", "save_div",
-    "gimbal_feedback", "lsb_m", "lsb_g", "lpf_a",
-    "nb0", "nb1", "nb2", "na1", "na2",
-    "inv_band_bear", "inv_band_motor", "inv_band_twist",
-    "i_bound",
-    "cmd_row", "base_row",
-    # Resonance compensation (sgcmg.control.compensation); all zero = off.
-    "dob_est_on",        # 1: run the motor-side disturbance observer
-    "dob_on",            # 1: add its estimate to i_q* (friction/cogging/ripple compensation)
-    "dob_a",             # observer low-pass coefficient a_q = 1 − exp(−2π f_q T_s)
-    "dob_kt",            # K_t of the observer's torque model, N·m/A
-    "dob_j_ts",          # J_n / T_s, nominal inertia over the speed period, kg·m²/s
-    "dob_gain",          # β / K_t, A/(N·m)
-    "ns_on",             # 1: notch centre scheduled on the estimated load torque
-    "ns_zz", "ns_zp",    # notch zero and pole damping ratios
-    "ns_load_a",         # low-pass coefficient of the load-torque estimate
-    "ns_t0", "ns_t1", "ns_t2", "ns_t3", "ns_t4", "ns_t5", "ns_t6", "ns_t7",  # |T_cfs| breakpoints, N·m
-    "ns_f0", "ns_f1", "ns_f2", "ns_f3", "ns_f4", "ns_f5", "ns_f6", "ns_f7",  # notch centre there, Hz
-    "inj_row",           # row of the injected current-reference table (−1: none)
-    "ff_fric",           # friction feedforward fraction (0: off)
-    "ff_cog",            # cogging feedforward fraction (0: off)
-    "inv_k_t",           # 1/K_t, A/(N·m)
-    "ff_cog_lead",       # anti-cogging lead τ, s
-    "ff_twist",          # twist (lost-motion) feedforward fraction (0: off)
-    "inv_ts",            # 1/T_s, speed-loop rate, Hz
-    "cog_mu",            # LMS step of the cogging coefficients, 1/(τ_a·f_s) (0: fixed table)
-    "cog_obs_lag",       # delay of the observer estimate behind the encoder angle, s
-    "cog_hp_a",          # low-pass coefficient of the slow part removed from the estimate
-    "ff_lead",           # lead of the twist model on the command, s
-    "twist_hyst",        # 1: the twist feedforward solves the hysteretic flexspline law
-    "twist_step_max",    # largest change of the expected twist per speed sample, rad (0: none)
-)
+from __future__ import annotations
+
+from typing import NamedTuple
+
+__all__ = [
+    "Packed", "State", "Controller", "Signals", "CTRL", "SIG", "PARAM", "STATE",
+    "PARAM_NAMES", "STATE_NAMES", "CTRL_NAMES", "SIGNAL_NAMES", "NP", "NX", "NC", "NS",
+    "NS_POINTS", "STATUS_OK", "STATUS_NONFINITE", "STATUS_BOUND",
+]
+
+
+class Packed(NamedTuple):
+    """Packed parameters of one case, P[case, :]; SI, derived once by :mod:`sgcmg.sim.pack`."""
+
+    direct: float            # 0: harmonic drive, 1: direct drive
+    inv_ratio: float         # 1/N
+    ratio: float             # N (1 for direct drive)
+    k1: float                # flexspline stiffness K1, N·m/rad
+    k_st: float              # hysteresis coefficient K_st, N·m/rad^α
+    alpha: float             # hysteresis exponent α
+    inv_j_m: float           # 1/(J_pw + J_hw), direct drive 1/(J_pw + J_gwz), 1/(kg·m²)
+    inv_j_l: float           # 1/J_gwz, 1/(kg·m²)
+    t_c: float               # mesh Coulomb torque T_c, N·m
+    t_s: float               # mesh Stribeck torque T_s, N·m
+    inv_w_s: float           # 1/θ̇_s, s/rad
+    eps: float               # Stribeck exponent ε
+    k_vh: float              # mesh viscous K_vh, N·m·s/rad
+    r_s: float               # phase resistance, Ω
+    l_d: float               # d inductance, H
+    l_q: float               # q inductance, H
+    inv_ld: float            # 1/L_d, 1/H
+    inv_lq: float            # 1/L_q, 1/H
+    psi_f: float             # magnet flux linkage, Wb
+    p_n: float               # pole pairs
+    k_torque: float          # 3/2 (amplitude-invariant) or 1 (power-invariant)
+    tfp_c: float             # motor Coulomb friction, N·m
+    tfp_v: float             # motor viscous friction, N·m·s/rad
+    cog_amp: float           # cogging amplitude, N·m
+    cog_periods: float       # cogging periods per revolution
+    ripple_frac: float       # torque ripple fraction of T_e
+    ripple_order: float      # ripple harmonic per electrical revolution
+    k_c: float               # bearing Coulomb K_c, N·m
+    inv_k_c: float           # 1/K_c (0: no Dahl torque), 1/(N·m)
+    k_v: float               # bearing viscous K_v, N·m·s/rad
+    sigma: float             # Dahl rest stiffness σ, N·m/rad
+    lam: float               # Dahl exponent λ
+    coulomb_on: float        # 1: the 'sum' reading adds K_c·sign(δ̇) to the Dahl torque
+    h: float                 # rotor angular momentum h, N·m·s
+    j_g: float               # J_gwz, kg·m²
+    js_minus_jt: float       # J_s − J_t, kg·m²
+    locked: float            # 1: the gimbal clamped to the base (bench test), 0: free
+    dt: float                # tick (current-loop period), s
+    substeps: float          # plant steps per tick
+    method: float            # plant integrator: 4 RK4, 2 Heun
+    v_lim: float             # largest |u_dq|, V
+    i_lim: float             # largest |i_q*|, A
+    cur_kp: float            # current PI, V/A
+    cur_ki: float            # current PI, V/(A·s)
+    spd_kp: float            # speed PI, A·s/rad (motor units)
+    spd_ki: float            # speed PI, A/rad
+    torque_mode: float       # 1: speed loop open, i_q* = the input (A); 0: speed loop closed
+    speed_div: float         # ticks per speed sample
+    save_div: float          # ticks per saved sample
+    gimbal_feedback: float   # 1: rate from the gimbal encoder, 0: from the motor encoder
+    lsb_m: float             # motor encoder count, rad (0: ideal)
+    lsb_g: float             # gimbal encoder count, rad (0: ideal)
+    lpf_a: float             # rate low-pass coefficient
+    nb0: float               # notch biquad b0 (identity when off)
+    nb1: float
+    nb2: float
+    na1: float
+    na2: float
+    inv_band_bear: float     # 1/bearing speed band, s/rad
+    inv_band_motor: float    # 1/motor speed band, s/rad
+    inv_band_twist: float    # 1/twist-rate band, s/rad
+    i_bound: float           # divergence bound on |i_d|, |i_q|, A
+    cmd_row: float           # row of the command table
+    base_row: float          # row of the base-motion table (−1: none)
+    inj_row: float           # row of the injected-current table (−1: none)
+    dob_est_on: float        # 1: run the motor-side disturbance observer
+    dob_on: float            # 1: add its estimate to i_q*
+    dob_a: float             # observer low-pass coefficient a_q = 1 − exp(−2π f_q T_s)
+    dob_kt: float            # K_t of the observer's torque model, N·m/A
+    dob_j_ts: float          # J_n / T_s, kg·m²/s
+    dob_gain: float          # β / K_t, A/(N·m)
+    ns_on: float             # 1: notch centre scheduled on the estimated load torque
+    ns_zz: float             # notch zero damping ratio
+    ns_zp: float             # notch pole damping ratio
+    ns_load_a: float         # low-pass coefficient of the load-torque estimate
+    ns_t0: float             # |T_cfs| breakpoints of the schedule, N·m
+    ns_t1: float
+    ns_t2: float
+    ns_t3: float
+    ns_t4: float
+    ns_t5: float
+    ns_t6: float
+    ns_t7: float
+    ns_f0: float             # notch centre at each breakpoint, Hz
+    ns_f1: float
+    ns_f2: float
+    ns_f3: float
+    ns_f4: float
+    ns_f5: float
+    ns_f6: float
+    ns_f7: float
+    ff_fric: float           # friction feedforward fraction (0: off)
+    ff_cog: float            # cogging feedforward fraction (0: off)
+    inv_k_t: float           # 1/K_t, A/(N·m)
+    ff_cog_lead: float       # anti-cogging lead τ, s
+    ff_twist: float          # twist (lost-motion) feedforward fraction (0: off)
+    inv_ts: float            # speed-loop rate 1/T_s, Hz
+    cog_mu: float            # LMS step of the cogging coefficients, 1/(τ_a·f_s) (0: fixed table)
+    cog_obs_lag: float       # delay of the observer estimate behind the encoder angle, s
+    cog_hp_a: float          # low-pass coefficient of the slow part removed from the estimate
+    ff_lead: float           # lead of the twist model on the command, s
+    twist_hyst: float        # 1: the twist feedforward solves the hysteretic flexspline law
+    twist_step_max: float    # largest change of the expected twist per speed sample, rad (0: none)
+
+
+class State(NamedTuple):
+    """Plant state X[case, :]."""
+
+    i_d: float               # A
+    i_q: float               # A
+    motor_angle: float       # θ_m, rad
+    motor_speed: float       # ω_m, rad/s
+    gimbal_angle: float      # δ, rad
+    gimbal_rate: float       # δ̇, rad/s
+    dahl_torque: float       # T_dah, N·m
+
+
+class Controller(NamedTuple):
+    """Controller and bookkeeping state C[case, :] (all floats)."""
+
+    tick: float              # ticks done (global clock)
+    speed_int: float         # speed PI integrator, A
+    int_d: float             # current PI integrators, V
+    int_q: float
+    u_d: float               # voltages applied over the current tick, V
+    u_q: float
+    iq_ref: float            # current reference, A
+    enc_prev: float          # previous quantised feedback angle, rad
+    rate_est: float          # filtered rate estimate, rad/s (motor units)
+    notch_s1: float          # notch states
+    notch_s2: float
+    t_gw: float              # base-coupling torque held over the speed period, N·m
+    w_z: float               # base rate about the gimbal axis, rad/s
+    cmd: float               # input held over the speed period: rate command rad/s, or i_q* A in torque mode
+    volt_sat_ticks: float    # counters
+    cur_sat_samples: float
+    int_clamp_samples: float
+    stick_events: float
+    stick_samples: float
+    stuck: float
+    dob_angle_prev: float    # previous quantised motor angle seen by the observer, rad
+    dob_raw_prev: float      # previous raw motor rate, rad/s
+    dob_est: float           # disturbance estimate d̂ (motor side), N·m
+    iq_prev: float           # current reference of the sample before the last, A
+    load_est: float          # low-passed flexspline-torque estimate, N·m (output side)
+    notch_f0: float          # notch centre in use, Hz (0 when not scheduled)
+    iff: float               # feedforward part of iq_ref, A
+    iff_prev: float          # feedforward part of iq_prev, A
+    dahl_cmd: float          # bearing Dahl torque expected at the commanded rate, N·m
+    ff_started: float        # 1 once the twist feedforward has seen a command
+    twist_ff_prev: float     # expected twist of the previous speed sample, rad
+    cog_a_s: float           # cogging feedforward coefficients of sin and cos n·θ, N·m
+    cog_a_c: float
+    dob_slow: float          # slow part of the observer estimate, N·m
+    cog_ref_theta: float     # carried cogging reference (sim.plant.cogging_reference)
+    cog_ref_sin: float
+    cog_ref_cos: float
+    twist_model: float       # twist of the hysteretic feedforward model, before the ff_twist fraction, rad
+    cmd_last: float          # command of the previous speed sample, rad/s (the feedforward lead)
+    dahl_lead: float         # bearing Dahl torque at the led command (the twist model's), N·m
+    twist_w_prev: float      # twist part of the speed reference of the previous sample, rad/s (motor)
+    twist_w_seen: float      # that part as the rate estimate shows it (one sample late, low-passed), rad/s
+    twist_i_ff: float        # motor-inertia current of the twist ramp, A
+
+
+class Signals(NamedTuple):
+    """Saved signals out[case, sample, :], SI; the time-series columns of the file format first."""
+
+    t: float
+    gimbal_rate_cmd: float
+    gimbal_rate: float
+    gimbal_angle: float
+    motor_speed: float
+    motor_angle: float
+    i_d: float
+    i_q: float
+    u_d: float
+    u_q: float
+    torque_em: float
+    flexspline_torque: float
+    twist: float
+    bearing_friction: float
+    mesh_friction: float
+    dahl_torque: float
+    output_torque: float
+    iq_ref: float
+    rate_estimate: float
+    motor_friction: float
+    base_torque: float
+    disturbance_estimate: float
+    load_torque_estimate: float
+    notch_frequency: float
+    cogging_estimate: float
+
+
+PARAM_NAMES: tuple[str, ...] = Packed._fields
+STATE_NAMES: tuple[str, ...] = State._fields
+CTRL_NAMES: tuple[str, ...] = Controller._fields
+SIGNAL_NAMES: tuple[str, ...] = Signals._fields
+NP, NX, NC, NS = len(PARAM_NAMES), len(STATE_NAMES), len(CTRL_NAMES), len(SIGNAL_NAMES)
+
+#: Column numbers by name: ``c[CTRL.speed_int]``, ``o[SIG.gimbal_rate]``, ``P[i, PARAM.k1]``, ``X[i, STATE.i_q]``.
+CTRL = Controller(*range(NC))
+SIG = Signals(*range(NS))
+PARAM = Packed(*range(NP))
+STATE = State(*range(NX))
 
 #: Breakpoints of the notch schedule (ns_t*, ns_f*).
 NS_POINTS = 8
 
-#: Plant state X[case, :].
-STATE_NAMES = ("i_d", "i_q", "motor_angle", "motor_speed", "gimbal_angle", "gimbal_rate", "dahl_torque")
-
-#: Controller and bookkeeping state C[case, :].
-CTRL_NAMES = (
-    "tick",              # ticks done (global clock)
-    "speed_int",         # speed PI integrator, A
-    "int_d", "int_q",    # current PI integrators, V
-    "u_d", "u_q",        # voltages applied over the current tick, V
-    "iq_ref",            # current reference, A
-    "enc_prev",          # previous quantised feedback angle, rad
-    "rate_est",          # filtered rate estimate, rad/s (motor units)
-    "notch_s1", "notch_s2",
-    "t_gw",              # base-coupling torque held over the speed period, N·m
-    "w_z",               # base rate about the gimbal axis, rad/s
-    "cmd",               # gimbal-rate command held over the speed period, rad/s
-    "volt_sat_ticks", "cur_sat_samples", "int_clamp_samples",
-    "stick_events", "stick_samples", "stuck",
-    "dob_angle_prev",    # previous quantised motor angle seen by the observer, rad
-    "dob_raw_prev",      # previous raw motor rate, rad/s
-    "dob_est",           # disturbance estimate d̂ (motor side), N·m
-    "iq_prev",           # current reference of the sample before the last, A
-    "load_est",          # low-passed flexspline-torque estimate, N·m (output side)
-    "notch_f0",          # notch centre in use, Hz (0 when not scheduled)
-    "iff",               # feedforward part of iq_ref, A
-    "iff_prev",          # feedforward part of iq_prev, A
-    "dahl_cmd",          # bearing Dahl torque expected at the commanded rate (feedforward model), N·m
-    "ff_started",        # 1 once the twist feedforward has seen a command
-    "twist_ff_prev",     # expected twist of the previous speed sample, rad
-    "cog_a_s", "cog_a_c",  # cogging feedforward coefficients of sin and cos n·θ, N·m
-    "dob_slow",          # slow part of the observer estimate, N·m
-    "cog_ref_theta", "cog_ref_sin", "cog_ref_cos",  # carried cogging reference (sim.kernel.run_case)
-    "twist_model",       # twist of the hysteretic feedforward model, before the ff_twist fraction, rad
-    "cmd_last",          # command of the previous speed sample, rad/s (the feedforward lead)
-    "dahl_lead",         # bearing Dahl torque at the led command (the twist model's), N·m
-    "twist_w_prev",      # twist part of the speed reference of the previous sample, rad/s (motor)
-    "twist_w_seen",      # that part as the rate estimate shows it (one sample late, low-passed), rad/s
-    "twist_i_ff",        # motor-inertia current of the twist ramp, A
-)
-
-#: Saved signals out[case, sample, :], SI; the spec's columns first.
-SIGNAL_NAMES = (
-    "t", "gimbal_rate_cmd", "gimbal_rate", "gimbal_angle", "motor_speed", "motor_angle",
-    "i_d", "i_q", "u_d", "u_q", "torque_em", "flexspline_torque", "twist",
-    "bearing_friction", "mesh_friction", "dahl_torque", "output_torque",
-    "iq_ref", "rate_estimate", "motor_friction", "base_torque",
-    "disturbance_estimate", "load_torque_estimate", "notch_frequency", "cogging_estimate",
-)
-
 #: Status codes of a case, status[case, 0]; status[case, 1] holds the tick.
 STATUS_OK, STATUS_NONFINITE, STATUS_BOUND = 0, 1, 2
-
-for _i, _n in enumerate(PARAM_NAMES):
-    globals()["P_" + _n.upper()] = _i
-for _i, _n in enumerate(STATE_NAMES):
-    globals()["X_" + _n.upper()] = _i
-for _i, _n in enumerate(CTRL_NAMES):
-    globals()["C_" + _n.upper()] = _i
-for _i, _n in enumerate(SIGNAL_NAMES):
-    globals()["S_" + _n.upper()] = _i
-del _i, _n
-
-NP, NX, NC, NS = len(PARAM_NAMES), len(STATE_NAMES), len(CTRL_NAMES), len(SIGNAL_NAMES)

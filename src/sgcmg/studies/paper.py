@@ -34,22 +34,22 @@ from __future__ import annotations
 import math
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-from ..analysis.convergence import convergence_check_batch, convergence_columns
-from ..analysis.evaluate import linear_speed_loop
-from ..analysis.linear import modal_damping, resonance_frequencies
+from ..analysis.convergence import convergence_columns
+from ..analysis.evaluate import linear_speed_loop, run_metrics
+from ..analysis.linear import modal_damping
 from ..analysis.spectrum import amplitude_spectrum, find_peak
+from ..models.two_inertia import frequencies
 from ..params import Params, preset, with_overrides
 from ..sim.engine import simulate_batch
-from ..sim.pack import encoder_lsb
 from . import tuning_rule
+from .convergence import convergence_check_batch
 from .resonance import resonance_report
 from .variants import paper_variants
 
-__all__ = ["run_paper", "run_study", "CONFIG", "SCENARIOS", "evaluate_checks", "evaluate_suppression_checks"]
+__all__ = ["run_study", "CONFIG", "SCENARIOS", "evaluate_checks", "evaluate_suppression_checks", "Progress"]
 
 DEG = 180.0 / math.pi
 
@@ -105,17 +105,6 @@ MIN_GAIN_MARGIN_DB = 6.0
 MIN_PHASE_MARGIN_DEG = 30.0
 IDENTIFICATION_TOLERANCE = 0.03
 
-#: The resonance figures of sgcmg.studies.resonance in the report, with their captions.
-RESONANCE_FIGURES = {
-    "resonance_frf": "Chirp identification of the speed-loop plant (i_q* → motor rate): estimated FRF with "
-                     "its coherence against the linear model, and the fitted resonance and anti-resonance.",
-    "resonance_loop": "Open speed loops of the plain harmonic drive and the compensated configurations, "
-                      "at the preset's 5 Hz bandwidth.",
-    "resonance_load_shift": "The two-inertia resonance against the flexspline torque (tangent stiffness "
-                            "K1 + α·K_st·|Δθ|^(α−1)), the seed scenarios' load range and the notch width.",
-}
-
-
 class Progress:
     """One line per step on stderr: step counter, elapsed time, what runs now."""
 
@@ -142,7 +131,7 @@ def scenario_params(p: Params, scenario: str, duration: float, metrics_start: fl
 
 
 def rated_torque(p: Params) -> float:
-    """Rated torque of the motor, N·m: parameters.md 1a (geared, 0.6) and 1b (direct, 20)."""
+    """Rated torque of the motor, N·m: docs/parameters.md §1a (geared, 0.6) and 1b (direct, 20)."""
     return 0.6 if p.harmonic else 20.0
 
 
@@ -154,7 +143,7 @@ def _metrics(result, linear: bool = True) -> dict:
     """The spec's metrics plus the study's extras (success flag, resonance-band peak)."""
     if not result.success:
         return {"success": False, "message": result.message}
-    m = result.metrics(linear=linear)
+    m = run_metrics(result, linear=linear)
     m["success"] = True
     m["resonance_band_peak_frequency"] = _band_peak(result)
     return m
@@ -282,7 +271,7 @@ def linear_summary(p: Params) -> dict:
            "motor_side_inertia": d.motor_side_inertia}
     if p.harmonic:
         jm = d.motor_side_inertia
-        f_a, f_r = resonance_frequencies(jm, d.load_inertia, p.harmonic_drive.stiffness, d.ratio)
+        f_a, f_r = frequencies(jm, d.load_inertia, p.harmonic_drive.stiffness, d.ratio)
         zeta = modal_damping(jm, d.load_inertia, p.harmonic_drive.stiffness, d.ratio,
                              c_m=p.motor.viscous_coeff + p.harmonic_drive.viscous_coeff, c_L=p.bearing.viscous_coeff)
         out.update({"antiresonance_frequency": f_a, "resonance_frequency": f_r, "open_loop_modal_damping": zeta,
@@ -310,8 +299,8 @@ def explain_numbers(ph: Params, pd: Params) -> dict:
     w10 = math.radians(SCENARIOS["sine"])
     bearing_sliding = (2.0 if ph.bearing.friction_model == "sum" else 1.0) * ph.bearing.coulomb_torque
     hd = ph.harmonic_drive
-    lsb_m = encoder_lsb(ph.sensors.motor_encoder_bits)
-    lsb_g = encoder_lsb(pd.sensors.gimbal_encoder_bits)
+    lsb_m = dh.motor_encoder_lsb
+    lsb_g = dd.gimbal_encoder_lsb
     fs = ph.control.speed_loop_rate
     geared_fric_motor = hd.coulomb_torque + ph.motor.coulomb_torque + bearing_sliding / n
     direct_fric = (2.0 if pd.bearing.friction_model == "sum" else 1.0) * pd.bearing.coulomb_torque + pd.motor.coulomb_torque
@@ -447,7 +436,7 @@ def run_study(quick: bool = False, progress: Progress | None = None) -> tuple[di
     prog.step("resonance: prediction, chirp identification, notch design, load shift")
     # On the preset (5 Hz loop): the chirp test identifies the plant, and the slow loop only keeps
     # the rotor turning through the friction.
-    resonance = resonance_report(preset("seed-harmonic"), frf_duration=cfg["frf_duration"])
+    resonance, resonance_arrays = resonance_report(preset("seed-harmonic"), frf_duration=cfg["frf_duration"])
 
     prog.step(f"design curve against gear ratio ({len(cfg['ratios'])} ratios, each tuned by the rule)")
     ratio_rows = []
@@ -483,7 +472,7 @@ def run_study(quick: bool = False, progress: Progress | None = None) -> tuple[di
         "cases": cases,
         "checks": evaluate_checks(cases),
         "suppression_checks": evaluate_suppression_checks(cases, linear, resonance),
-        "resonance": {k: v for k, v in resonance.items() if k != "figures"},
+        "resonance": resonance,
         "reference_preset_bandwidth": {"cases": ref_5hz, "checks": evaluate_checks(ref_5hz)},
         "without_cogging": {"cases": no_cog, "checks": evaluate_checks(no_cog)},
         "linear": linear,
@@ -491,39 +480,4 @@ def run_study(quick: bool = False, progress: Progress | None = None) -> tuple[di
         "curves": curves,
         "config": cfg,
     }
-    return data, {"results": results, "tuned": dict(tuned), "resonance_figures": resonance.get("figures", {})}
-
-
-def run_paper(args) -> int:
-    """``sgcmg paper [--out DIR] [--overwrite] [--quick]``: run the study and write DIR; exit code."""
-    from ..output import commit_output, prepare_output, write_json
-    from ..report.html import build_report
-    from ..report.paper_plots import make_figures
-
-    out = Path(args.out)
-    stage = prepare_output(out, bool(getattr(args, "overwrite", False)))
-    prog = Progress(10)
-    try:
-        data, runs = run_study(bool(getattr(args, "quick", False)), prog)
-        prog.step("figures and report")
-        figures = make_figures(data, runs, stage)
-        for name, png in runs["resonance_figures"].items():
-            (stage / f"{name}.png").write_bytes(png)
-            figures.append({"file": f"{name}.png", "caption": RESONANCE_FIGURES[name]})
-        data["figures"] = [f["file"] for f in figures]
-        data["total_time"] = prog.elapsed
-        write_json(stage / "metrics.json", data)
-        (stage / "report.html").write_text(build_report(data, figures, stage), encoding="utf-8")
-        commit_output(stage, out)
-    except BaseException:
-        import shutil
-
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
-    held = sum(1 for c in data["checks"] if c["holds"] is True)
-    judged = sum(1 for c in data["checks"] if c["holds"] is not None)
-    sup = data["suppression_checks"]
-    print(f"seed study written to {out}/ (report.html, metrics.json, {len(figures)} figures); "
-          f"{held}/{judged} of the seed's checks hold, {sum(c['holds'] for c in sup)}/{len(sup)} of the "
-          f"resonance-suppression checks; total time {data['total_time']:.1f} s", file=sys.stderr)
-    return 0
+    return data, {"results": results, "tuned": dict(tuned), "resonance": resonance_arrays}

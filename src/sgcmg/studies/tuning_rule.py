@@ -5,12 +5,12 @@ every variant):
 
     the highest speed-loop design bandwidth f_c in [F_LO, F_HI] such that
     1. the linearised discrete speed loop as configured, notch and observer included
-       (:func:`sgcmg.analysis.evaluate.linear_speed_loop`; for a scheduled notch, at every centre
+       (:func:`sgcmg.analysis.evaluate.configured_loops`; for a scheduled notch, at every centre
        of the schedule), is stable with gain margin >= GM_MIN_DB and phase margin >= PM_MIN_DEG, and
     2. the gimbal-rate noise that the encoder quantisation injects through
        the closed loop is below NOISE_LIMIT (rad/s RMS).
 
-The PI gains follow from f_c by the rigid-body rule of parameters.md V8
+The PI gains follow from f_c by the rigid-body rule of docs/parameters.md §V8
 (``kp = J_tot·ω_c/K_t``, ``ki = kp·ω_c/4``); only f_c is searched.
 
 Encoder noise model: the encoder reading is the angle floored to whole
@@ -34,12 +34,10 @@ import math
 
 import numpy as np
 
+from ..analysis.evaluate import configured_loops, worst_margins
 from ..analysis.linear import SpeedLoop, bandwidth_for_margins
 from ..control.filters import lowpass_coefficient
 from ..params import Params, with_overrides
-from ..sim.pack import encoder_lsb
-from ..analysis.evaluate import linear_speed_loop
-from .resonance import schedule_loops, worst_margins
 
 __all__ = ["GM_MIN_DB", "PM_MIN_DEG", "NOISE_LIMIT", "F_LO", "F_HI", "rule_text", "encoder_noise_rms",
            "tune", "with_bandwidth"]
@@ -49,7 +47,7 @@ GM_MIN_DB = 6.0
 #: Minimum phase margin, deg.
 PM_MIN_DEG = 45.0
 #: Largest encoder-induced gimbal-rate noise, rad/s RMS: 0.005 deg/s, the
-#: rate-holding accuracy demonstrated on a large CMG ([S9], parameters.md 1e).
+#: rate-holding accuracy demonstrated on a large CMG ([S9], docs/parameters.md §1e).
 NOISE_LIMIT = math.radians(0.005)
 #: Search range of the design bandwidth, Hz (F_HI is the schema's limit of a
 #: tenth of the 2 kHz speed-loop rate).
@@ -70,19 +68,13 @@ def with_bandwidth(p: Params, f_c: float) -> Params:
     return with_overrides(p, {"control.speed_bandwidth": float(f_c)}, origin="study tuning rule")
 
 
-def _fed_back_lsb(p: Params) -> float:
-    """One encoder count of the fed-back shaft, rad (motor encoder or gimbal encoder)."""
-    bits = p.sensors.motor_encoder_bits if p.control.feedback == "motor" else p.sensors.gimbal_encoder_bits
-    return encoder_lsb(bits)
-
-
 def encoder_noise_rms(p: Params, loop: SpeedLoop | None = None, n_points: int = 4096) -> float:
     """Gimbal-rate noise from encoder quantisation through the closed speed loop, rad/s RMS.
 
     See the module docstring for the formula.  The integral is evaluated by the
     midpoint rule on ``n_points`` frequencies in (0, π) rad/sample.
     """
-    lsb = _fed_back_lsb(p)
+    lsb = p.derived().feedback_lsb
     if lsb == 0.0:
         return 0.0
     loop = loop if loop is not None else _ConfiguredLoop(p)
@@ -119,7 +111,7 @@ def tune(p: Params, n_grid: int = 30) -> dict:
 
     f_m = bandwidth_for_margins(make, GM_MIN_DB, PM_MIN_DEG, F_LO, F_HI, n_grid=n_grid)
     info = {"margin_bandwidth": f_m, "gm_min_db": GM_MIN_DB, "pm_min_deg": PM_MIN_DEG,
-            "noise_limit": NOISE_LIMIT, "feedback": p.control.feedback, "encoder_lsb": _fed_back_lsb(p)}
+            "noise_limit": NOISE_LIMIT, "feedback": p.control.feedback, "encoder_lsb": p.derived().feedback_lsb}
     if f_m is None:
         return {**info, "bandwidth": None, "limited_by": "margins", "gain_margin_db": None,
                 "phase_margin_deg": None, "crossover_hz": None, "encoder_noise_rms": None}
@@ -147,7 +139,7 @@ class _ConfiguredLoop:
     margins at every centre of its schedule, so ``meets`` asks all of them."""
 
     def __init__(self, p: Params):
-        self.loops = schedule_loops(p) if (p.filters.notch and p.filters.notch_schedule) else [linear_speed_loop(p)]
+        self.loops = configured_loops(p)
         self.closed_loop = self.loops[0].closed_loop
         self.Ts = self.loops[0].Ts
 

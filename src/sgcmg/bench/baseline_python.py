@@ -27,9 +27,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .params import Params, load, preset
-from .sim.pack import encoder_lsb, notch_coefficients_for
-from .sim.scenarios import Scenario
+from ..params import Params, load, preset
+from ..models.sensors import encoder_lsb
+from ..sim.pack import notch_coefficients_for
+from ..sim.scenarios import Scenario
 
 __all__ = ["Constants", "constants", "plant_rhs", "simulate_baseline", "BASELINE_SIGNALS"]
 

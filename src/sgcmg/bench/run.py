@@ -20,7 +20,15 @@ import sys
 import tempfile
 import time
 
+import numba
 import numpy as np
+import scipy
+
+from .._version import __version__
+from ..api import simulate, simulate_batch
+from ..params import preset, with_overrides
+from ..studies.sweep.worker import run_batch
+from .baseline_python import simulate_baseline
 
 __all__ = ["run_bench", "machine_info", "TARGETS"]
 
@@ -91,11 +99,6 @@ def _cpu_mhz() -> float | None:
 
 def machine_info() -> dict:
     """CPU, cores, load and the versions of everything that sets the speed."""
-    import numba
-    import scipy
-
-    import sgcmg
-
     try:
         load = list(os.getloadavg())
     except OSError:
@@ -108,16 +111,14 @@ def machine_info() -> dict:
         "cpu": _cpu_model(), "cpu_mhz": _cpu_mhz(), "cores": os.cpu_count(), "usable_cores": usable,
         "load_average": load, "python": platform.python_version(),
         "numpy": np.__version__, "scipy": scipy.__version__, "numba": numba.__version__,
-        "sgcmg": sgcmg.__version__, "os": platform.platform(),
+        "sgcmg": __version__, "os": platform.platform(),
     }
 
 
 # --- helpers ---------------------------------------------------------------------
 
 def _bench_params(**overrides):
-    import sgcmg
-
-    return sgcmg.with_overrides(sgcmg.preset(BENCH_PRESET), {**BENCH_SCENARIO, **overrides})
+    return with_overrides(preset(BENCH_PRESET), {**BENCH_SCENARIO, **overrides})
 
 
 def _subprocess(code: str, env: dict | None = None) -> tuple[dict, float]:
@@ -191,7 +192,7 @@ def _compare_metrics(m: dict, ref: dict) -> tuple[dict, list]:
 _SINGLE_CODE = """
 import json, time
 import sgcmg
-from sgcmg.bench import _bench_params
+from sgcmg.bench.run import _bench_params
 p = _bench_params()
 sgcmg.simulate(p, 0.1)
 sgcmg.simulate(p)
@@ -212,15 +213,13 @@ def bench_single(s: dict) -> dict:
     machine, so the repetitions are spread over ``single_processes`` fresh processes (the
     first is this one) and the figure is the median of all of them.
     """
-    import sgcmg
-
     p = _bench_params()
-    sgcmg.simulate(p, 0.1)              # compile or load from the cache
-    sgcmg.simulate(p, p.scenario.duration)  # warm caches and pages
+    simulate(p, 0.1)              # compile or load from the cache
+    simulate(p, p.scenario.duration)  # warm caches and pages
     walls, kernel_walls, ticks = [], [], 0
     for _ in range(s["single_reps"]):
         t0 = time.perf_counter()
-        r = sgcmg.simulate(p)
+        r = simulate(p)
         walls.append(time.perf_counter() - t0)
         kernel_walls.append(r.stats["wall_time"])
         ticks = r.stats["ticks"]
@@ -235,7 +234,7 @@ def bench_single(s: dict) -> dict:
               "save_rate_hz": p.solver.save_rate, "method": p.solver.method, "substeps": p.solver.substeps,
               "processes": s["single_processes"], "reps_per_process": s["single_reps"],
               "rtf_median_per_process": [d / w for w in per_process],
-              "timed": "whole sgcmg.simulate() call (packing, command tables, kernel, result arrays)",
+              "timed": "whole simulate() call (packing, command tables, kernel, result arrays)",
               "kernel_loop_rtf_median": d / statistics.median(kernel_walls)}
     return {"single_rtf": figure([d / w for w in walls], "sim_s/wall_s", **detail),
             "single_ns_per_tick": figure([w / ticks * 1e9 for w in walls], "ns/tick",
@@ -244,20 +243,18 @@ def bench_single(s: dict) -> dict:
 
 def bench_batch(s: dict) -> dict:
     """batch_case_steps_per_s on 1 thread and on all cores."""
-    import sgcmg
-
-    base = sgcmg.with_overrides(sgcmg.preset(BENCH_PRESET), {"scenario.name": "constant"})
+    base = with_overrides(preset(BENCH_PRESET), {"scenario.name": "constant"})
     n = s["batch_cases"]
     ratios = np.linspace(100.0, 140.0, n)
-    params = [sgcmg.with_overrides(base, {"harmonic_drive.ratio": float(r)}) for r in ratios]
+    params = [with_overrides(base, {"harmonic_drive.ratio": float(r)}) for r in ratios]
     cores = os.cpu_count() or 1
-    sgcmg.simulate_batch(params[:2], 0.05, signals=["gimbal_rate"], threads=1)
+    simulate_batch(params[:2], 0.05, signals=["gimbal_rate"], threads=1)
     out = {}
     for label, threads in (("1_thread", 1), ("all_cores", cores)):
         rates, kernel_rates = [], []
         for _ in range(s["batch_reps"]):
             t0 = time.perf_counter()
-            res = sgcmg.simulate_batch(params, s["batch_duration"], signals=["gimbal_rate"], threads=threads)
+            res = simulate_batch(params, s["batch_duration"], signals=["gimbal_rate"], threads=threads)
             wall = time.perf_counter() - t0
             steps = sum(r.stats["plant_steps"] for r in res)
             rates.append(steps / wall)
@@ -303,8 +300,6 @@ def bench_memory(s: dict) -> dict:
 
 def bench_baseline(s: dict, single: dict) -> dict:
     """baseline_ratio: plain-Python solve_ivp implementation vs the kernel, per simulated second."""
-    from .bench_baseline import simulate_baseline
-
     p = _bench_params()
     w = s["baseline_window"]
     per_s, nfev = [], 0
@@ -318,17 +313,15 @@ def bench_baseline(s: dict, single: dict) -> dict:
         baseline_window_s=w, baseline_wall_per_sim_s_median=statistics.median(per_s),
         baseline_rtf_median=1.0 / statistics.median(per_s), baseline_rhs_evals_per_tick=nfev,
         kernel_wall_per_sim_s=kernel_per_s,
-        baseline="sgcmg.bench_baseline: solve_ivp RK45 rtol 1e-6 per current-loop tick, Python controllers",
+        baseline="sgcmg.bench.baseline_python: solve_ivp RK45 rtol 1e-6 per current-loop tick, Python controllers",
         ratio="(baseline wall per sim s, first window of the sine case) / (median single_rtf run's)")}
 
 
 def bench_accuracy(s: dict) -> dict:
     """accuracy: the benchmark case's metrics against a run at a quarter of the plant step."""
-    import sgcmg
-
     p = _bench_params()
-    m = sgcmg.simulate(p).metrics(linear=False)
-    ref = sgcmg.simulate(sgcmg.with_overrides(p, {"solver.substeps": 4 * p.solver.substeps})).metrics(linear=False)
+    m = simulate(p).metrics(linear=False)
+    ref = simulate(with_overrides(p, {"solver.substeps": 4 * p.solver.substeps})).metrics(linear=False)
     rel, near_zero = _compare_metrics(m, ref)
     counted = {k: v for k, v in rel.items() if k not in near_zero}
     worst = max(counted, key=counted.get) if counted else None
@@ -340,8 +333,6 @@ def bench_accuracy(s: dict) -> dict:
 
 def bench_sweep(s: dict) -> dict:
     """sweep_cases_per_s: the sweep engine's worker function on cases varying harmonic_drive.ratio."""
-    from .sim.engine import run_batch
-
     n = s["sweep_cases"]
     cases = [(i, {"harmonic_drive.ratio": float(r)}) for i, r in enumerate(np.linspace(80.0, 160.0, n))]
     scen = {"name": "constant", "duration": 10.0}
@@ -356,7 +347,7 @@ def bench_sweep(s: dict) -> dict:
             raise RuntimeError(f"sweep benchmark case failed: {failed[0]['error']}")
     return {"sweep_cases_per_s": figure(rates, "cases/s", cases=n, scenario=scen,
                                         varied="harmonic_drive.ratio 80..160",
-                                        timed="sgcmg.sim.engine.run_batch (params, kernel on all cores, metrics)")}
+                                        timed="sgcmg.studies.sweep.worker.run_batch (params, kernel on all cores, metrics)")}
 
 
 def _check_targets(fig: dict) -> dict:

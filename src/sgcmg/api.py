@@ -1,0 +1,61 @@
+"""The library's entry point for simulating: :func:`simulate` and :func:`simulate_batch` return runs.
+
+A :class:`Run` is a :class:`~sgcmg.sim.result.SimulationResult` that also
+offers its metrics and its figure.  This module sits above every layer it
+uses; nothing below imports it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+from .params import Params
+from .sim import engine
+from .sim.result import SimulationResult
+
+__all__ = ["Run", "simulate", "simulate_batch"]
+
+
+@dataclasses.dataclass
+class Run(SimulationResult):
+    """A simulated run with its metrics and figure at hand (see :class:`~sgcmg.sim.result.SimulationResult`)."""
+
+    def metrics(self, linear: bool = True) -> dict:
+        """The run's metrics (``metrics.json``): :func:`sgcmg.analysis.evaluate.run_metrics`."""
+        # Deferred: the metrics bring SciPy and python-control (about 1.5 s), which a run does not need.
+        from .analysis.evaluate import run_metrics
+
+        return run_metrics(self, linear=linear)
+
+    def plot(self, path=None):
+        """Figure of the main signals (:func:`sgcmg.report.plots.plot_run`); saved as PNG when ``path`` is given."""
+        # Deferred: matplotlib (about 0.5 s) loads only for a figure.
+        from .report.plots import plot_run
+
+        return plot_run(self, path)
+
+
+def as_run(result: SimulationResult) -> Run:
+    """The same result as a :class:`Run`."""
+    return Run(**{f.name: getattr(result, f.name) for f in dataclasses.fields(SimulationResult)})
+
+
+def simulate(params: Params | str | None = None, duration: float | None = None, **kwargs) -> Run:
+    """Simulate one gimbal servo: :func:`sgcmg.sim.engine.simulate`, returned as a :class:`Run`.
+
+    Parameters
+    ----------
+    params : Params, str or None
+        A parameter set, a preset name or a parameter-file path (default ``seed-harmonic``).
+    duration : float, optional
+        Simulated time, s (default ``scenario.duration``).
+    **kwargs
+        ``progress``, ``check`` and the options of :func:`sgcmg.sim.engine.simulate_batch`.
+    """
+    return as_run(engine.simulate(params, duration, **kwargs))
+
+
+def simulate_batch(params: Sequence[Params], duration: float | None = None, **kwargs) -> list[Run]:
+    """Simulate many parameter sets in one kernel call per chunk (:func:`sgcmg.sim.engine.simulate_batch`)."""
+    return [as_run(r) for r in engine.simulate_batch(params, duration, **kwargs)]

@@ -1,0 +1,138 @@
+"""The application: the verbs the CLI offers, each composed from the library's layers.
+
+Each verb validates, runs and writes a result folder that appears only when
+complete; the CLI (:mod:`sgcmg.cli`) parses options, calls one of these and
+turns errors into exit codes.
+"""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from .analysis.feasibility import band_step_warnings, check_case_limits
+from .api import Run, simulate
+from .output import commit_output, prepare_output, write_json
+from .params import ParameterError, Params, dotted_keys, sanity_warnings, to_toml
+from .report.html import build_report
+from .report.paper_plots import make_figures
+from .report.resonance_plots import resonance_figures
+from .report.sweep_plots import plot_sweep
+from .sim import engine
+from .sim.scenarios import Scenario
+from .studies.convergence import convergence_check
+from .studies.paper import Progress, run_study
+from .studies.sweep import SweepError, load_results, load_sweep, run_sweep
+from .studies.sweep.worker import case_validator
+
+__all__ = ["check_run", "write_run", "write_paper", "sweep", "plot_sweep_folder"]
+
+
+def check_run(p: Params) -> dict[str, str]:
+    """Every check a run is held to before it starts; returns the warnings ``{key: text}``.
+
+    Raises :class:`~sgcmg.params.ParameterError` for a run that cannot work (infeasible load,
+    plant step too long, unreadable tables); the warnings are the legal but doubtful settings
+    (:func:`sgcmg.params.sanity_warnings`) and the friction bands too stiff for the plant step.
+    """
+    try:
+        scenario = Scenario.from_params(p.scenario)
+    except ParameterError as exc:
+        src = p.source if p.source and not p.source.startswith("preset") else ""
+        raise ParameterError(f"{src}: {exc}" if src and not str(exc).startswith(src) else str(exc)) from None
+    demand = check_case_limits(p, max_duration=None, scenario=scenario)
+    return {**sanity_warnings(p), **band_step_warnings(p, demand)}
+
+
+def write_run(p: Params, out: Path, *, overwrite: bool = False, plots: bool = True, check_convergence: bool = False,
+              progress: bool = False, say: Callable[[str], None] | None = None) -> tuple[Run, dict]:
+    """Simulate ``p`` and write ``out/``: timeseries.csv, metrics.json, params.toml and signals.png.
+
+    The folder appears only when complete.  A run that stops early (divergence)
+    still writes its time series and parameters, then raises
+    :class:`~sgcmg.sim.engine.SimulationError`.
+
+    Parameters
+    ----------
+    say : callable, optional
+        Where to report what is happening (the kernel compile on a first run).
+
+    Returns
+    -------
+    (Run, dict)
+        The run and its metrics (with ``convergence`` when checked).
+    """
+    stage = prepare_output(out, overwrite)
+    try:
+        engine.prepare_kernel(say)
+        result = simulate(p, progress=progress, check=False)
+        (stage / "params.toml").write_text(to_toml(result.params), encoding="utf-8")
+        result.to_dataframe().to_csv(stage / "timeseries.csv", index=False, float_format="%.10g")
+        if not result.success:
+            raise engine.SimulationError(result.message)
+        metrics = result.metrics()
+        if check_convergence:
+            if say is not None:
+                say("checking convergence: the run again at half the plant step")
+            metrics["convergence"] = convergence_check(result.params, metrics)
+        write_json(stage / "metrics.json", metrics)
+        if plots:
+            result.plot(stage / "signals.png")
+        commit_output(stage, out)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    return result, metrics
+
+
+def write_paper(out: Path, *, quick: bool = False, overwrite: bool = False, stream=None) -> dict:
+    """Run the seed study and write ``out/``: metrics.json, report.html and the figures.
+
+    Progress goes to ``stream`` (default stderr), one line per step.  Returns
+    the study's data (the content of ``metrics.json``).
+    """
+    stage = prepare_output(out, overwrite)
+    prog = Progress(10, stream=stream)
+    try:
+        data, runs = run_study(quick, prog)
+        prog.step("figures and report")
+        figures = make_figures(data, runs, stage) + resonance_figures(runs["resonance"], stage)
+        data["figures"] = [f["file"] for f in figures]
+        data["total_time"] = prog.elapsed
+        write_json(stage / "metrics.json", data)
+        (stage / "report.html").write_text(build_report(data, figures, stage), encoding="utf-8")
+        commit_output(stage, out)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    return data
+
+
+def sweep(file: str | Path, out: Path | None = None, *, workers: int | None = None, scheduler: str | None = None,
+          chunk_size: int | None = None, progress: bool = True, check_convergence: bool = False):
+    """Run (or continue) the sweep of ``file`` into ``out`` (default ``out/sweep-<file stem>``).
+
+    Returns ``(results DataFrame, output folder)``; see :func:`sgcmg.studies.sweep.run_sweep`.
+    """
+    spec = load_sweep(file, known_keys=dotted_keys())
+    try:
+        validate = case_validator(spec)
+    except ParameterError as exc:
+        raise SweepError(f"{file}: key 'base': {exc}") from None
+    out = Path(out) if out else Path("out") / f"sweep-{Path(file).stem}"
+    batch = "sgcmg.studies.sweep.worker:run_batch" + ("_checked" if check_convergence else "")
+    df = run_sweep(spec, out, run_batch=batch, workers=workers, scheduler=scheduler, chunk_size=chunk_size,
+                   progress=progress, validate_case=validate)
+    return df, out
+
+
+def plot_sweep_folder(folder: Path, out: Path | None = None, metrics: Sequence[str] | None = None) -> list[Path]:
+    """Design curves of a finished (or partly finished) sweep folder; returns the figure paths."""
+    folder = Path(folder)
+    if not (folder / "sweep.toml").is_file():
+        raise SweepError(f"{folder}: not a sweep folder (no sweep.toml); run 'sgcmg sweep FILE --out {folder}' first")
+    spec = load_sweep(folder / "sweep.toml")
+    df = load_results(folder)
+    return plot_sweep(df, spec.varied_keys, metrics, Path(out) if out else folder / "plots",
+                      random_keys=spec.random_keys)

@@ -1,0 +1,54 @@
+"""Fixed-step plant integrators over one step with the inputs held (zero-order hold).
+
+Each takes the state ``x`` (:class:`~sgcmg.sim.layout.State`), the held inputs
+(u_d, u_q V, t_gw N·m), the packed parameters ``q``, the step ``h`` (s) and the
+cogging reference ``ref`` (see :func:`sgcmg.sim.plant.plant_rhs`), and returns
+the state after the step.  The right-hand side sees the same cogging reference
+in every stage; :func:`sgcmg.models.pmsm.cogging_phase` carries it to the
+stage's angle.
+"""
+
+from .._jit import inline
+from .layout import State
+from .plant import plant_rhs
+
+__all__ = ["rk4_step", "heun_step"]
+
+
+@inline
+def _axpy(x, k, h):
+    """x + h·k, field by field."""
+    return State(x.i_d + h * k.i_d, x.i_q + h * k.i_q, x.motor_angle + h * k.motor_angle,
+                 x.motor_speed + h * k.motor_speed, x.gimbal_angle + h * k.gimbal_angle,
+                 x.gimbal_rate + h * k.gimbal_rate, x.dahl_torque + h * k.dahl_torque)
+
+
+@inline
+def rk4_step(x, u_d, u_q, t_gw, q, h, ref):
+    """One classical Runge–Kutta step (4th order)."""
+    k1 = plant_rhs(x, u_d, u_q, t_gw, q, ref)
+    k2 = plant_rhs(_axpy(x, k1, 0.5 * h), u_d, u_q, t_gw, q, ref)
+    k3 = plant_rhs(_axpy(x, k2, 0.5 * h), u_d, u_q, t_gw, q, ref)
+    k4 = plant_rhs(_axpy(x, k3, h), u_d, u_q, t_gw, q, ref)
+    h6 = h / 6.0
+    return State(x.i_d + h6 * (k1.i_d + 2.0 * (k2.i_d + k3.i_d) + k4.i_d),
+                 x.i_q + h6 * (k1.i_q + 2.0 * (k2.i_q + k3.i_q) + k4.i_q),
+                 x.motor_angle + h6 * (k1.motor_angle + 2.0 * (k2.motor_angle + k3.motor_angle) + k4.motor_angle),
+                 x.motor_speed + h6 * (k1.motor_speed + 2.0 * (k2.motor_speed + k3.motor_speed) + k4.motor_speed),
+                 x.gimbal_angle + h6 * (k1.gimbal_angle + 2.0 * (k2.gimbal_angle + k3.gimbal_angle) + k4.gimbal_angle),
+                 x.gimbal_rate + h6 * (k1.gimbal_rate + 2.0 * (k2.gimbal_rate + k3.gimbal_rate) + k4.gimbal_rate),
+                 x.dahl_torque + h6 * (k1.dahl_torque + 2.0 * (k2.dahl_torque + k3.dahl_torque) + k4.dahl_torque))
+
+
+@inline
+def heun_step(x, u_d, u_q, t_gw, q, h, ref):
+    """One Heun step (explicit trapezoidal, 2nd order)."""
+    k1 = plant_rhs(x, u_d, u_q, t_gw, q, ref)
+    k2 = plant_rhs(_axpy(x, k1, h), u_d, u_q, t_gw, q, ref)
+    hh = 0.5 * h
+    return State(x.i_d + hh * (k1.i_d + k2.i_d), x.i_q + hh * (k1.i_q + k2.i_q),
+                 x.motor_angle + hh * (k1.motor_angle + k2.motor_angle),
+                 x.motor_speed + hh * (k1.motor_speed + k2.motor_speed),
+                 x.gimbal_angle + hh * (k1.gimbal_angle + k2.gimbal_angle),
+                 x.gimbal_rate + hh * (k1.gimbal_rate + k2.gimbal_rate),
+                 x.dahl_torque + hh * (k1.dahl_torque + k2.dahl_torque))

@@ -1,0 +1,112 @@
+"""The plant's right-hand side: the seed's motor-side and gimbal-side equations, composed from the laws.
+
+Harmonic drive::
+
+    (J_pw + J_hw)·ω̇_m = T_e − T_fp − T_fh − T_cfs/N
+    J_gwz·δ̈          = T_cfs − T_fg − T_gw
+
+Direct drive: ``(J_pw + J_gwz)·δ̈ = T_e − T_fp − T_fg − T_gw`` with θ_m ≡ δ (the
+motor states get the gimbal's derivatives, so from equal initial values the
+integrator keeps them bit-for-bit equal without a copy per tick).
+
+A locked gimbal (``q.locked``, the bench's clamp) holds δ and δ̇ at their
+initial values; the flexspline then twists against the base.
+
+Every function takes the plant state ``x`` (:class:`~sgcmg.sim.layout.State`)
+and the packed parameters ``q`` (:class:`~sgcmg.sim.layout.Packed`).
+"""
+
+import math
+
+from .._jit import inline
+from ..models.friction import coulomb_viscous, dahl_rate, stribeck_torque
+from ..models.harmonic_drive import flexspline_torque
+from ..models.pmsm import cogging_phase, current_rates, electromagnetic_torque, ripple_torque
+from .layout import State
+
+__all__ = ["load_torques", "motor_torque", "cogging_reference", "advance_reference", "plant_rhs"]
+
+
+@inline
+def load_torques(x, q):
+    """Friction and transmission torques of state x (N·m): (T_fs, T_fh, T_fp, T_fg)."""
+    w_m = x.motor_speed
+    w_g = x.gimbal_rate
+    if q.direct == 0.0:
+        inv_n = q.inv_ratio
+        t_fs = flexspline_torque(x.motor_angle * inv_n - x.gimbal_angle, w_m * inv_n - w_g,
+                                 q.k1, q.k_st, q.alpha, q.inv_band_twist)
+        t_fh = stribeck_torque(w_m, q.t_c, q.t_s, q.inv_w_s, q.eps, q.k_vh, q.inv_band_motor)
+    else:
+        t_fs = 0.0
+        t_fh = 0.0
+    t_fp = coulomb_viscous(w_m, q.tfp_c, q.tfp_v, q.inv_band_motor)
+    t_fg = coulomb_viscous(w_g, q.k_c * q.coulomb_on, q.k_v, q.inv_band_bear) + x.dahl_torque
+    return t_fs, t_fh, t_fp, t_fg
+
+
+@inline
+def motor_torque(x, q, ref):
+    """T_e plus cogging and ripple, N·m.
+
+    ``ref`` = (θ_ref, sin, cos of n·θ_ref): the cogging phase at a nearby angle
+    (see :func:`sgcmg.models.pmsm.cogging_phase`).
+    """
+    t_e = electromagnetic_torque(x.i_d, x.i_q, q.p_n, q.psi_f, q.l_d, q.l_q, q.k_torque)
+    t = t_e + ripple_torque(t_e, x.motor_angle, q.p_n, q.ripple_frac, q.ripple_order)
+    if q.cog_amp != 0.0:
+        t += q.cog_amp * cogging_phase(x.motor_angle, ref[0], ref[1], ref[2], q.cog_periods)[0]
+    return t
+
+
+@inline
+def cogging_reference(x, q):
+    """(θ_m, sin φ, cos φ) of state x, φ = n·θ_m the cogging phase: the reference of a step's stages."""
+    if q.cog_amp == 0.0:
+        return x.motor_angle, 0.0, 1.0
+    phase = q.cog_periods * x.motor_angle
+    return x.motor_angle, math.sin(phase), math.cos(phase)
+
+
+@inline
+def advance_reference(ref, x, q):
+    """The cogging reference moved to state x by the series of :func:`sgcmg.models.pmsm.cogging_phase`."""
+    if q.cog_amp == 0.0:
+        return x.motor_angle, 0.0, 1.0
+    s, c = cogging_phase(x.motor_angle, ref[0], ref[1], ref[2], q.cog_periods)
+    return x.motor_angle, s, c
+
+
+@inline
+def plant_rhs(x, u_d, u_q, t_gw, q, ref):
+    """Time derivative of the plant state, as a :class:`~sgcmg.sim.layout.State` of rates.
+
+    Parameters
+    ----------
+    x : State
+        (i_d A, i_q A, θ_m rad, ω_m rad/s, δ rad, δ̇ rad/s, T_dah N·m).
+    u_d, u_q : float
+        Applied dq voltages, V.
+    t_gw : float
+        Base-coupling torque T_gw, N·m.
+    q : Packed
+        Packed parameters.
+    ref : tuple of 3 floats
+        (θ_ref rad, sin, cos of n·θ_ref): the cogging phase at a nearby rotor angle θ_ref.
+    """
+    w_m = x.motor_speed
+    di_d, di_q = current_rates(x.i_d, x.i_q, u_d, u_q, q.p_n * w_m, q.r_s, q.l_d, q.l_q,
+                               q.inv_ld, q.inv_lq, q.psi_f)
+    t_e = motor_torque(x, q, ref)
+    t_fs, t_fh, t_fp, t_fg = load_torques(x, q)
+    dt_dahl = dahl_rate(x.dahl_torque, x.gimbal_rate, q.inv_k_c, q.sigma, q.lam)
+    if q.direct == 0.0:
+        dw_m = (t_e - t_fp - t_fh - t_fs * q.inv_ratio) * q.inv_j_m
+        if q.locked != 0.0:
+            return State(di_d, di_q, w_m, dw_m, 0.0, 0.0, dt_dahl)
+        dw_g = (t_fs - t_fg - t_gw) * q.inv_j_l
+        return State(di_d, di_q, w_m, dw_m, x.gimbal_rate, dw_g, dt_dahl)
+    if q.locked != 0.0:
+        return State(di_d, di_q, 0.0, 0.0, 0.0, 0.0, dt_dahl)
+    dw_g = (t_e - t_fp - t_fg - t_gw) * q.inv_j_m
+    return State(di_d, di_q, x.gimbal_rate, dw_g, x.gimbal_rate, dw_g, dt_dahl)
