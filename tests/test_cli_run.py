@@ -1,9 +1,9 @@
 """The command line as a user runs it: ``python -m sgcmg run`` and ``validate`` in a subprocess.
 
-Checks the files ``run`` writes against /work/shared/spec/interface.md (every
+Checks the files ``run`` writes against the file format of the README (every
 time-series column, the metric keys, a params.toml that loads back to the run's
 parameter set), the physics visible in them (V1: mean gimbal rate and motor
-speed), and the spec's exit codes and one-line error messages.
+speed), and the exit codes and one-line error messages.
 """
 
 import json

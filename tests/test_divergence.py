@@ -24,8 +24,14 @@ from sgcmg.studies.convergence import convergence_check, convergence_check_batch
 from sgcmg.analysis.feasibility import check_case_limits, check_feasible
 from sgcmg.analysis.steady import steady_motor_torque
 from sgcmg.cli import main
-from sgcmg.params import ParameterError, preset, with_overrides
+from sgcmg.params import ParameterError, preset as _preset, with_overrides
 from sgcmg import simulate
+
+
+def preset(name):
+    """The named preset on the 5 Hz speed loop these tests' tolerances were set for (the presets
+    themselves run at the study's tuned bandwidth)."""
+    return with_overrides(_preset(name), {"control.speed_bandwidth": 5.0})
 
 UNSTABLE = {"control.current_kp": 200.0, "motor.dc_bus_voltage": 1e4}  # 2.5x the discrete bound 2·L/T = 80 V/A
 STEP_AT = 1.0
@@ -215,7 +221,7 @@ def test_convergence_batch_and_cli(tmp_path, capsys):
     assert convergence_check_batch(ps, [None, None]) == [None, None]
     out = tmp_path / "o"
     assert main(["run", "--preset", "seed-harmonic", "--duration", "0.5", "--check-convergence", "--out", str(out),
-                 "--no-plots", "--quiet"]) == 0
+                 "--set", "control.speed_bandwidth=5", "--no-plots", "--quiet"]) == 0
     conv = json.loads((out / "metrics.json").read_text())["convergence"]
     assert conv["converged"] is True and conv["substeps"] == [1, 2] and conv["max_change"] < 0.01
     assert set(conv["changes"]) >= {"rate_error_rms", "output_torque_error_rms"}

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import sgcmg
-from sgcmg.params import preset, with_overrides
+from sgcmg.params import preset as _preset, with_overrides
 from sgcmg.sim import layout as L
 from sgcmg.params import ParameterError
 from sgcmg.control.feedforward import cogging_lead, feedforward_lead, twist_rate_limit
@@ -16,6 +16,12 @@ from sgcmg.sim.controllers import speed_loop
 from sgcmg.sim.feedforward import adapt_cogging, dahl_at_command, expected_twist, feedforward_current, lost_motion_reference
 from sgcmg.sim.layout import State
 from sgcmg.sim.pack import initial_controller, initial_state, pack
+
+
+def preset(name):
+    """The named preset on the 5 Hz speed loop these tests' tolerances were set for (the presets
+    themselves run at the study's tuned bandwidth)."""
+    return with_overrides(_preset(name), {"control.speed_bandwidth": 5.0})
 
 
 def test_friction_feedforward_is_the_v6_torque_balance():
@@ -297,9 +303,9 @@ def test_adaptive_anticogging_learns_a_table_10_percent_short():
 def test_scheduled_notch_load_estimate_counts_the_feedforward_back():
     # The observer leaves the feedforward current out; the notch schedule's load estimate must add it
     # back, or friction feedforward makes the estimated flexspline torque wrong (−5.9 against 0.60 N·m).
-    from sgcmg.studies.variants import with_notch
+    from sgcmg.studies.variants import with_scheduled_notch
 
-    p = with_overrides(with_notch(preset("seed-harmonic")), {"scenario.name": "constant",
+    p = with_overrides(with_scheduled_notch(preset("seed-harmonic")), {"scenario.name": "constant",
                                                             "compensation.friction_feedforward": 1.0})
     r = sgcmg.simulate(p, duration=4.0)
     late = r.t > 3.0

@@ -37,7 +37,7 @@ def study(tmp_path_factory):
 def _lookup(data, key: str):
     """Value at a report path: ``cases/<label>/<scenario>/<metric>`` or a slash path into the object."""
     parts = key.split("/")
-    if parts[0] in ("cases", "reference_preset_bandwidth", "without_cogging") and len(parts) == 4 \
+    if parts[0] in ("cases", "reference_common_bandwidth", "without_cogging") and len(parts) == 4 \
             and parts[1] not in ("checks", "cases") and not parts[1].isdigit():
         cases = data["cases"] if parts[0] == "cases" else data[parts[0]]["cases"]
         case = next(c for c in cases if c["label"] == parts[1] and c["scenario"] == parts[2])

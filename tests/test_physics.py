@@ -32,7 +32,9 @@ W_2DEG = 2.0 * DEG
 N = 120.0
 
 IDEAL = {"sensors.motor_encoder_bits": 0, "sensors.gimbal_encoder_bits": 0,
-         "motor.cogging_torque": 0.0, "motor.ripple_fraction": 0.0}
+         "motor.cogging_torque": 0.0, "motor.ripple_fraction": 0.0,
+         # The 5 Hz loop the tolerances below were set for (the presets run at the study's tuned bandwidth).
+         "control.speed_bandwidth": 5.0}
 
 #: Every friction, hysteresis and damping term off; magnet flux ~0 so the motor exerts no torque
 #: and its back-EMF does not damp the mechanics (ψ_f must be > 0).
@@ -413,10 +415,11 @@ def _energy_terms(r):
 def test_power_balance_over_a_run(name, scenario, base):
     """Electrical energy in = copper + friction losses + base work + Δ(stored energy).
 
-    Presets as they are (cogging included, which is conservative), ideal encoders, every tick saved.
+    Presets with cogging (which is conservative) at the 5 Hz loop, ideal encoders, every tick saved.
     """
     p = sgcmg.with_overrides(sgcmg.preset(name), {
         "sensors.motor_encoder_bits": 0, "sensors.gimbal_encoder_bits": 0, "motor.ripple_fraction": 0.0,
+        "control.speed_bandwidth": 5.0,
         "solver.save_rate": 20000.0, "scenario.name": scenario, "scenario.base_rate": base})
     r = sgcmg.simulate(p, 2.0)
     e_in, terms, hyst_power = _energy_terms(r)

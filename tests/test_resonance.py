@@ -15,12 +15,19 @@ from sgcmg import simulate, simulate_batch
 from sgcmg.analysis.evaluate import worst_margins
 from sgcmg.control.filters import notch_biquad, notch_coefficients
 from sgcmg.models.harmonic_drive import loaded_twist, tangent_stiffness
-from sgcmg.params import ParameterError, preset, with_overrides
+from sgcmg.params import ParameterError, preset as _preset, with_overrides
 from sgcmg.sim import layout as L
 from sgcmg.sim.controllers import schedule_lookup
 from sgcmg.sim.pack import pack_params
 from sgcmg.studies.resonance import frf_test, linearised, load_shift, predicted_resonance
-from sgcmg.studies.variants import paper_variants, with_notch, with_observer
+from sgcmg.studies import tuning_rule
+from sgcmg.studies.variants import compensation_variants, paper_variants, with_notch, with_observer, with_scheduled_notch
+
+
+def preset(name):
+    """The named preset on the 5 Hz speed loop these tests' tolerances were set for (the presets
+    themselves run at the study's tuned bandwidth)."""
+    return with_overrides(_preset(name), {"control.speed_bandwidth": 5.0})
 
 
 def _constant(p, duration):
@@ -101,7 +108,7 @@ def test_load_moves_the_resonance_out_of_the_notch():
 def _runs():
     base = with_overrides(_constant(preset("seed-harmonic"), 8.0), {"motor.cogging_torque": 0.006,
                                                                      "metrics.start": 3.0})
-    ps = [base, with_observer(base), with_notch(base),
+    ps = [base, with_observer(base), with_scheduled_notch(base),
           with_observer(with_overrides(base, {"motor.cogging_torque": 0.0}))]
     return simulate_batch(ps)
 
@@ -146,7 +153,11 @@ def test_zero_injection_changes_nothing():
 
 @pytest.mark.parametrize("variant", paper_variants(), ids=lambda v: v.label)
 def test_every_study_configuration_is_stable_with_margins(variant):
-    m = worst_margins(variant.params())
+    """Each configuration at the bandwidth the study's rule gives it (a notch or an observer allows less
+    than the plain loop's 36.7 Hz)."""
+    t = tuning_rule.tune(variant.params(), n_grid=12)
+    assert t["bandwidth"] is not None and t["bandwidth"] >= 5.0
+    m = worst_margins(tuning_rule.with_bandwidth(variant.params(), t["bandwidth"]))
     assert m["stable"]
     assert m["gain_margin_db"] >= 6.0
     assert m["phase_margin_deg"] >= 30.0
@@ -160,3 +171,12 @@ def test_compensation_keys_are_validated():
         with_overrides(p, {"compensation.strategy": "dob", "compensation.observer_bandwidth": 1500.0})
     with pytest.raises(ParameterError, match="notch_schedule"):
         with_overrides(p, {"filters.notch_schedule": True})
+
+
+def test_variant_names_say_which_notch_they_build():
+    p = preset("seed-harmonic")
+    assert with_notch(p).filters.notch and not with_notch(p).filters.notch_schedule
+    assert with_scheduled_notch(p).filters.notch_schedule
+    labels = dict(compensation_variants())
+    assert labels["harmonic+notch"] is with_notch and labels["harmonic+scheduled-notch"] is with_scheduled_notch
+    assert {v.label: v.transform for v in paper_variants()}["harmonic+notch"] is with_notch

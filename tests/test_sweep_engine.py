@@ -68,8 +68,9 @@ def test_case_validator_rejects_a_case_that_cannot_hold_its_load():
 def test_checked_batch_adds_convergence_columns_that_can_fail():
     from sgcmg.studies.sweep.worker import run_batch_checked
 
+    slow = {"control.speed_bandwidth": 5.0}   # the loop the tolerance below was set for
     rows = run_batch_checked("seed-harmonic", {"name": "sine", "duration": 3.0},
-                             [(0, {}), (1, {"solver.method": "rk2", "solver.twist_rate_band": 1e-9})])
+                             [(0, slow), (1, {**slow, "solver.method": "rk2", "solver.twist_rate_band": 1e-9})])
     assert rows[0]["converged"] is True and rows[0]["convergence_max_change"] < 1e-4
     # A regularisation band far too narrow for the step makes the hysteresis term chatter
     # (h·K_st·|Δθ|^α/band far beyond Heun's stability limit): halving the step moves the

@@ -126,8 +126,9 @@ def cmd_run(args) -> int:
     wall = time.perf_counter() - t0
     if not args.quiet:
         kernel = result.stats["wall_time"]
-        print(f"{p.drive.kind} drive, {p.scenario.name}: {result.t[-1]:.3g} s simulated in {kernel:.3g} s "
-              f"({result.t[-1] / kernel:.0f}x real time; {wall:.1f} s with metrics and files); "
+        simulated = result.stats["ticks"] / p.control.current_loop_rate
+        print(f"{p.drive.kind} drive, {p.scenario.name}: {simulated:.4g} s simulated in {kernel:.3g} s "
+              f"({simulated / kernel:.0f}x real time; {wall:.1f} s with metrics and files); "
               f"rate error RMS {math.degrees(metrics['rate_error_rms']):.4g} deg/s -> {args.out}/")
         conv = metrics.get("convergence")
         if conv is not None:

@@ -431,7 +431,7 @@ def speed_loop(
                                 outputs=["current_ref_delayed"], check_unused=False, name="controller")
     # Open loop at i_q*: L = −K_y·P_y (the sign of the summing junction removed), K_y the
     # controller from the two measurements.
-    open_loop = control.ss(-control.series(plant_d[[0, 1], 0], ctrl[0, [1, 2]]))
+    open_loop = control.ss(-control.series(plant_d[0:2, 0], ctrl[0, 1:3]))
     ctrl_cl = control.ss(ctrl, inputs=["rate_ref", "rate_meas", "rate_meas_motor"], outputs=["current_ref_applied"])
     weights = [[N, 0.0]] if feedback == "gimbal" else [[0.0, 1.0]]
     sel = control.ss([], [], [], weights, Ts, inputs=["gimbal_rate", "motor_speed"], outputs=["controlled_rate"],

@@ -16,6 +16,9 @@ from .schema import ParameterError
 __all__ = ["PRESETS", "preset"]
 
 _E_1B = "E: docs/parameters.md §1b (frameless direct-drive torque motor)"
+_E_TUNED = ("E: the seed study's tuning rule (sgcmg paper): the highest speed-loop bandwidth with gain margin "
+            ">= 6 dB, phase margin >= 45 deg and encoder noise <= 0.005 deg/s on this drive's own plant and "
+            "encoder; docs/parameters.md §1e")
 _E_COG = ("E: slotted PMSMs cog at about 0.5-2 % of rated torque; the seed names motor nonlinearities "
           "as a cause of the direct drive's error but gives no number, so both motors get the same "
           "relative level, 1 % of rated torque;")
@@ -24,6 +27,7 @@ _E_COG = ("E: slotted PMSMs cog at about 0.5-2 % of rated torque; the seed names
 #: preset), with the provenance of each.
 PRESETS: dict[str, dict[str, tuple[Any, str]]] = {
     "seed-harmonic": {
+        "control.speed_bandwidth": (36.7, _E_TUNED),
         "motor.cogging_torque": (0.006, _E_COG + " geared motor: 1 % of its 0.6 N·m rating (docs/parameters.md §1a)"),
         "motor.cogging_periods": (24, "E: 8 poles in 12 slots, the common servo-motor pairing: lcm(8, 12) = 24 "
                                       "cogging periods per revolution"),
@@ -40,6 +44,7 @@ PRESETS: dict[str, dict[str, tuple[Any, str]]] = {
         "motor.viscous_coeff": (0.0, "E: as motor.coulomb_torque"),
         "motor.current_limit": (12.5, "E: 30 N·m peak (1.5 x the 20 N·m rating of 1b) / K_t"),
         "control.feedback": ("gimbal", "E: the motor sits on the gimbal axis, so the gimbal encoder is its encoder"),
+        "control.speed_bandwidth": (46.0, _E_TUNED),
         "motor.cogging_torque": (0.2, _E_COG + " torque motor: 1 % of its 20 N·m rating (docs/parameters.md §1b)"),
         "motor.cogging_periods": (288, "E: 32 poles in 36 slots (a usual frameless torque-motor pairing): "
                                        "lcm(32, 36) = 288 cogging periods per revolution"),

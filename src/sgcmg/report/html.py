@@ -168,7 +168,7 @@ Under the seed scenarios' flexspline torques ({_num('resonance/load_shift/load_r
 ({_num('resonance/load_shift/notch_band_hz/0', ls['notch_band_hz'][0], 'Hz')}–{_num('resonance/load_shift/notch_band_hz/1', ls['notch_band_hz'][1], 'Hz')});
 the scheduled notch follows it (variant harmonic+scheduled-notch of <code>compensation_variants()</code>,
 docs/resonance.md).  The three resonance figures are at the end of section 7.  The margins below are each configuration's own, at its
-tuned bandwidth; the identification and the margins in <code>resonance/margins</code> are on the preset's 5 Hz loop.</p>
+tuned bandwidth; the identification and the margins in <code>resonance/margins</code> are on a 5 Hz loop.</p>
 <table><tr><th>check</th><th>measured</th><th>required</th><th>verdict</th></tr>{''.join(sup)}</table>"""
 
 
@@ -433,16 +433,16 @@ given by the tuning rule.</p>
 {_checks_table(data['checks'], 'checks')}
 <h3>What the conclusions rest on</h3>
 {_conclusions(data)}
-<p>The same checks with the presets' 5 Hz bandwidth on both drives (an unfair, common bandwidth):</p>
-{_checks_table(data['reference_preset_bandwidth']['checks'], 'reference_preset_bandwidth/checks')}
+<p>The same checks with a common 5 Hz bandwidth on both drives (the rule of thumb without a notch; not each drive's best):</p>
+{_checks_table(data['reference_common_bandwidth']['checks'], 'reference_common_bandwidth/checks')}
 <p>The same checks at the tuned bandwidths with the cogging of both motors switched off (the seed's motor model
 as written):</p>
 {_checks_table(data['without_cogging']['checks'], 'without_cogging/checks')}
 
 <h2>4. All runs</h2>
 {_cases_table(data)}
-<p>Presets' 5 Hz bandwidth:</p>
-{_cases_table(data, 'reference_preset_bandwidth')}
+<p>A common 5 Hz bandwidth:</p>
+{_cases_table(data, 'reference_common_bandwidth')}
 <p>Tuned bandwidths, no cogging:</p>
 {_cases_table(data, 'without_cogging')}
 

@@ -6,7 +6,7 @@ What it does, in order (each step is one line of progress on stderr):
    rule of :mod:`sgcmg.studies.tuning_rule`, on its own plant and encoder;
 2. run every variant in both seed scenarios at its tuned bandwidth (the
    ``cases`` of ``metrics.json``), and, to show what the result rests on, the
-   same runs at the presets' 5 Hz default bandwidth and with the motors'
+   same runs at a common 5 Hz bandwidth (the conservative rule without a notch) and with the motors'
    cogging switched off;
 3. linear analysis with python-control: plants, resonance and anti-resonance,
    modal damping, open and closed speed loops and their margins;
@@ -83,6 +83,12 @@ CONFIG = {
         "frf_duration": 60.0,
     },
 }
+
+#: The common speed-loop bandwidth of the reference runs, Hz: the conservative rule for a geared loop
+#: without a notch (docs/parameters.md §V8), on both drives alike.
+COMMON_BANDWIDTH = 5.0
+#: Bandwidth of the loop that holds the rotor turning during the chirp identification, Hz.
+IDENTIFICATION_BANDWIDTH = 5.0
 
 #: Signals kept from the main runs (for the figures); curves keep only what the metrics need.
 MAIN_SIGNALS = ["gimbal_rate_cmd", "gimbal_rate", "output_torque", "motor_speed", "i_q", "torque_em",
@@ -408,9 +414,9 @@ def run_study(quick: bool = False, progress: Progress | None = None) -> tuple[di
     for c, rep in zip(cases, reports):
         c.update(convergence_columns(rep))
 
-    prog.step("reference runs: presets' 5 Hz bandwidth, and motors without cogging")
+    prog.step(f"reference runs: a common {COMMON_BANDWIDTH:g} Hz bandwidth, and motors without cogging")
     seed = [(lab, p) for lab, p in tuned if lab in ("harmonic", "direct")]
-    preset_bw = [(lab, with_overrides(p, {"control.speed_bandwidth": tuning[lab]["preset_bandwidth"]}))
+    preset_bw = [(lab, with_overrides(p, {"control.speed_bandwidth": COMMON_BANDWIDTH}))
                  for lab, p in seed]
     ref_5hz, _ = _cases_for(preset_bw, cfg, cfg["durations"], CURVE_SIGNALS)
     no_cog, _ = _cases_for(seed, cfg, cfg["durations"], CURVE_SIGNALS,
@@ -434,9 +440,11 @@ def run_study(quick: bool = False, progress: Progress | None = None) -> tuple[di
                                        lambda p, v: {"motor.cogging_torque": rated_torque(p) * v / 100.0}, cfg)
 
     prog.step("resonance: prediction, chirp identification, notch design, load shift")
-    # On the preset (5 Hz loop): the chirp test identifies the plant, and the slow loop only keeps
+    # On a slow loop (5 Hz): the chirp test identifies the plant, and the loop only keeps
     # the rotor turning through the friction.
-    resonance, resonance_arrays = resonance_report(preset("seed-harmonic"), frf_duration=cfg["frf_duration"])
+    resonance, resonance_arrays = resonance_report(
+        with_overrides(preset("seed-harmonic"), {"control.speed_bandwidth": IDENTIFICATION_BANDWIDTH}),
+        frf_duration=cfg["frf_duration"])
 
     prog.step(f"design curve against gear ratio ({len(cfg['ratios'])} ratios, each tuned by the rule)")
     ratio_rows = []
@@ -473,7 +481,8 @@ def run_study(quick: bool = False, progress: Progress | None = None) -> tuple[di
         "checks": evaluate_checks(cases),
         "suppression_checks": evaluate_suppression_checks(cases, linear, resonance),
         "resonance": resonance,
-        "reference_preset_bandwidth": {"cases": ref_5hz, "checks": evaluate_checks(ref_5hz)},
+        "reference_common_bandwidth": {"bandwidth": COMMON_BANDWIDTH, "cases": ref_5hz,
+                                       "checks": evaluate_checks(ref_5hz)},
         "without_cogging": {"cases": no_cog, "checks": evaluate_checks(no_cog)},
         "linear": linear,
         "explain": explain,

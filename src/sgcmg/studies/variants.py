@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 from ..params import Params, preset, with_overrides
 
-__all__ = ["Variant", "paper_variants", "compensation_variants", "with_anticogging", "with_feedforward", "with_fixed_notch", "with_notch", "with_observer"]
+__all__ = ["Variant", "paper_variants", "compensation_variants", "with_anticogging", "with_feedforward", "with_notch", "with_scheduled_notch", "with_observer"]
 
 
 @dataclass(frozen=True)
@@ -33,21 +33,20 @@ def _same(p: Params) -> Params:
     return p
 
 
-def with_notch(p: Params) -> Params:
+def with_scheduled_notch(p: Params) -> Params:
     """``[filters]`` notch = true, notch_schedule = true: the notch centred on the predicted f_r
     (filters.notch_frequency = 0) and scheduled on the estimated flexspline torque, because the
     load moves f_r out of the notch width (docs/resonance.md)."""
     return with_overrides(p, {"filters.notch": True, "filters.notch_frequency": 0.0, "filters.notch_schedule": True},
-                          origin="variant harmonic+notch")
+                          origin="variant harmonic+scheduled-notch")
 
 
-def with_fixed_notch(p: Params) -> Params:
+def with_notch(p: Params) -> Params:
     """``[filters]`` notch = true at the predicted two-inertia resonance, not scheduled.
 
-    The study uses this one: tuned by the study's rule it allows twice the bandwidth
-    of the scheduled notch (12.1 against 6.0 Hz) and avoids the scheduled notch's
-    start-up transient (the schedule starts from the no-load centre and the loop rings
-    to 95 deg/s before the load estimate settles).
+    The study's ``harmonic+notch``: tuned by the study's rule it allows twice the bandwidth
+    of the scheduled notch, and it has no start-up transient (the schedule starts from the
+    no-load centre and rings until the load estimate settles).
     """
     return with_overrides(p, {"filters.notch": True, "filters.notch_frequency": 0.0, "filters.notch_schedule": False},
                           origin="variant harmonic+notch")
@@ -80,8 +79,8 @@ def with_feedforward(p: Params) -> Params:
 
 
 def compensation_variants() -> list[tuple[str, Callable[[Params], Params]]]:
-    """(label, transform) of the resonance-suppression configurations of issue 5."""
-    return [("harmonic+notch", with_fixed_notch), ("harmonic+scheduled-notch", with_notch),
+    """(label, transform) of the resonance-suppression configurations."""
+    return [("harmonic+notch", with_notch), ("harmonic+scheduled-notch", with_scheduled_notch),
             ("harmonic+anticog", with_anticogging), ("harmonic+ff", with_feedforward), ("harmonic+dob", with_observer)]
 
 
@@ -90,7 +89,7 @@ def paper_variants() -> list[Variant]:
     return [
         Variant("harmonic", "seed-harmonic", _same, "motor → harmonic drive (N = 120) → gimbal, the seed's geared servo"),
         Variant("direct", "seed-direct", _same, "frameless torque motor on the gimbal axis, the seed's case without gear"),
-        Variant("harmonic+notch", "seed-harmonic", with_fixed_notch,
+        Variant("harmonic+notch", "seed-harmonic", with_notch,
                 "geared servo with a biquad notch on i_q* at the predicted two-inertia resonance"),
         Variant("harmonic+anticog", "seed-harmonic", with_anticogging,
                 "geared servo with anti-cogging feedforward (calibration table 10 % short), removing the "
