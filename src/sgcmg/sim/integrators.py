@@ -10,9 +10,9 @@ stage's angle.
 
 from .._jit import inline
 from .layout import State
-from .plant import plant_rhs
+from .plant import advance_reference, plant_rhs
 
-__all__ = ["rk4_step", "heun_step"]
+__all__ = ["rk4_step", "heun_step", "advance_tick"]
 
 
 @inline
@@ -52,3 +52,21 @@ def heun_step(x, u_d, u_q, t_gw, q, h, ref):
                  x.gimbal_angle + hh * (k1.gimbal_angle + k2.gimbal_angle),
                  x.gimbal_rate + hh * (k1.gimbal_rate + k2.gimbal_rate),
                  x.dahl_torque + hh * (k1.dahl_torque + k2.dahl_torque))
+
+
+@inline
+def advance_tick(x, u_d, u_q, t_gw, q, ref):
+    """The plant over one tick: ``q.substeps`` steps of ``q.method`` with the inputs held.
+
+    Returns (state, cogging reference) at the tick's end; the reference is carried from
+    step to step by the series of :func:`sgcmg.models.pmsm.cogging_phase`.
+    """
+    substeps = int(q.substeps)
+    h = q.dt / substeps
+    for _ in range(substeps):
+        if q.method == 4.0:
+            x = rk4_step(x, u_d, u_q, t_gw, q, h, ref)
+        else:
+            x = heun_step(x, u_d, u_q, t_gw, q, h, ref)
+        ref = advance_reference(ref, x, q)
+    return x, ref

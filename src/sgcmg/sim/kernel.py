@@ -32,9 +32,9 @@ from numba.np.unsafe.ndarray import to_fixed_tuple
 from .._jit import batch_kernel, block, inline
 from ..models.gimbal import base_coupling_torque, output_torque
 from .controllers import current_loop, speed_loop
-from .integrators import heun_step, rk4_step
+from .integrators import advance_tick
 from .layout import CTRL, NP, SIG, STATUS_BOUND, STATUS_NONFINITE, Packed, State
-from .plant import advance_reference, cogging_reference, load_torques, motor_torque
+from .plant import cogging_reference, load_torques, motor_torque
 
 __all__ = ["packed", "run_case", "run_cases", "save_sample", "ANCHOR_SPEED_SAMPLES"]
 
@@ -124,10 +124,7 @@ def run_case(p, xs, c, cmd, base, inj, n_ticks, out, status):
     q = packed(p)
     speed_div = int(q.speed_div)
     save_div = int(q.save_div)
-    substeps = int(q.substeps)
     dt = q.dt
-    h = dt / substeps
-    rk4 = q.method == 4.0
     i_bound = q.i_bound
     moving_base = base.shape[0] > 0
     injecting = inj.shape[0] > 0
@@ -170,17 +167,9 @@ def run_case(p, xs, c, cmd, base, inj, n_ticks, out, status):
             save_sample(out[n_saved], x, c, q, (tick0 + k) * dt, ref)
             n_saved += 1
         to_save -= 1
-        u_d = c[CTRL.u_d]
-        u_q = c[CTRL.u_q]
-        t_gw = c[CTRL.t_gw]
-        for _ in range(substeps):
-            if rk4:
-                x = rk4_step(x, u_d, u_q, t_gw, q, h, ref)
-            else:
-                x = heun_step(x, u_d, u_q, t_gw, q, h, ref)
-            # Carried from step to step by the series; taken afresh every ANCHOR_SPEED_SAMPLES
-            # speed samples so that rounding cannot accumulate.
-            ref = advance_reference(ref, x, q)
+        # The cogging reference is carried from step to step; taken afresh every
+        # ANCHOR_SPEED_SAMPLES speed samples (above) so that rounding cannot accumulate.
+        x, ref = advance_tick(x, c[CTRL.u_d], c[CTRL.u_q], c[CTRL.t_gw], q, ref)
     xs[0], xs[1], xs[2], xs[3], xs[4], xs[5], xs[6] = x
     c[CTRL.cog_ref_theta], c[CTRL.cog_ref_sin], c[CTRL.cog_ref_cos] = ref[0], ref[1], ref[2]
     c[CTRL.tick] = tick0 + done
