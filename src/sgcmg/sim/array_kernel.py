@@ -1,0 +1,437 @@
+"""The array kernel: n gimbal servos and the spacecraft body, advanced together one speed-loop period at a time.
+
+Per speed period T (the servos' speed-loop sample), in this order:
+
+1. at a flight-software sample: the attitude controller's torque demand u
+   (:func:`sgcmg.control.attitude.tracking_torque`) and the steering law's
+   gimbal-rate commands (:func:`sgcmg.control.steering.steering_rates`, rate
+   limit), from the measured attitude, body rate and gimbal angles and the
+   units' nominal axes; or the next row of a gimbal-rate table;
+2. every unit's servo over the period (:func:`unit_period`: the servo kernel's
+   own speed loop, current loop and plant steps on the unit's packed tuple and
+   state), with its base input — the body rate resolved in the unit's {g0} and
+   the body's acceleration about the gimbal axis — held over the period; or,
+   with ideal servos, each gimbal turning at its command;
+3. the body over the same period from the conservation law
+   d/dt(J·ω + H_a)|_b = −ω × (J·ω + H_a) + τ_ext, by one RK4 step of the total
+   momentum H = J·ω + H_a and the attitude quaternion, with the array momentum
+   H_a(t) from the units' gimbal angles and rates at both ends of the period
+   (gimbal angle and axial momentum linear in time, so the spin axis at the
+   midpoint is the bisector of its ends); ω = (J + Σ A_i)⁻¹·(H − Σ(L_i·g_i + h_i·s_i)).
+
+The body's momentum is conserved by construction (up to the RK4 step of the
+body); the servos see the body's rate at the period's start and its mean
+acceleration over the previous period.  The kernel allocates nothing and draws
+no random numbers; the flight software's reference, the gimbal-rate table and
+the disturbance torque come in per-chunk arrays.  ``docs/array.md`` derives the
+scheme and its error.
+"""
+
+import math
+
+import numba
+from numba import types
+from numba.extending import intrinsic
+
+from .._jit import batch_kernel, block, inline
+from ..control.attitude import tracking_torque
+from ..control.steering import limit_rates, steering_rates
+from ..models.cmg_array import add_outer, unit_axes, unit_relative_momentum, unit_torque
+from ..models.gimbal import base_coupling_torque
+from ..models.rotation import cross, dot, quat_normalize, quat_rate, quat_rotate, sym_solve
+from .array_layout import AST, BODY, GEO, N_BODY_COLS, N_UNIT_COLS, STATUS_BODY
+from .controllers import current_loop, speed_loop
+from .integrators import advance_tick
+from .kernel import ANCHOR_SPEED_SAMPLES, save_sample
+from .layout import CTRL, NP, PARAM, SIG, STATE, STATUS_BOUND, STATUS_NONFINITE, Packed, State
+from .plant import cogging_reference
+
+__all__ = ["unit_period", "gimbal_accelerations", "run_array", "packed_row"]
+
+#: Work columns per unit (work[i, :]): s and t at the period start, s at its end, L at both ends, δ and δ̇
+#: at the start.
+_S0, _T0, _S1, _L0, _L1, _D0, _R0 = 0, 3, 6, 9, 10, 11, 12
+N_WORK = 13
+
+
+if numba.config.DISABLE_JIT:
+    def packed_row(P, i):
+        return Packed(*P[i])
+else:
+    _PACKED = types.NamedUniTuple(types.float64, NP, Packed)
+
+    @intrinsic
+    def packed_row(typingctx, P, i):
+        """Row i of the packed parameters P (float[n, NP], C-contiguous) as a :class:`~sgcmg.sim.layout.Packed`
+        tuple, read in one load: a tuple of this size built element by element costs microseconds, and this
+        runs every speed period of every unit."""
+        if not (isinstance(P, types.Array) and P.dtype == types.float64 and P.ndim == 2 and P.layout == "C"
+                and isinstance(i, types.Integer)):
+            return None
+
+        def codegen(context, builder, sig, args):
+            ary = context.make_array(sig.args[0])(context, builder, args[0])
+            row = builder.gep(ary.data, [builder.mul(args[1], context.get_constant(types.intp, NP))])
+            return builder.load(builder.bitcast(row, context.get_value_type(sig.return_type).as_pointer()))
+
+        return _PACKED(P, types.intp), codegen
+
+
+@inline
+def _finite(x):
+    return (math.isfinite(x.i_d) and math.isfinite(x.i_q) and math.isfinite(x.motor_angle)
+            and math.isfinite(x.motor_speed) and math.isfinite(x.gimbal_angle) and math.isfinite(x.gimbal_rate)
+            and math.isfinite(x.dahl_torque))
+
+
+@block
+def unit_period(P, X, C, i, cmd, w_x, w_y, w_z, dw_z, save, sig, status):
+    """Advance unit i's full servo by one speed period; False when it stopped (status set).
+
+    The same sequence as :func:`sgcmg.sim.kernel.run_case` over one speed sample with a moving base:
+    the command and the base-coupling torque sampled and held, the speed loop, then ``speed_div``
+    ticks of current loop and plant.  With ``save`` the servo's signals at the period's start are
+    written into ``sig[i]`` (layout :data:`~sgcmg.sim.layout.SIG`).
+
+    Parameters
+    ----------
+    P, X, C : float[n, NP], float[n, NX], float[n, NC]
+        The units' packed parameters, plant states and controller states (row i updated in place).
+    i : int
+        The unit.
+    cmd : float
+        Gimbal-rate command, rad/s.
+    w_x, w_y, w_z : float
+        Body rate in the unit's {g0} (s0, t0, g), rad/s.
+    dw_z : float
+        Body acceleration about the gimbal axis, rad/s².
+    save : bool
+    sig : float[n, NS]
+    status : int64[3]
+        (code, tick, unit) of a stop; the caller fills the unit.
+    """
+    q = packed_row(P, i)
+    c = C[i]
+    speed_div = int(q.speed_div)
+    tick0 = int(c[CTRL.tick])
+    x = State(X[i, 0], X[i, 1], X[i, 2], X[i, 3], X[i, 4], X[i, 5], X[i, 6])
+    ref = (c[CTRL.cog_ref_theta], c[CTRL.cog_ref_sin], c[CTRL.cog_ref_cos])
+    c[CTRL.cmd] = cmd
+    c[CTRL.t_gw] = base_coupling_torque(x.gimbal_angle, w_x, w_y, dw_z, q.j_g, q.js_minus_jt, q.h)
+    c[CTRL.w_z] = w_z
+    finite = _finite(x)
+    if not finite or abs(x.i_d) > q.i_bound or abs(x.i_q) > q.i_bound:
+        status[0] = STATUS_BOUND if finite else STATUS_NONFINITE
+        status[1] = tick0
+        return False
+    if (tick0 // speed_div) % ANCHOR_SPEED_SAMPLES == 0:
+        ref = cogging_reference(x, q)
+    speed_loop(c, x, q, cmd, 0.0)
+    for k in range(speed_div):
+        current_loop(c, x, q)
+        if k == 0 and save:
+            save_sample(sig[i], x, c, q, tick0 * q.dt, ref)
+        x, ref = advance_tick(x, c[CTRL.u_d], c[CTRL.u_q], c[CTRL.t_gw], q, ref)
+    X[i, 0], X[i, 1], X[i, 2], X[i, 3], X[i, 4], X[i, 5], X[i, 6] = x
+    c[CTRL.cog_ref_theta], c[CTRL.cog_ref_sin], c[CTRL.cog_ref_cos] = ref[0], ref[1], ref[2]
+    c[CTRL.tick] = tick0 + speed_div
+    return True
+
+
+@inline
+def gimbal_accelerations(sig, p):
+    """(δ̈, θ̈_m) in rad/s² from a unit's saved signals and packed row: the mechanical equations of
+    :func:`sgcmg.sim.plant.plant_rhs` on the torques :func:`~sgcmg.sim.kernel.save_sample` wrote
+    (flexspline, frictions, motor torque with cogging and ripple, base coupling)."""
+    if p[PARAM.direct] == 0.0:
+        dd = (sig[SIG.flexspline_torque] - sig[SIG.bearing_friction] - sig[SIG.base_torque]) * p[PARAM.inv_j_l]
+        dm = (sig[SIG.torque_em] - sig[SIG.motor_friction] - sig[SIG.mesh_friction]
+              - sig[SIG.flexspline_torque] * p[PARAM.inv_ratio]) * p[PARAM.inv_j_m]
+        return dd, dm
+    dd = (sig[SIG.torque_em] - sig[SIG.motor_friction] - sig[SIG.bearing_friction]
+          - sig[SIG.base_torque]) * p[PARAM.inv_j_m]
+    return dd, dd
+
+
+@inline
+def _v(a, j):
+    """The 3-vector a[j:j+3] as a tuple."""
+    return (a[j], a[j + 1], a[j + 2])
+
+
+@inline
+def _m(B, j):
+    """The symmetric matrix B[j:j+6] as a tuple."""
+    return (B[j], B[j + 1], B[j + 2], B[j + 3], B[j + 4], B[j + 5])
+
+
+@inline
+def _stage(B, G, work, col_s, col_l, mid):
+    """(M, H_rel) of the body at a stage: M = M0 + Σ (J_s − J_t)·s·sᵀ, H_rel = Σ (L·g + h·s); ``mid``
+    takes the midpoint of the period (s the bisector of its ends, L their mean)."""
+    m = _m(B, BODY.m0_xx)
+    hr = (0.0, 0.0, 0.0)
+    for i in range(G.shape[0]):
+        gi = G[i]
+        g = _v(gi, GEO.g_x)
+        if mid:
+            a = _v(work[i], _S0)
+            b = _v(work[i], _S1)
+            s = (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+            k = 1.0 / math.sqrt(dot(s, s))
+            s = (s[0] * k, s[1] * k, s[2] * k)
+            lax = 0.5 * (work[i, _L0] + work[i, _L1])
+        else:
+            s = _v(work[i], col_s)
+            lax = work[i, col_l]
+        m = add_outer(m, gi[GEO.js_minus_jt], s)
+        r = unit_relative_momentum(s, g, gi[GEO.h], lax)
+        hr = (hr[0] + r[0], hr[1] + r[1], hr[2] + r[2])
+    return m, hr
+
+
+@inline
+def _body_rhs(q, h, m, hr, t_ext):
+    """(q̇, Ḣ, ω) of the body: ω = M⁻¹·(H − H_rel), q̇ = ½·q ⊗ (0, ω), Ḣ = −ω × H + τ_ext (all in {b})."""
+    w = sym_solve(m, (h[0] - hr[0], h[1] - hr[1], h[2] - hr[2]))
+    dh = cross(w, h)
+    return quat_rate(q, w), (t_ext[0] - dh[0], t_ext[1] - dh[1], t_ext[2] - dh[2]), w
+
+
+@inline
+def _qa(q, k, f):
+    return (q[0] + f * k[0], q[1] + f * k[1], q[2] + f * k[2], q[3] + f * k[3])
+
+
+@inline
+def _ha(h, k, f):
+    return (h[0] + f * k[0], h[1] + f * k[1], h[2] + f * k[2])
+
+
+@block
+def _flight_software(X, G, B, S, ref_row, table_row, work, a_buf, rates, cmd):
+    """One flight-software sample: ``cmd`` (rad/s) from the steering law or the table row; updates S."""
+    n = G.shape[0]
+    if B[BODY.steered] == 0.0:
+        for i in range(n):
+            cmd[i] = table_row[i]
+        return
+    q = (S[AST.q0], S[AST.q1], S[AST.q2], S[AST.q3])
+    m, hr = _stage(B, G, work, _S0, _L0, False)
+    w = sym_solve(m, (S[AST.h_x] - hr[0], S[AST.h_y] - hr[1], S[AST.h_z] - hr[2]))
+    # The flight software's model: nominal axes and momenta, rotor momentum only.
+    h_est = (0.0, 0.0, 0.0)
+    for i in range(n):
+        gi = G[i]
+        s, t = unit_axes(_v(gi, GEO.ns0_x), _v(gi, GEO.nt0_x), X[i, STATE.gimbal_angle])
+        hn = gi[GEO.h_nom]
+        h_est = (h_est[0] + hn * s[0], h_est[1] + hn * s[1], h_est[2] + hn * s[2])
+        a_buf[i, 0], a_buf[i, 1], a_buf[i, 2] = hn * t[0], hn * t[1], hn * t[2]
+    u = tracking_torque(q, w, (ref_row[0], ref_row[1], ref_row[2], ref_row[3]), _v(ref_row, 4), _v(ref_row, 7),
+                        _m(B, BODY.jc_xx), _m(B, BODY.kp_xx), _m(B, BODY.kd_xx))
+    gyro = cross(w, h_est)
+    hdot = (-u[0] - gyro[0], -u[1] - gyro[1], -u[2] - gyro[2])
+    measure, lam = steering_rates(a_buf, hdot, B[BODY.lambda0], B[BODY.mu], B[BODY.h_ref], rates)
+    if limit_rates(rates, B[BODY.rate_limit]) < 1.0:
+        S[AST.limited_samples] += 1.0
+    if measure < B[BODY.measure_min]:
+        S[AST.low_samples] += 1.0
+    S[AST.measure_min_seen] = min(S[AST.measure_min_seen], measure)
+    S[AST.u_x], S[AST.u_y], S[AST.u_z] = u
+    S[AST.measure], S[AST.lam] = measure, lam
+    for i in range(n):
+        cmd[i] = rates[i]
+
+
+@block
+def _save_row(o, P, G, B, S, sig, work, cmd, t, t_ext):
+    """Write the saved row o at the period's start (time t, s): body, units, array (layout
+    :func:`sgcmg.sim.array_layout.column_names`)."""
+    n = G.shape[0]
+    q = (S[AST.q0], S[AST.q1], S[AST.q2], S[AST.q3])
+    h_b = _v(S, AST.h_x)
+    m, hr = _stage(B, G, work, _S0, _L0, False)
+    w = sym_solve(m, (h_b[0] - hr[0], h_b[1] - hr[1], h_b[2] - hr[2]))
+    ideal = B[BODY.ideal] != 0.0
+    # ω̇ at this instant: M·ω̇ = −ω × H + τ_ext − Σ (L̇·g + h·δ̇·t + (J_s − J_t)·δ̇·(t·(s·ω) + s·(t·ω))).
+    gyro = cross(w, h_b)
+    r = (t_ext[0] - gyro[0], t_ext[1] - gyro[1], t_ext[2] - gyro[2])
+    for i in range(n):
+        gi = G[i]
+        s, tt, g = _v(work[i], _S0), _v(work[i], _T0), _v(gi, GEO.g_x)
+        dd = work[i, _R0]
+        ldot = 0.0
+        if not ideal:
+            a_g, a_m = gimbal_accelerations(sig[i], P[i])
+            ldot = gi[GEO.j_g] * a_g + gi[GEO.j_m] * a_m
+        k = gi[GEO.js_minus_jt] * dd
+        ws, wt = dot(w, s), dot(w, tt)
+        hd = gi[GEO.h] * dd
+        r = (r[0] - ldot * g[0] - hd * tt[0] - k * (tt[0] * ws + s[0] * wt),
+             r[1] - ldot * g[1] - hd * tt[1] - k * (tt[1] * ws + s[1] * wt),
+             r[2] - ldot * g[2] - hd * tt[2] - k * (tt[2] * ws + s[2] * wt))
+    dw = sym_solve(m, r)
+    o[0] = t
+    o[1], o[2], o[3] = w
+    o[4], o[5], o[6], o[7] = q
+    tau = (0.0, 0.0, 0.0)
+    tau_cmd = (0.0, 0.0, 0.0)
+    h_rotor = (0.0, 0.0, 0.0)
+    for i in range(n):
+        gi = G[i]
+        s, tt, g = _v(work[i], _S0), _v(work[i], _T0), _v(gi, GEO.g_x)
+        dd = work[i, _R0]
+        ldot = 0.0
+        if not ideal:
+            a_g, a_m = gimbal_accelerations(sig[i], P[i])
+            ldot = gi[GEO.j_g] * a_g + gi[GEO.j_m] * a_m
+        ti = unit_torque(w, dw, s, tt, g, gi[GEO.h], gi[GEO.js_minus_jt], gi[GEO.j_t], gi[GEO.j_g] + gi[GEO.j_m],
+                         work[i, _L0], ldot, dd)
+        j = N_BODY_COLS + N_UNIT_COLS * i
+        o[j] = work[i, _D0]
+        o[j + 1] = dd
+        o[j + 2] = cmd[i]
+        o[j + 3], o[j + 4], o[j + 5] = ti
+        tau = (tau[0] + ti[0], tau[1] + ti[1], tau[2] + ti[2])
+        hc = gi[GEO.h] * cmd[i]
+        tau_cmd = (tau_cmd[0] - hc * tt[0], tau_cmd[1] - hc * tt[1], tau_cmd[2] - hc * tt[2])
+        h_rotor = (h_rotor[0] + gi[GEO.h] * s[0], h_rotor[1] + gi[GEO.h] * s[1], h_rotor[2] + gi[GEO.h] * s[2])
+    gr = cross(w, h_rotor)
+    tau_cmd = (tau_cmd[0] - gr[0], tau_cmd[1] - gr[1], tau_cmd[2] - gr[2])
+    jw = (B[BODY.jb_xx] * w[0] + B[BODY.jb_xy] * w[1] + B[BODY.jb_xz] * w[2],
+          B[BODY.jb_xy] * w[0] + B[BODY.jb_yy] * w[1] + B[BODY.jb_yz] * w[2],
+          B[BODY.jb_xz] * w[0] + B[BODY.jb_yz] * w[1] + B[BODY.jb_zz] * w[2])
+    j = N_BODY_COLS + N_UNIT_COLS * n
+    o[j], o[j + 1], o[j + 2] = tau
+    o[j + 3], o[j + 4], o[j + 5] = h_b[0] - jw[0], h_b[1] - jw[1], h_b[2] - jw[2]
+    o[j + 6], o[j + 7], o[j + 8] = tau_cmd
+    if B[BODY.steered] != 0.0:
+        o[j + 9], o[j + 10], o[j + 11] = S[AST.u_x], S[AST.u_y], S[AST.u_z]
+    else:
+        o[j + 9], o[j + 10], o[j + 11] = tau_cmd
+    o[j + 12], o[j + 13], o[j + 14] = t_ext
+    o[j + 15], o[j + 16], o[j + 17] = quat_rotate(q, h_b)
+    o[j + 18] = S[AST.measure]
+    o[j + 19] = S[AST.lam]
+
+
+@block
+def _unit_ends(X, G, work, start):
+    """Spin axis and axial momentum L = J_g·δ̇ + J_m·θ̇_m of every unit into work, at the period's start
+    (with the output axis, δ and δ̇) or at its end."""
+    for i in range(G.shape[0]):
+        gi = G[i]
+        s, t = unit_axes(_v(gi, GEO.s0_x), _v(gi, GEO.t0_x), X[i, STATE.gimbal_angle])
+        lax = gi[GEO.j_g] * X[i, STATE.gimbal_rate] + gi[GEO.j_m] * X[i, STATE.motor_speed]
+        if start:
+            work[i, _S0], work[i, _S0 + 1], work[i, _S0 + 2] = s
+            work[i, _T0], work[i, _T0 + 1], work[i, _T0 + 2] = t
+            work[i, _L0] = lax
+            work[i, _D0] = X[i, STATE.gimbal_angle]
+            work[i, _R0] = X[i, STATE.gimbal_rate]
+        else:
+            work[i, _S1], work[i, _S1 + 1], work[i, _S1 + 2] = s
+            work[i, _L1] = lax
+
+
+@batch_kernel
+def run_array(P, X, C, G, B, S, cmd, ref, table, dist, n_periods, out, sig, work, a_buf, rates, status):
+    """Advance the array and the body by ``n_periods`` speed periods; returns the rows written to ``out``.
+
+    Parameters
+    ----------
+    P, X, C : float[n, NP], float[n, NX], float[n, NC]
+        The units' packed parameters, plant states and controller states (updated in place).
+    G : float[n, NG]
+        The units' geometry (layout :class:`~sgcmg.sim.array_layout.UnitGeometry`).
+    B : float[NB]
+        Body, flight software and schedule (:class:`~sgcmg.sim.array_layout.BodyParams`).
+    S : float[NA]
+        Body and flight-software state (:class:`~sgcmg.sim.array_layout.ArrayState`), updated in place.
+    cmd : float[n]
+        The gimbal-rate commands held since the last flight-software sample, rad/s (updated).
+    ref : float[n_fsw, 10]
+        The reference at each flight-software sample of the chunk (:data:`~sgcmg.sim.array_layout.REF_COLUMNS`).
+    table : float[n_fsw, n]
+        Gimbal-rate commands at each flight-software sample (gimbal-table runs), rad/s.
+    dist : float[n_periods + 1, 3]
+        External torque at the period boundaries, N·m, {b} (linear in between).
+    n_periods : int
+        Periods in this chunk; the chunk starts on a flight-software sample and on a saved row.
+    out : float[n_periods // save_div, n_columns]
+    sig, work, a_buf, rates : scratch, float[n, NS], float[n, 11], float[n, 3], float[n]
+    status : int64[3]
+        (code, tick, unit) of a stop; code 0 means the chunk ran through.
+    """
+    n = G.shape[0]
+    fsw_div = int(B[BODY.fsw_div])
+    save_div = int(B[BODY.save_div])
+    T = B[BODY.period]
+    ideal = B[BODY.ideal] != 0.0
+    j_f = 0
+    n_saved = 0
+    for k in range(n_periods):
+        kg = int(S[AST.period_index])
+        _unit_ends(X, G, work, True)
+        if kg % fsw_div == 0:
+            _flight_software(X, G, B, S, ref[j_f] if ref.shape[0] > 0 else dist[0],
+                             table[j_f] if table.shape[0] > 0 else dist[0], work, a_buf, rates, cmd)
+            j_f += 1
+            if ideal:
+                for i in range(n):
+                    X[i, STATE.gimbal_rate] = cmd[i]
+                    X[i, STATE.motor_speed] = G[i, GEO.ratio] * cmd[i]
+                _unit_ends(X, G, work, True)
+        q = (S[AST.q0], S[AST.q1], S[AST.q2], S[AST.q3])
+        h = (S[AST.h_x], S[AST.h_y], S[AST.h_z])
+        m0, hr0 = _stage(B, G, work, _S0, _L0, False)
+        w0 = sym_solve(m0, (h[0] - hr0[0], h[1] - hr0[1], h[2] - hr0[2]))
+        if ideal:
+            for i in range(n):
+                X[i, STATE.gimbal_angle] += cmd[i] * T
+                X[i, STATE.motor_angle] += G[i, GEO.ratio] * cmd[i] * T
+        else:
+            dw = (S[AST.dw_x], S[AST.dw_y], S[AST.dw_z])
+            save = kg % save_div == 0
+            for i in range(n):
+                s0 = (G[i, GEO.s0_x], G[i, GEO.s0_y], G[i, GEO.s0_z])
+                t0 = (G[i, GEO.t0_x], G[i, GEO.t0_y], G[i, GEO.t0_z])
+                g = (G[i, GEO.g_x], G[i, GEO.g_y], G[i, GEO.g_z])
+                if not unit_period(P, X, C, i, cmd[i], dot(w0, s0), dot(w0, t0), dot(w0, g), dot(dw, g), save,
+                                   sig, status):
+                    status[2] = i
+                    return n_saved
+        _unit_ends(X, G, work, False)
+        t_a = (dist[k, 0], dist[k, 1], dist[k, 2])
+        t_b = (dist[k + 1, 0], dist[k + 1, 1], dist[k + 1, 2])
+        if kg % save_div == 0:
+            _save_row(out[n_saved], P, G, B, S, sig, work, cmd, kg * T, t_a)
+            n_saved += 1
+        t_m = (0.5 * (t_a[0] + t_b[0]), 0.5 * (t_a[1] + t_b[1]), 0.5 * (t_a[2] + t_b[2]))
+        mm, hrm = _stage(B, G, work, _S0, _L0, True)
+        m1, hr1 = _stage(B, G, work, _S1, _L1, False)
+        k1q, k1h, _w = _body_rhs(q, h, m0, hr0, t_a)
+        k2q, k2h, _w = _body_rhs(_qa(q, k1q, 0.5 * T), _ha(h, k1h, 0.5 * T), mm, hrm, t_m)
+        k3q, k3h, _w = _body_rhs(_qa(q, k2q, 0.5 * T), _ha(h, k2h, 0.5 * T), mm, hrm, t_m)
+        k4q, k4h, _w = _body_rhs(_qa(q, k3q, T), _ha(h, k3h, T), m1, hr1, t_b)
+        t6 = T / 6.0
+        q = quat_normalize((q[0] + t6 * (k1q[0] + 2.0 * (k2q[0] + k3q[0]) + k4q[0]),
+                            q[1] + t6 * (k1q[1] + 2.0 * (k2q[1] + k3q[1]) + k4q[1]),
+                            q[2] + t6 * (k1q[2] + 2.0 * (k2q[2] + k3q[2]) + k4q[2]),
+                            q[3] + t6 * (k1q[3] + 2.0 * (k2q[3] + k3q[3]) + k4q[3])))
+        h = (h[0] + t6 * (k1h[0] + 2.0 * (k2h[0] + k3h[0]) + k4h[0]),
+             h[1] + t6 * (k1h[1] + 2.0 * (k2h[1] + k3h[1]) + k4h[1]),
+             h[2] + t6 * (k1h[2] + 2.0 * (k2h[2] + k3h[2]) + k4h[2]))
+        w1 = sym_solve(m1, (h[0] - hr1[0], h[1] - hr1[1], h[2] - hr1[2]))
+        if not (math.isfinite(h[0] + h[1] + h[2]) and math.isfinite(q[0] + q[1] + q[2] + q[3])):
+            status[0] = STATUS_BODY
+            status[1] = kg * int(P[0, PARAM.speed_div])
+            status[2] = -1
+            return n_saved
+        S[AST.q0], S[AST.q1], S[AST.q2], S[AST.q3] = q
+        S[AST.h_x], S[AST.h_y], S[AST.h_z] = h
+        S[AST.dw_x] = (w1[0] - w0[0]) / T
+        S[AST.dw_y] = (w1[1] - w0[1]) / T
+        S[AST.dw_z] = (w1[2] - w0[2]) / T
+        S[AST.period_index] = kg + 1
+    return n_saved

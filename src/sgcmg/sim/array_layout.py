@@ -1,0 +1,147 @@
+"""Named layouts of the arrays the array kernel reads and writes (see :mod:`sgcmg.sim.layout` for the idea).
+
+Per unit: :class:`UnitGeometry` (``G[i, :]``: axes, momenta, inertias); for the
+whole run: :class:`BodyParams` (``B``: the body, the controller's gains, the
+steering, the schedule) and :class:`ArrayState` (``S``: the body's state, the
+flight software's held outputs and counters).  The saved columns are
+:data:`BODY_COLUMNS`, then :data:`UNIT_COLUMNS` for each unit, then
+:data:`ARRAY_COLUMNS`; the first ones are the time-series columns of an array
+run's ``timeseries.csv``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+__all__ = ["UnitGeometry", "BodyParams", "ArrayState", "GEO", "BODY", "AST", "NG", "NB", "NA",
+           "BODY_COLUMNS", "UNIT_COLUMNS", "ARRAY_COLUMNS", "N_BODY_COLS", "N_UNIT_COLS", "N_ARRAY_COLS",
+           "column_names", "REF_COLUMNS", "STATUS_BODY"]
+
+
+class UnitGeometry(NamedTuple):
+    """One unit, G[i, :]: the axes of {g0} in {b} (the dynamics' and the flight software's), momenta, inertias."""
+
+    s0_x: float             # spin axis at δ = 0, the dynamics' (with misalignment)
+    s0_y: float
+    s0_z: float
+    t0_x: float             # t0 = g × s0
+    t0_y: float
+    t0_z: float
+    g_x: float              # gimbal axis
+    g_y: float
+    g_z: float
+    ns0_x: float            # the same axes as the flight software knows them (nominal)
+    ns0_y: float
+    ns0_z: float
+    nt0_x: float
+    nt0_y: float
+    nt0_z: float
+    ng_x: float
+    ng_y: float
+    ng_z: float
+    h: float                # rotor spin momentum h = I_w,x·Ω, N·m·s
+    h_nom: float            # the flight software's h (the nominal servo's), N·m·s
+    js_minus_jt: float      # J_s − J_t, kg·m²
+    j_t: float              # J_t, kg·m²
+    j_g: float              # J_g (rotor and gimbal on the gimbal axis, J_gwz), kg·m²
+    j_m: float              # motor rotor (plus wave generator) on the gimbal axis, kg·m²
+    ratio: float            # θ̇_m / δ̇ of a rigid drive: N, or 1 for direct drive
+
+
+class BodyParams(NamedTuple):
+    """The body, the flight software and the schedule, B[:]."""
+
+    m0_xx: float            # J + Σ [J_t·(1 − g·gᵀ) + (J_g + J_m)·g·gᵀ]: the part of J + Σ A_i that δ does not move
+    m0_yy: float
+    m0_zz: float
+    m0_xy: float
+    m0_xz: float
+    m0_yz: float
+    jb_xx: float            # J, the bus alone (kg·m²)
+    jb_yy: float
+    jb_zz: float
+    jb_xy: float
+    jb_xz: float
+    jb_yz: float
+    jc_xx: float            # the controller's inertia J_c (kg·m²)
+    jc_yy: float
+    jc_zz: float
+    jc_xy: float
+    jc_xz: float
+    jc_yz: float
+    kp_xx: float            # K_p (N·m/rad)
+    kp_yy: float
+    kp_zz: float
+    kp_xy: float
+    kp_xz: float
+    kp_yz: float
+    kd_xx: float            # K_d (N·m·s/rad)
+    kd_yy: float
+    kd_zz: float
+    kd_xy: float
+    kd_xz: float
+    kd_yz: float
+    lambda0: float          # steering weight at a singularity
+    mu: float               # steering weight's decay with m²
+    h_ref: float            # h̄, N·m·s
+    rate_limit: float       # largest gimbal-rate command, rad/s
+    measure_min: float      # singularity measure below which a sample counts as near-singular
+    steered: float          # 1: attitude loop and steering; 0: gimbal-rate table
+    ideal: float            # 1: gimbals follow their commands exactly; 0: full servos
+    fsw_div: float          # speed periods per flight-software sample
+    save_div: float         # speed periods per saved row
+    period: float           # speed-loop period T, s
+
+
+class ArrayState(NamedTuple):
+    """State of the body and the flight software, S[:]; carried from chunk to chunk."""
+
+    q0: float               # attitude quaternion, scalar first
+    q1: float
+    q2: float
+    q3: float
+    h_x: float              # total angular momentum in {b}, J·ω + Σ H_i, N·m·s
+    h_y: float
+    h_z: float
+    dw_x: float             # body acceleration over the last period, rad/s² (the servos' ω̇ input)
+    dw_y: float
+    dw_z: float
+    u_x: float              # the controller's torque demand held over the flight-software sample, N·m
+    u_y: float
+    u_z: float
+    measure: float          # singularity measure at the last flight-software sample
+    lam: float              # steering weight λ/h̄² used there
+    limited_samples: float  # flight-software samples whose rates were scaled to the limit
+    low_samples: float      # flight-software samples with m below measure_min
+    measure_min_seen: float  # smallest m seen
+    period_index: float     # speed periods done (global clock)
+
+
+#: Columns of the flight software's reference table, ref[j, :] at each sample of a chunk.
+REF_COLUMNS = ("q_0", "q_1", "q_2", "q_3", "w_x", "w_y", "w_z", "dw_x", "dw_y", "dw_z")
+
+BODY_COLUMNS = ("t", "body_rate_x", "body_rate_y", "body_rate_z", "q_0", "q_1", "q_2", "q_3")
+UNIT_COLUMNS = ("gimbal_angle", "gimbal_rate", "gimbal_rate_cmd", "output_torque_x", "output_torque_y",
+                "output_torque_z")
+ARRAY_COLUMNS = ("array_torque_x", "array_torque_y", "array_torque_z",
+                 "array_momentum_x", "array_momentum_y", "array_momentum_z",
+                 "torque_cmd_x", "torque_cmd_y", "torque_cmd_z",
+                 "control_torque_x", "control_torque_y", "control_torque_z",
+                 "disturbance_torque_x", "disturbance_torque_y", "disturbance_torque_z",
+                 "momentum_inertial_x", "momentum_inertial_y", "momentum_inertial_z",
+                 "singularity_measure", "steering_weight")
+N_BODY_COLS, N_UNIT_COLS, N_ARRAY_COLS = len(BODY_COLUMNS), len(UNIT_COLUMNS), len(ARRAY_COLUMNS)
+
+NG, NB, NA = len(UnitGeometry._fields), len(BodyParams._fields), len(ArrayState._fields)
+GEO = UnitGeometry(*range(NG))
+BODY = BodyParams(*range(NB))
+AST = ArrayState(*range(NA))
+
+#: status[0] of an array run beside the servo's codes (sim.layout.STATUS_*): the body's state became non-finite.
+STATUS_BODY = 3
+
+
+def column_names(n_units: int) -> list[str]:
+    """The saved columns of an array of ``n_units`` units, in order (units numbered from 1)."""
+    unit = [f"{name}_{i + 1}" for i in range(n_units) for name in UNIT_COLUMNS]
+    return list(BODY_COLUMNS) + unit + list(ARRAY_COLUMNS)
