@@ -1,0 +1,156 @@
+"""The metrics of an array run (``metrics.json`` of ``sgcmg run ARRAY.toml``): pointing, jitter, torque,
+singularity, momentum and the units' servos.
+
+Pointing metrics (:mod:`sgcmg.analysis.pointing`) are taken on the attitude
+error θ_e (the rotation vector of q_r* ⊗ q, rad) and the body-rate error
+(rad/s) from ``pointing.start`` (default: the end of a slew, or of a scan's
+ramp, else t = 0) to the end of the run; a slew adds its tracking error
+during the slew and its settling time.  Every value is SI.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..models.rotation import quat_rotate_array
+from . import pointing
+from .spectrum import amplitude_spectrum
+
+__all__ = ["array_run_metrics", "flat_array_metrics", "momentum_drift"]
+
+
+def momentum_drift(result) -> dict:
+    """How far the total angular momentum in the inertial frame moves, relative to n·h (the units' summed
+    rotor momenta): ``max_rel`` of |H_I(t) − H_I(0) − ∫ τ_ext,I dt| (the external torque's impulse integrated
+    by the trapezoid rule on the saved samples), ``final_rel`` at the last sample, and ``n_h`` (N·m·s)."""
+    h = result.vector("momentum_inertial")
+    q = result.quaternion()
+    tau = result.vector("disturbance_torque")
+    tau_i = quat_rotate_array(q, tau)
+    dt = np.diff(result.t)[:, None]
+    impulse = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (tau_i[1:] + tau_i[:-1]) * dt, axis=0)])
+    n_h = float(sum(p.derived().angular_momentum for p in result.params.servos))
+    drift = np.linalg.norm(h - h[0] - impulse, axis=1) / n_h
+    return {"max_rel": float(np.max(drift)), "final_rel": float(drift[-1]), "n_h": n_h,
+            "external_torque": bool(np.any(tau != 0.0))}
+
+
+def _start(result) -> float:
+    ap = result.params
+    if ap.pointing.start is not None:
+        return ap.pointing.start
+    m = ap.manoeuvre
+    if m.kind == "slew":
+        return (m.start or 0.0) + (m.time if m.time is not None else 60.0)
+    if m.kind == "scan":
+        return m.ramp_time if m.ramp_time is not None else 10.0
+    return 0.0
+
+
+def array_run_metrics(result) -> dict:
+    """The metrics of an array run (JSON-ready): see the module docstring.
+
+    Keys: ``manoeuvre``, ``servo_mode``, ``n_units``, ``duration``, ``metrics_start``, ``pointing`` (APE,
+    MPE, RPE, PDE of the attitude error, rad), ``rate_stability`` (rad/s), ``slew`` (tracking error,
+    settling time), ``torque_error`` (N·m, array against the commanded torque), ``singularity``,
+    ``momentum`` (drift relative to n·h), ``gimbals`` (per-unit rate error RMS, largest rate, rad/s),
+    ``servos`` (per-unit counters), ``stats``, ``warnings``.
+    """
+    ap = result.params
+    pt = ap.pointing
+    t = result.t
+    fs = ap.manoeuvre.save_rate
+    start = _start(result)
+    out: dict = {"manoeuvre": ap.manoeuvre.kind, "servo_mode": ap.array.servo_mode, "n_units": ap.n_units,
+                 "duration": float(t[-1] + 1.0 / fs), "metrics_start": start, "sample_rate": fs}
+    sel = t >= start
+    if ap.steered and np.count_nonzero(sel) >= 4:
+        err = result.vector("attitude_error")[sel]
+        rate = result.vector("rate_error")[sel]
+        n = err.shape[0]
+        p = {"ape": pointing.ape(err, pt.confidence)}
+        p["ape_axes_max"] = [float(v) for v in np.max(np.abs(err), axis=0)]
+        for name, fn in (("mpe", lambda: pointing.mpe(err, fs, pt.rpe_window)),
+                         ("rpe", lambda: pointing.rpe(err, fs, pt.rpe_window, pt.confidence)),
+                         ("pde", lambda: pointing.pde(err, fs, pt.rpe_window, pt.drift_separation))):
+            p[name] = fn() if round(pt.rpe_window * fs) <= n else None
+        out["pointing"] = p
+        if round(pt.stability_window * fs) <= n:
+            rs = pointing.rate_stability(rate, fs, pt.stability_window, pt.confidence)
+            rs.pop("spectrum")
+            out["rate_stability"] = rs
+        else:
+            out["rate_stability"] = None
+    else:
+        out["pointing"] = None
+        out["rate_stability"] = None
+    if ap.manoeuvre.kind == "slew" and ap.steered:
+        m = ap.manoeuvre
+        t0 = m.start or 0.0
+        during = (t >= t0) & (t < start)
+        e_all = result.vector("attitude_error")
+        r_all = result.vector("rate_error")
+        thr = math.radians(pt.settle_attitude_deg)
+        thr_r = math.radians(pt.settle_rate_deg_s)
+        s_att = pointing.settling_time(t, e_all, thr, start)
+        s_rate = pointing.settling_time(t, r_all, thr_r, start)
+        out["slew"] = {"tracking_error_max": float(np.max(pointing.magnitude(e_all[during]))) if during.any() else None,
+                       "settling_time": None if s_att is None or s_rate is None else max(s_att, s_rate),
+                       "attitude_settling_time": s_att, "rate_settling_time": s_rate,
+                       "attitude_threshold": thr, "rate_threshold": thr_r}
+    tau = result.vector("array_torque")
+    cmd = result.vector("torque_cmd")
+    out["torque_error"] = pointing.torque_error(tau, cmd)
+    if ap.steered:
+        out["steering_torque_error"] = pointing.torque_error(cmd, result.vector("control_torque"))
+    out["singularity"] = pointing.singularity_summary(t, result["singularity_measure"], ap.steering.singular_measure_min)
+    out["momentum"] = momentum_drift(result)
+    rate_err = result.unit("gimbal_rate") - result.unit("gimbal_rate_cmd")
+    rms = np.sqrt(np.mean(rate_err[sel] ** 2, axis=0)) if sel.any() else [None] * ap.n_units
+    out["gimbals"] = {"rate_error_rms": [None if v is None else float(v) for v in rms],
+                      "rate_max": [float(v) for v in np.max(np.abs(result.unit("gimbal_rate")), axis=0)],
+                      "angle_range": [float(v) for v in np.ptp(result.unit("gimbal_angle"), axis=0)]}
+    if np.count_nonzero(sel) >= 8:
+        f, a = amplitude_spectrum(pointing.magnitude(tau[sel] - cmd[sel]), fs)
+        k = int(np.argmax(a[1:]) + 1)
+        out["torque_error"]["peak_frequency"] = float(f[k])
+        out["torque_error"]["peak_amplitude"] = float(a[k])
+    out["servos"] = result.stats.get("units")
+    out["stats"] = {k: v for k, v in result.stats.items() if k != "units"}
+    out["warnings"] = list(result.warnings)
+    return out
+
+
+def flat_array_metrics(m: dict) -> dict:
+    """The scalar metrics of :func:`array_run_metrics` in one flat row (sweep tables): ``ape_max``,
+    ``rpe_max``, ``jitter_max``, ``torque_error_rms``, ``settling_time``, ``singularity_min``, ... (SI)."""
+    row: dict = {}
+
+    def put(name, value):
+        row[name] = None if value is None else float(value)
+
+    p = m.get("pointing") or {}
+    put("ape_max", (p.get("ape") or {}).get("max"))
+    put("ape_rms", (p.get("ape") or {}).get("rms"))
+    put("ape_percentile", (p.get("ape") or {}).get("percentile"))
+    put("mpe_max", (p.get("mpe") or {}).get("max"))
+    put("rpe_max", (p.get("rpe") or {}).get("max"))
+    put("rpe_percentile", (p.get("rpe") or {}).get("percentile"))
+    put("pde_max", (p.get("pde") or {}).get("max"))
+    rs = m.get("rate_stability") or {}
+    put("jitter_max", rs.get("max"))
+    put("jitter_rms", rs.get("rms"))
+    put("jitter_peak_frequency", rs.get("peak_frequency"))
+    s = m.get("slew") or {}
+    put("slew_tracking_error_max", s.get("tracking_error_max"))
+    put("settling_time", s.get("settling_time"))
+    put("torque_error_rms", m["torque_error"]["rms"])
+    put("torque_error_max", m["torque_error"]["max"])
+    put("singularity_min", m["singularity"]["min"])
+    put("singularity_time_below", m["singularity"]["time_below"])
+    put("momentum_drift_rel", m["momentum"]["max_rel"])
+    rates = [v for v in m["gimbals"]["rate_error_rms"] if v is not None]
+    put("gimbal_rate_error_rms_max", max(rates) if rates else None)
+    return row
