@@ -5,8 +5,9 @@
 >>> run.metrics()["rate_error_rms"]  # rad/s
 """
 
-from .api import Run, simulate, simulate_batch
+from .api import ArrayRun, Run, simulate, simulate_array, simulate_batch
 from .params import ParameterError, Params, load, preset, with_overrides
+from .params.array import ArrayParams, load_array, with_array_overrides
 from .sim.engine import SimulationError
 from .sim.result import SimulationResult
 from ._version import __version__
@@ -14,4 +15,5 @@ from ._version import __version__
 __all__ = [
     "Params", "ParameterError", "SimulationError", "SimulationResult", "Run",
     "load", "preset", "with_overrides", "simulate", "simulate_batch", "__version__",
+    "ArrayParams", "ArrayRun", "load_array", "with_array_overrides", "simulate_array",
 ]

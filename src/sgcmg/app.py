@@ -11,22 +11,24 @@ import shutil
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from .analysis.array_checks import check_array
 from .analysis.feasibility import band_step_warnings, check_case_limits
-from .api import Run, simulate
+from .api import ArrayRun, Run, simulate, simulate_array
 from .output import commit_output, prepare_output, write_json
 from .params import ParameterError, Params, dotted_keys, sanity_warnings, to_toml
+from .params.array import ArrayParams, array_to_toml, servo_file_text
 from .report.html import build_report
 from .report.paper_plots import make_figures
 from .report.resonance_plots import resonance_figures
 from .report.sweep_plots import plot_sweep
-from .sim import engine
+from .sim import array_engine, engine
 from .sim.scenarios import Scenario
 from .studies.convergence import convergence_check
 from .studies.paper import Progress, run_study
 from .studies.sweep import SweepError, load_results, load_sweep, run_sweep
 from .studies.sweep.worker import case_validator
 
-__all__ = ["check_run", "write_run", "write_paper", "sweep", "plot_sweep_folder"]
+__all__ = ["check_run", "write_run", "write_paper", "sweep", "plot_sweep_folder", "check_array_run", "write_array_run"]
 
 
 def check_run(p: Params) -> dict[str, str]:
@@ -79,6 +81,46 @@ def write_run(p: Params, out: Path, *, overwrite: bool = False, plots: bool = Tr
         write_json(stage / "metrics.json", metrics)
         if plots:
             result.plot(stage / "signals.png")
+        commit_output(stage, out)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    return result, metrics
+
+
+def check_array_run(ap: ArrayParams) -> dict[str, str]:
+    """Every check an array run is held to before it starts (:func:`sgcmg.analysis.array_checks.check_array`);
+    returns the warnings ``{key: text}``, raises :class:`~sgcmg.params.ParameterError` for a run that cannot work."""
+    return check_array(ap)
+
+
+def write_array_run(ap: ArrayParams, out: Path, *, overwrite: bool = False, plots: bool = True,
+                    progress: bool = False, say: Callable[[str], None] | None = None) -> tuple[ArrayRun, dict]:
+    """Simulate the array ``ap`` and write ``out/``: timeseries.csv, metrics.json, params.toml (with
+    servo.toml and gimbal_table.csv when the file names them, so the folder runs again on its own) and
+    array.png.  The folder appears only when complete; a run that stops early still writes its time series
+    and parameters, then raises :class:`~sgcmg.sim.engine.SimulationError`.
+    """
+    stage = prepare_output(out, overwrite)
+    try:
+        array_engine.prepare_array_kernel(say)
+        result = simulate_array(ap, progress=progress, check=False)
+        servo_text = servo_file_text(result.params)
+        if servo_text is not None:
+            (stage / "servo.toml").write_text(servo_text, encoding="utf-8")
+        table = result.params.manoeuvre.table
+        if result.params.manoeuvre.kind == "gimbal_table":
+            shutil.copyfile(table, stage / "gimbal_table.csv")
+        (stage / "params.toml").write_text(
+            array_to_toml(result.params, servo_ref="servo.toml" if servo_text is not None else None,
+                          table_ref="gimbal_table.csv"), encoding="utf-8")
+        result.to_dataframe().to_csv(stage / "timeseries.csv", index=False, float_format="%.10g")
+        if not result.success:
+            raise engine.SimulationError(result.message)
+        metrics = result.metrics()
+        write_json(stage / "metrics.json", metrics)
+        if plots:
+            result.plot(stage / "array.png")
         commit_output(stage, out)
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from .output import InputError
 from .params import ParameterError, load, parameter_table, to_toml, with_overrides
+from .params.array import array_table, array_to_toml, is_array_file, load_array, with_array_overrides
 from .params.schema import ScenarioParams, field_info
 
 EXIT_OK, EXIT_FAILURE, EXIT_INPUT = 0, 1, 2
@@ -64,6 +65,29 @@ def _params_from_args(args):
     return with_overrides(p, overrides, origin="command line") if overrides else p
 
 
+def _array_from_args(args):
+    """The array file of ``args.file`` with ``--duration`` and ``--set`` applied; the single-servo options
+    (``--preset``, ``--scenario``, ``--rate-deg-s``, ``--period``) do not apply to it."""
+    for opt in ("preset", "scenario", "rate_deg_s", "period"):
+        if getattr(args, opt, None) is not None:
+            raise InputError(f"--{opt.replace('_', '-')}: not for an array file ({args.file}); set its "
+                             "[manoeuvre] keys, e.g. --set manoeuvre.angle_deg=20")
+    ap = load_array(args.file)
+    overrides = {}
+    if getattr(args, "duration", None) is not None:
+        overrides["manoeuvre.duration"] = args.duration
+    for item in getattr(args, "set", None) or []:
+        key, sep, raw = item.partition("=")
+        if not sep:
+            raise InputError(f"--set {item!r}: expected KEY=VALUE, e.g. --set manoeuvre.angle_deg=20")
+        overrides[key.strip()] = _parse_value(raw.strip())
+    return with_array_overrides(ap, overrides) if overrides else ap
+
+
+def _is_array(args) -> bool:
+    return bool(getattr(args, "file", None)) and is_array_file(args.file)
+
+
 class Terminated(BaseException):
     """SIGTERM or SIGHUP arrived; unwinds like KeyboardInterrupt so staging folders are removed."""
 
@@ -81,6 +105,15 @@ def _raise_terminated(signum, frame):
 # python-control, matplotlib and Dask (several seconds), which `sgcmg params` does not need.
 
 def cmd_params(args) -> int:
+    if _is_array(args):
+        ap = _array_from_args(args)
+        if args.format == "toml":
+            sys.stdout.write(array_to_toml(ap))
+            return EXIT_OK
+        print(f"# {ap.source}: {ap.n_units} units; every unit's servo: sgcmg params on [array] servo")
+        for r in array_table(ap):
+            print(f"{r['key']:<40}  {r['value']:>24}  {r['unit']:<8}  {r['meaning']}")
+        return EXIT_OK
     p = _params_from_args(args)
     if args.format == "toml":
         sys.stdout.write(to_toml(p))
@@ -102,8 +135,15 @@ def cmd_params(args) -> int:
 
 
 def cmd_validate(args) -> int:
-    from .app import check_run  # deferred: see above
+    from .app import check_array_run, check_run  # deferred: see above
 
+    if _is_array(args):
+        ap = load_array(args.file)
+        for key, text in check_array_run(ap).items():
+            _warn(key, text)
+        print(f"{args.file}: valid (array of {ap.n_units} units, {ap.array.servo_mode} servos, manoeuvre "
+              f"'{ap.manoeuvre.kind}')")
+        return EXIT_OK
     p = load(file=args.file)
     for key, text in check_run(p).items():
         _warn(key, text)
@@ -111,9 +151,40 @@ def cmd_validate(args) -> int:
     return EXIT_OK
 
 
+def cmd_run_array(args) -> int:
+    from .app import check_array_run, write_array_run  # deferred: see above
+
+    if args.check_convergence:
+        raise InputError("--check-convergence: not available for an array file; rerun with "
+                         "--set servo.solver.substeps=N to compare plant steps")
+    ap = _array_from_args(args)
+    for key, text in check_array_run(ap).items():
+        if not args.quiet:
+            _warn(key, text)
+    t0 = time.perf_counter()
+    result, metrics = write_array_run(ap, Path(args.out), overwrite=args.overwrite, plots=not args.no_plots,
+                                      progress=not args.quiet and sys.stderr.isatty(),
+                                      say=None if args.quiet else _say)
+    wall = time.perf_counter() - t0
+    if not args.quiet:
+        for text in result.warnings:
+            _warn("run", text)
+        kernel = result.stats["wall_time"]
+        simulated = result.stats["simulated_time"]
+        p = metrics.get("pointing")
+        what = (f"attitude error APE max {math.degrees(p['ape']['max']):.4g} deg from {metrics['metrics_start']:g} s"
+                if p else f"momentum drift {metrics['momentum']['max_rel']:.3g} of n·h")
+        print(f"{ap.n_units}-unit array, {ap.array.servo_mode} servos, {ap.manoeuvre.kind}: {simulated:.4g} s "
+              f"simulated in {kernel:.3g} s ({simulated / kernel:.0f}x real time; {wall:.1f} s with metrics and "
+              f"files); {what} -> {args.out}/")
+    return EXIT_OK
+
+
 def cmd_run(args) -> int:
     from .app import check_run, write_run  # deferred: see above
 
+    if _is_array(args):
+        return cmd_run_array(args)
     p = _params_from_args(args)
     for key, text in check_run(p).items():
         if not args.quiet:
@@ -206,7 +277,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.set_defaults(func=cmd_validate)
 
     scenarios = field_info(ScenarioParams, "name").choices
-    sp = sub.add_parser("run", help="simulate one case and write time series, metrics, parameters, figures")
+    sp = sub.add_parser("run", help="simulate one case (a servo, or an array file with an [array] section) and "
+                                    "write time series, metrics, parameters, figures")
     _add_source(sp)
     sp.add_argument("--scenario", choices=scenarios, help="the command: " + ", ".join(scenarios))
     sp.add_argument("--duration", type=float, help="simulated time, s")
