@@ -110,7 +110,7 @@ def check_array(ap: ArrayParams, manoeuvre: Manoeuvre | None = None) -> dict[str
                                  f"{h0:.4g} N·m·s is beyond what the array can absorb along it ({env0:.4g} N·m·s)")
     w_max = float(np.linalg.norm(w0)) + w_peak
     for i, p in enumerate(ap.servos):
-        name = f"unit {i + 1}'s servo"
+        name = f"unit {i + 1}"
         cap = servo_torque_capacity(p)
         gyro = h[i] * w_max
         if gyro > cap:
@@ -124,33 +124,34 @@ def check_array(ap: ArrayParams, manoeuvre: Manoeuvre | None = None) -> dict[str
             else:
                 key, value, allowed = "spacecraft.initial_rate", list(w0), "a slower initial rate"
             raise ParameterError(f"{where}key '{key}' = {value}: the body rate of up to {w_max:.4g} rad/s puts "
-                                 f"h·ω = {gyro:.4g} N·m on {name} gimbal, more than the servo can hold "
+                                 f"h·ω = {gyro:.4g} N·m on {name}'s gimbal, more than its servo can hold "
                                  f"({cap:.4g} N·m: K_t·i_lim less friction); allowed: {allowed}")
         if gyro > CAPACITY_WARN * cap:
             warnings[f"unit{i + 1}.motor.current_limit"] = (
-                f"the body rate of up to {w_max:.4g} rad/s puts {gyro:.4g} N·m on {name} gimbal, "
+                f"the body rate of up to {w_max:.4g} rad/s puts {gyro:.4g} N·m on {name}'s gimbal, "
                 f"{100 * gyro / cap:.0f} % of what it can hold ({cap:.4g} N·m)")
         w_top = servo_max_gimbal_rate(p)
         limit = math.radians(ap.steering.gimbal_rate_limit_deg_s)
         if man.steered and limit > w_top:
             raise ParameterError(f"{where}key 'steering.gimbal_rate_limit_deg_s' = "
-                                 f"{ap.steering.gimbal_rate_limit_deg_s:g}: beyond {name} no-load speed "
+                                 f"{ap.steering.gimbal_rate_limit_deg_s:g}: beyond {name}'s servo no-load speed "
                                  f"({math.degrees(w_top):.4g} deg/s, where the back-EMF reaches the inverter's "
                                  f"voltage limit); allowed: a limit <= {math.degrees(w_top):.4g} deg/s")
         if not man.steered:
             top = float(np.max(np.abs(man.table[:, i + 1])))
             if top > w_top:
                 raise ParameterError(f"{where}key 'manoeuvre.table' = '{ap.manoeuvre.table}': column "
-                                     f"gimbal_rate_cmd_{i + 1} reaches {top:.4g} rad/s, beyond {name} no-load "
+                                     f"gimbal_rate_cmd_{i + 1} reaches {top:.4g} rad/s, beyond {name}'s servo no-load "
                                      f"speed ({w_top:.4g} rad/s); allowed: |command| <= {w_top:.4g} rad/s")
         if not ap.ideal:
             try:
                 check_step(p)
             except ParameterError as exc:
-                raise ParameterError(f"{where}{name} (key 'servo.solver.substeps' or a unit's set): {exc}") from None
+                raise ParameterError(f"{where}{name}'s servo (key 'servo.solver.substeps' or the unit's set): {exc}") from None
             band = band_step_warnings(p, {"load_torque": gyro})
             if band and "servo.solver.substeps" not in warnings:
-                warnings["servo.solver.substeps"] = f"{name} at h·ω = {gyro:.3g} N·m: solver.substeps = {band['solver.substeps']}"
+                warnings["servo.solver.substeps"] = (f"{name}'s servo at h·ω = {gyro:.3g} N·m: solver.substeps = "
+                                                     f"{band['solver.substeps']}")
     if man.steered and man.peak_acceleration > 0.0:
         e = man.axis
         torque = float(np.linalg.norm(j @ e)) * man.peak_acceleration

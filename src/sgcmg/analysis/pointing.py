@@ -76,9 +76,13 @@ def mpe(err, fs: float, window: float) -> dict:
 
 def _centred_deviation(e: np.ndarray, w: int) -> np.ndarray:
     """e(t) minus the mean of the window of ``w`` samples centred on t, where that window lies inside the
-    series (the first and last w/2 samples have none), shape (n − w + 1, ...)."""
+    series (the first and last w/2 samples have none).  An even window is centred by averaging the two
+    windows half a sample to either side (a window of w + 1 samples with half weight at its ends)."""
     half = w // 2
-    return e[half: half + e.shape[0] - w + 1] - window_means(e, w)
+    means = window_means(e, w)
+    if w % 2:
+        return e[half: half + means.shape[0]] - means
+    return e[half: half + means.shape[0] - 1] - 0.5 * (means[:-1] + means[1:])
 
 
 def rpe(err, fs: float, window: float, confidence: float = 99.73, chunk: int = 4096) -> dict:

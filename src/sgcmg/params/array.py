@@ -423,7 +423,8 @@ def _resolve_paths(doc: dict, base: Path) -> dict:
     """The document with its file references (the servo file, the gimbal table) made absolute."""
     doc = copy.deepcopy(doc)
     a = doc.get("array")
-    if isinstance(a, dict) and isinstance(a.get("servo"), str) and a["servo"] not in PRESETS:
+    if (isinstance(a, dict) and isinstance(a.get("servo"), str) and a["servo"] not in PRESETS
+            and (a["servo"].endswith(".toml") or "/" in a["servo"])):
         if "\0" in a["servo"]:
             raise ParameterError(f"key 'array.servo' = {a['servo']!r}: a path cannot contain a NUL character")
         a["servo"] = str((base / a["servo"]).resolve())
