@@ -19,6 +19,7 @@ from .params import ParameterError, Params, dotted_keys, sanity_warnings, to_tom
 from .params.array import ArrayParams, array_to_toml, servo_file_text
 from .report.html import build_report
 from .report.paper_plots import make_figures
+from .report.pointing_html import pointing_figures
 from .report.resonance_plots import resonance_figures
 from .report.sweep_plots import plot_sweep
 from .sim import array_engine, engine
@@ -135,11 +136,12 @@ def write_paper(out: Path, *, quick: bool = False, overwrite: bool = False, stre
     the study's data (the content of ``metrics.json``).
     """
     stage = prepare_output(out, overwrite)
-    prog = Progress(10, stream=stream)
+    prog = Progress(11, stream=stream)
     try:
         data, runs = run_study(quick, prog)
         prog.step("figures and report")
-        figures = make_figures(data, runs, stage) + resonance_figures(runs["resonance"], stage)
+        figures = (make_figures(data, runs, stage) + resonance_figures(runs["resonance"], stage)
+                   + pointing_figures(runs["pointing"], data["pointing"], stage))
         data["figures"] = [f["file"] for f in figures]
         data["total_time"] = prog.elapsed
         write_json(stage / "metrics.json", data)

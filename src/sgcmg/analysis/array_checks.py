@@ -23,9 +23,10 @@ from ..params import ParameterError, Params
 from ..params.array import ArrayParams
 from ..sim.array_engine import unit_inertias
 from ..sim.manoeuvres import Manoeuvre
-from .feasibility import band_step_warnings, check_step
+from .feasibility import _BAND_LIMIT, PEAK_OVER_STEADY, band_rates, band_step_warnings, check_step
 
-__all__ = ["check_array", "servo_torque_capacity", "servo_max_gimbal_rate", "ENVELOPE_WARN", "CAPACITY_WARN"]
+__all__ = ["check_array", "servo_torque_capacity", "servo_max_gimbal_rate", "substeps_for_load", "gimbal_load",
+           "ENVELOPE_WARN", "CAPACITY_WARN"]
 
 #: Fraction of the envelope beyond which a manoeuvre warns (internal singularities lie inside the envelope).
 ENVELOPE_WARN = 0.7
@@ -50,6 +51,24 @@ def servo_max_gimbal_rate(p: Params) -> float:
     V_lim/(p_n·ψ_f)/N (i_d = 0, no load)."""
     d = p.derived()
     return d.voltage_limit / (p.motor.pole_pairs * p.motor.flux_linkage) / d.ratio
+
+
+def substeps_for_load(p: Params, load_torque: float) -> int:
+    """The fewest plant steps per tick that keep every friction band of ``p`` inside its integrator's
+    stability limit with ``load_torque`` (N·m) on the gimbal (the flexspline carries it): the rule of
+    :func:`sgcmg.analysis.feasibility.band_step_warnings`, as a number (at least ``solver.substeps``)."""
+    h = 1.0 / (p.control.current_loop_rate * p.solver.substeps)
+    limit = _BAND_LIMIT[p.solver.method]
+    worst = max((lam for lam, _ in band_rates(p, PEAK_OVER_STEADY * load_torque).values()), default=0.0)
+    return max(p.solver.substeps, math.ceil(p.solver.substeps * h * worst / limit))
+
+
+def gimbal_load(ap: ArrayParams, manoeuvre: Manoeuvre | None = None) -> float:
+    """The largest gyroscopic torque h·|ω| the manoeuvre puts on a gimbal, N·m (|ω| up to the initial
+    rate plus the reference's peak rate)."""
+    man = manoeuvre if manoeuvre is not None else Manoeuvre.from_params(ap)
+    w_max = float(np.linalg.norm(ap.spacecraft.initial_rate)) + man.peak_rate
+    return max(unit_inertias(p)["h"] for p in ap.servos) * w_max
 
 
 def _where(ap: ArrayParams) -> str:

@@ -18,7 +18,7 @@ from ..models.rotation import quat_rotate_array
 from . import pointing
 from .spectrum import amplitude_spectrum
 
-__all__ = ["array_run_metrics", "flat_array_metrics", "momentum_drift"]
+__all__ = ["array_run_metrics", "flat_array_metrics", "momentum_drift", "metrics_start"]
 
 
 def momentum_drift(result) -> dict:
@@ -37,8 +37,9 @@ def momentum_drift(result) -> dict:
             "external_torque": bool(np.any(tau != 0.0))}
 
 
-def _start(result) -> float:
-    ap = result.params
+def metrics_start(ap) -> float:
+    """Where the pointing metrics of the array set ``ap`` start, s: ``pointing.start``, else the end of a slew
+    or of a scan's ramp, else 0."""
     if ap.pointing.start is not None:
         return ap.pointing.start
     m = ap.manoeuvre
@@ -62,7 +63,7 @@ def array_run_metrics(result) -> dict:
     pt = ap.pointing
     t = result.t
     fs = ap.manoeuvre.save_rate
-    start = _start(result)
+    start = metrics_start(ap)
     out: dict = {"manoeuvre": ap.manoeuvre.kind, "servo_mode": ap.array.servo_mode, "n_units": ap.n_units,
                  "duration": float(t[-1] + 1.0 / fs), "metrics_start": start, "sample_rate": fs}
     sel = t >= start

@@ -15,6 +15,8 @@ import html
 import math
 from pathlib import Path
 
+from .pointing_html import pointing_section
+
 __all__ = ["build_report"]
 
 DEG = 180.0 / math.pi
@@ -473,6 +475,7 @@ against cogging level show what the conclusions do as the level changes.</li>
 (T_s &lt; T_c, a rising curve, as the seed states).</li>
 <li>Direct drive: speed feedback from the 23-bit gimbal encoder; geared drive: the 17-bit motor encoder (collocated).</li>
 </ul>
+{pointing_section(data, figures, 10)}
 <div id="render-check" data-images="0" data-loaded="0">images not checked (scripts off)</div>
 <script>{CHECK_SCRIPT}</script>
 </body></html>

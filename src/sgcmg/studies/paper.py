@@ -46,6 +46,7 @@ from ..params import Params, preset, with_overrides
 from ..sim.engine import simulate_batch
 from . import tuning_rule
 from .convergence import convergence_check_batch
+from .pointing import pointing_study
 from .resonance import resonance_report
 from .variants import paper_variants
 
@@ -388,7 +389,7 @@ def _curve(base: dict[str, Params], key_values: list, make, cfg) -> list[dict]:
 def run_study(quick: bool = False, progress: Progress | None = None) -> tuple[dict, dict]:
     """Run the whole study; returns (the ``metrics.json`` object, main-run results for the figures)."""
     cfg = CONFIG["quick" if quick else "full"]
-    prog = progress or Progress(9, stream=open("/dev/null", "w"))
+    prog = progress or Progress(10, stream=open("/dev/null", "w"))
     variants = paper_variants()
 
     prog.step(f"tuning {len(variants)} variants by one rule (margins and encoder noise)")
@@ -470,6 +471,9 @@ def run_study(quick: bool = False, progress: Progress | None = None) -> tuple[di
             row[f"{sc}_success"] = m.get("success", False)
     curves["ratio"] = ratio_rows
 
+    prog.step(f"pointing: the {len(tuned)} variants on a four-unit array, a slew and fine pointing")
+    pointing, pointing_arrays = pointing_study(dict(tuned), quick)
+
     data = {
         "study": "seed study: SGCMG gimbal servo with and without harmonic drive",
         "quick": bool(quick),
@@ -488,5 +492,6 @@ def run_study(quick: bool = False, progress: Progress | None = None) -> tuple[di
         "explain": explain,
         "curves": curves,
         "config": cfg,
+        "pointing": pointing,
     }
-    return data, {"results": results, "tuned": dict(tuned), "resonance": resonance_arrays}
+    return data, {"results": results, "tuned": dict(tuned), "resonance": resonance_arrays, "pointing": pointing_arrays}

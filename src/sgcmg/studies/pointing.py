@@ -1,0 +1,221 @@
+"""The seed's question at the spacecraft: does the harmonic drive help, in pointing error?
+
+Every variant of the seed study (:func:`sgcmg.studies.variants.paper_variants`:
+geared, direct and the compensated geared servos), each at the bandwidth the
+study's tuning rule gives it, drives the same four-unit pyramid on the same
+spacecraft through the same two manoeuvres:
+
+* **slew**: 30 deg about a skew body axis in 60 s on the cycloidal profile
+  (peak body rate 1 deg/s, which puts h·ω ≈ 22 N·m on every gimbal), then
+  30 s of settling; metrics: tracking error during the slew, settling time,
+  APE and RPE after it;
+* **fine pointing**: hold an attitude under a constant and a periodic
+  disturbance torque (the gimbals turn slowly and reverse every half period);
+  metrics from 20 s: APE, RPE over 1 s windows, body-rate stability.
+
+Ideal servos (each gimbal following its command exactly) give the reference
+that CMG steering tools compute; the difference is the servo's share.  The
+reasons in numbers: the array's torque error τ − τ_cmd (N·m) split into
+bands — below the attitude loop's bandwidth f_n, from f_n to 5 Hz, above 5 Hz —
+and each band carried to the attitude through the loop's disturbance response
+1/|J·(s² + 2ζω_n·s + ω_n²)| (:func:`sgcmg.control.attitude.error_loop_response`),
+which falls as 1/f² above f_n: the predicted attitude error of each band
+against the measured one says which part of the servo's error reaches the
+pointing.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.signal import periodogram
+
+from ..analysis.array_checks import gimbal_load, substeps_for_load
+from ..analysis.array_metrics import array_run_metrics, flat_array_metrics, metrics_start
+from ..analysis.pointing import magnitude
+from ..analysis.spectrum import amplitude_spectrum
+from ..control.attitude import error_loop_response
+from ..params import Params, dotted_keys, preset
+from ..params.array import array_from_document
+from ..sim.array_engine import simulate_array
+
+__all__ = ["pointing_study", "PLAN", "BANDS_HZ", "servo_overrides"]
+
+DEG = 180.0 / math.pi
+
+#: The spacecraft, array and flight software of the study (the array file's defaults, written out).
+SPACECRAFT = {"inertia": [[8000.0, 0.0, 0.0], [0.0, 8000.0, 0.0], [0.0, 0.0, 5000.0]]}
+ATTITUDE = {"bandwidth": 0.1, "damping": 0.8, "sample_rate": 20.0}
+
+#: The two manoeuvres, full study and --quick.  The slew keeps its peak rate (1 deg/s) in the quick study.
+PLAN = {
+    "full": {
+        "slew": {"manoeuvre": {"kind": "slew", "axis": [1.0, 1.0, 0.5], "angle_deg": 30.0, "time": 60.0,
+                               "duration": 90.0, "save_rate": 100.0},
+                 "pointing": {"rpe_window": 1.0}},
+        "fine_pointing": {"manoeuvre": {"kind": "hold", "duration": 80.0, "save_rate": 100.0},
+                          "disturbance": {"constant": [0.02, -0.01, 0.01], "periodic_amplitude": [0.1, 0.05, 0.0],
+                                          "periodic_frequency": 0.05},
+                          "pointing": {"start": 20.0, "rpe_window": 1.0}},
+    },
+    "quick": {
+        "slew": {"manoeuvre": {"kind": "slew", "axis": [1.0, 1.0, 0.5], "angle_deg": 20.0, "time": 40.0,
+                               "duration": 60.0, "save_rate": 100.0},
+                 "pointing": {"rpe_window": 1.0}},
+        "fine_pointing": {"manoeuvre": {"kind": "hold", "duration": 50.0, "save_rate": 100.0},
+                          "disturbance": {"constant": [0.02, -0.01, 0.01], "periodic_amplitude": [0.1, 0.05, 0.0],
+                                          "periodic_frequency": 0.05},
+                          "pointing": {"start": 20.0, "rpe_window": 1.0}},
+    },
+}
+
+#: Edges of the torque-error bands, Hz: [0, f_n) (inside the attitude loop), [f_n, 5), [5, Nyquist).
+SPLIT_HZ = 5.0
+BANDS_HZ = ("below the attitude bandwidth", "attitude bandwidth to 5 Hz", "above 5 Hz")
+
+
+def servo_overrides(p: Params) -> tuple[str, dict]:
+    """(preset, {dotted key: value}) that rebuild ``p`` from its preset: the servo of an array file."""
+    base = preset(p.preset)
+    return p.preset, {k: (list(p.get(k)) if isinstance(p.get(k), tuple) else p.get(k))
+                      for k in dotted_keys() if p.get(k) != base.get(k)}
+
+
+def _array(p: Params, mode: str, plan: dict, extra_set: dict) -> object:
+    name, ov = servo_overrides(p)
+    doc = {"array": {"geometry": "pyramid", "servo": name, "servo_mode": mode, "set": {**ov, **extra_set}},
+           "spacecraft": dict(SPACECRAFT), "attitude_control": dict(ATTITUDE)}
+    for section, values in plan.items():
+        doc[section] = dict(values)
+    return array_from_document(doc, where=f"pointing study ({name})")
+
+
+def _substeps_for(ap) -> dict:
+    """The plant steps the checks ask for at this manoeuvre's gimbal load (a servo override), else none:
+    a numerical setting, the same physics at a shorter plant step."""
+    load = gimbal_load(ap)
+    need = max(substeps_for_load(p, load) for p in ap.servos)
+    return {"solver.substeps": need} if need > ap.servos[0].solver.substeps else {}
+
+
+def _band_rms(x: np.ndarray, fs: float, edges: list[float], weight=None) -> list[float]:
+    """RMS of each axis-summed band of x (n, 3) between ``edges`` (Hz), optionally after |weight(f)|."""
+    # No detrending: the mean belongs to the lowest band, so the bands add up to the whole mean square.
+    f, p = periodogram(x, fs=fs, window="hann", detrend=False, scaling="density", axis=0)
+    p = p.sum(axis=1) if p.ndim == 2 else p
+    if weight is not None:
+        p = p * weight(f) ** 2
+    df = f[1] - f[0]
+    out = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        sel = (f >= lo) & (f < hi)
+        out.append(float(math.sqrt(np.sum(p[sel]) * df)))
+    return out
+
+
+def _reasons(run, start: float, ideal_attitude: np.ndarray) -> dict:
+    """The servo's torque error by band and what each band does to the attitude (see the module docstring):
+    the attitude error each band predicts through the loop, against the servo's share of the measured
+    attitude error (this run's minus the ideal servos', same manoeuvre and times)."""
+    ap = run.params
+    fs = ap.manoeuvre.save_rate
+    sel = run.t >= start
+    tau_err = (run.vector("array_torque") - run.vector("torque_cmd"))[sel]
+    rate_err = (run.unit("gimbal_rate") - run.unit("gimbal_rate_cmd"))[sel]
+    att = run.vector("attitude_error")[sel]
+    share = att - ideal_attitude[sel]
+    f_n = ap.attitude_control.bandwidth
+    edges = [0.0, f_n, SPLIT_HZ, fs / 2.0 + 1e-9]
+    j = np.mean(np.diag(ap.inertia()))
+    delay = 0.5 / ap.attitude_control.sample_rate
+    # The attitude error each band of the torque error makes through the loop (axis inertias averaged).
+    predicted = _band_rms(tau_err, fs, edges, lambda f: error_loop_response(f, f_n, ap.attitude_control.damping,
+                                                                             j, delay))
+    tau_bands = _band_rms(tau_err, fs, edges)
+    # Per unit: the units' summed band power over their number.
+    rate_bands = [v / math.sqrt(rate_err.shape[1]) for v in _band_rms(rate_err, fs, edges)]
+    total = math.sqrt(sum(v * v for v in predicted))
+    return {"bands": list(BANDS_HZ), "band_edges_hz": edges[:-1] + [fs / 2.0],
+            "torque_error_rms": tau_bands, "gimbal_rate_error_rms": rate_bands,
+            "attitude_error_predicted_rms": predicted, "attitude_error_predicted_total": total,
+            "servo_attitude_error_rms": _band_rms(share, fs, edges),
+            "servo_attitude_error_total": float(np.sqrt(np.mean(np.sum(share**2, axis=1)))),
+            "attitude_error_measured_rms": float(np.sqrt(np.mean(np.sum(att**2, axis=1)))),
+            "dominant_band": BANDS_HZ[int(np.argmax(predicted))],
+            "dominant_fraction": (max(predicted) ** 2 / total**2) if total > 0 else None}
+
+
+def _run_case(ap, start: float, ideal_attitude=None):
+    run = simulate_array(ap)
+    m = array_run_metrics(run)
+    row = {**flat_array_metrics(m), "success": run.success, "warnings": list(run.warnings)}
+    if ideal_attitude is not None:
+        row["reasons"] = _reasons(run, start, ideal_attitude)
+    return row, run
+
+
+def _figure_arrays(run, start: float) -> dict:
+    ap = run.params
+    fs = ap.manoeuvre.save_rate
+    sel = run.t >= start
+    out = {"t": run.t, "attitude_error_deg": magnitude(run.vector("attitude_error")) * DEG,
+           "rate_error_deg_s": magnitude(run.vector("rate_error")) * DEG}
+    if not ap.ideal:
+        tau_err = magnitude(run.vector("array_torque")[sel] - run.vector("torque_cmd")[sel])
+        out["torque_error_spectrum"] = amplitude_spectrum(tau_err, fs)
+        out["attitude_error_spectrum"] = amplitude_spectrum(magnitude(run.vector("attitude_error")[sel]), fs)
+        out["gimbal_rate_error_1"] = (run.unit("gimbal_rate")[:, 0] - run.unit("gimbal_rate_cmd")[:, 0])
+    return out
+
+
+def pointing_study(tuned: dict[str, Params], quick: bool = False) -> tuple[dict, dict]:
+    """Run the pointing study on the tuned variants ``{label: Params}``; returns (JSON-ready data, arrays for
+    the figures).  See the module docstring."""
+    plan = PLAN["quick" if quick else "full"]
+    data: dict = {"spacecraft": SPACECRAFT, "attitude_control": ATTITUDE, "geometry": "pyramid",
+                  "variants": list(tuned), "manoeuvres": {}, "cases": {}, "ideal": {}, "summary": {}}
+    arrays: dict = {}
+    base = next(iter(tuned.values()))
+    for name, mplan in plan.items():
+        probe = _array(base, "full", mplan, {})
+        start = metrics_start(probe)
+        ideal_ap = _array(base, "ideal", mplan, {})
+        row, run = _run_case(ideal_ap, start)
+        data["ideal"][name] = row
+        arrays[(name, "ideal")] = _figure_arrays(run, start)
+        ideal_attitude = run.vector("attitude_error")
+        cases = {}
+        for label, p in tuned.items():
+            ap = _array(p, "full", mplan, {})
+            extra = _substeps_for(ap)
+            if extra:
+                ap = _array(p, "full", mplan, extra)
+            row, run = _run_case(ap, start, ideal_attitude)
+            row["speed_bandwidth"] = p.control.speed_bandwidth
+            row["solver_substeps"] = ap.servos[0].solver.substeps
+            cases[label] = row
+            arrays[(name, label)] = _figure_arrays(run, start)
+        data["cases"][name] = cases
+        m = mplan["manoeuvre"]
+        data["manoeuvres"][name] = {"kind": m["kind"], "duration": m["duration"], "metrics_start": start,
+                                    "save_rate": m["save_rate"], **{k: v for k, v in m.items() if k not in
+                                                                    ("kind", "duration", "save_rate")},
+                                    **({"disturbance": mplan["disturbance"]} if "disturbance" in mplan else {}),
+                                    "rpe_window": mplan["pointing"]["rpe_window"]}
+        data["summary"][name] = _summary(cases, data["ideal"][name])
+    data["bands_hz"] = {"split_hz": SPLIT_HZ, "attitude_bandwidth_hz": ATTITUDE["bandwidth"], "names": list(BANDS_HZ)}
+    return data, arrays
+
+
+def _summary(cases: dict, ideal: dict) -> dict:
+    """Geared against direct and every variant against the ideal servo, in the headline metrics."""
+    out = {}
+    for key in ("ape_max", "rpe_max", "jitter_max", "torque_error_rms", "slew_tracking_error_max", "settling_time"):
+        h, d = cases.get("harmonic", {}).get(key), cases.get("direct", {}).get(key)
+        entry = {"harmonic": h, "direct": d, "ideal": ideal.get(key),
+                 "direct_over_harmonic": (d / h) if (h and d is not None) else None}
+        best = [(v.get(key), lab) for lab, v in cases.items() if v.get(key) is not None]
+        entry["best_variant"] = min(best)[1] if best else None
+        out[key] = entry
+    return out
