@@ -16,7 +16,7 @@ from .analysis.feasibility import band_step_warnings, check_case_limits
 from .api import ArrayRun, Run, simulate, simulate_array
 from .output import commit_output, prepare_output, write_json
 from .params import ParameterError, Params, dotted_keys, sanity_warnings, to_toml
-from .params.array import ArrayParams, array_to_toml, servo_file_text
+from .params.array import ArrayParams, array_dotted_keys, array_to_toml, is_array_file, load_array, servo_file_text
 from .report.html import build_report
 from .report.paper_plots import make_figures
 from .report.pointing_html import pointing_figures
@@ -27,6 +27,7 @@ from .sim.scenarios import Scenario
 from .studies.convergence import convergence_check
 from .studies.paper import Progress, run_study
 from .studies.sweep import SweepError, load_results, load_sweep, run_sweep
+from .studies.sweep.array_worker import ARRAY_BATCH, array_case_validator
 from .studies.sweep.worker import case_validator
 
 __all__ = ["check_run", "write_run", "write_paper", "sweep", "plot_sweep_folder", "check_array_run", "write_array_run"]
@@ -159,13 +160,26 @@ def sweep(file: str | Path, out: Path | None = None, *, workers: int | None = No
 
     Returns ``(results DataFrame, output folder)``; see :func:`sgcmg.studies.sweep.run_sweep`.
     """
-    spec = load_sweep(file, known_keys=dotted_keys())
-    try:
-        validate = case_validator(spec)
-    except ParameterError as exc:
-        raise SweepError(f"{file}: key 'base': {exc}") from None
+    spec = load_sweep(file)
+    if is_array_file(spec.base):
+        # An array file as the base: its own keys, its checks and the array batch function.
+        if check_convergence:
+            raise SweepError(f"{file}: --check-convergence is not available for an array base; vary "
+                             "\"servo.solver.substeps\" instead")
+        try:
+            spec = load_sweep(file, known_keys=array_dotted_keys(load_array(spec.base)))
+            validate = array_case_validator(spec)
+        except ParameterError as exc:
+            raise SweepError(f"{file}: key 'base': {exc}") from None
+        batch = ARRAY_BATCH
+    else:
+        spec = load_sweep(file, known_keys=dotted_keys())
+        try:
+            validate = case_validator(spec)
+        except ParameterError as exc:
+            raise SweepError(f"{file}: key 'base': {exc}") from None
+        batch = "sgcmg.studies.sweep.worker:run_batch" + ("_checked" if check_convergence else "")
     out = Path(out) if out else Path("out") / f"sweep-{Path(file).stem}"
-    batch = "sgcmg.studies.sweep.worker:run_batch" + ("_checked" if check_convergence else "")
     df = run_sweep(spec, out, run_batch=batch, workers=workers, scheduler=scheduler, chunk_size=chunk_size,
                    progress=progress, validate_case=validate)
     return df, out

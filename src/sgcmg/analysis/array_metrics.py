@@ -24,7 +24,8 @@ __all__ = ["array_run_metrics", "flat_array_metrics", "momentum_drift", "metrics
 def momentum_drift(result) -> dict:
     """How far the total angular momentum in the inertial frame moves, relative to n·h (the units' summed
     rotor momenta): ``max_rel`` of |H_I(t) − H_I(0) − ∫ τ_ext,I dt| (the external torque's impulse integrated
-    by the trapezoid rule on the saved samples), ``final_rel`` at the last sample, and ``n_h`` (N·m·s)."""
+    by the trapezoid rule on the saved samples, whose error, about (ω_d·dt)²/12 of the impulse for a
+    disturbance at ω_d, is then part of the figure), ``final_rel`` at the last sample, and ``n_h`` (N·m·s)."""
     h = result.vector("momentum_inertial")
     q = result.quaternion()
     tau = result.vector("disturbance_torque")

@@ -177,6 +177,8 @@ def _histograms(ok: pd.DataFrame, metrics: Sequence[str]) -> Figure:
     for ax, metric in zip(axes, metrics):
         values = ok[metric].dropna().to_numpy(dtype=float)
         bins = int(np.clip(np.sqrt(values.size), 10, 50))
+        if np.ptp(values) <= 1e-9 * np.max(np.abs(values)):
+            bins = 1   # equal to rounding (a conserved quantity, say): finer bins would have no width
         ax.hist(values, bins=bins, color="0.6")
         for q, style in zip((5, 50, 95), (":", "-", ":")):
             v = np.percentile(values, q)
