@@ -262,3 +262,47 @@ def test_gimbal_accelerations_are_the_plants():
             dd, dm = gimbal_accelerations(sig, P)
             assert dd == pytest.approx(d.gimbal_rate, rel=1e-12, abs=1e-12)
             assert dm == pytest.approx(d.motor_speed, rel=1e-12, abs=1e-9)
+
+
+_PLAIN = """
+import json, sys
+import numpy as np
+import sgcmg
+from sgcmg.params.array import array_from_document
+out = {}
+for mode in ("full", "ideal"):
+    doc = json.loads(sys.argv[1])
+    doc["array"]["servo_mode"] = mode
+    run = sgcmg.simulate_array(array_from_document(doc))
+    out[mode] = {k: v.tolist() for k, v in run.signals.items()}
+print(json.dumps(out))
+"""
+
+
+def test_jit_and_plain_python_agree_for_an_array(tmp_path):
+    """0.2 s of a slew from non-zero gimbal angles, with NUMBA_DISABLE_JIT=1 and compiled."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    doc = {"array": {"initial_gimbal_deg": [10.0, 0.0, -5.0, 3.0]}, "attitude_control": {"sample_rate": 100.0},
+           "spacecraft": {"initial_rate": [0.001, 0.0, -0.002]},
+           "manoeuvre": {"kind": "slew", "duration": 0.2, "save_rate": 200.0, "angle_deg": 1.0, "time": 5.0}}
+    script = tmp_path / "run.py"
+    script.write_text(_PLAIN)
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    r = subprocess.run([sys.executable, str(script), json.dumps(doc)], check=True, env=env, timeout=300,
+                       capture_output=True, text=True)
+    plain = json.loads(r.stdout)
+    for mode in ("full", "ideal"):
+        d = json.loads(json.dumps(doc))
+        d["array"]["servo_mode"] = mode
+        run = sgcmg.simulate_array(array_from_document(d))
+        for k, v in run.signals.items():
+            other = np.asarray(plain[mode][k])
+            scale = max(float(np.max(np.abs(v))), 1e-300)
+            # The compiled kernels fuse a·b + c into one multiply-add and may use another libm: the two
+            # agree to rounding (1e-9 of each column's scale asserted, as for the single servo).
+            assert other.shape == v.shape, k
+            assert np.max(np.abs(other - v)) <= 1e-9 * scale, (mode, k, np.max(np.abs(other - v)) / scale)

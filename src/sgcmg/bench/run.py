@@ -28,6 +28,7 @@ from .._version import __version__
 from ..api import simulate, simulate_batch
 from ..params import preset, with_overrides
 from ..studies.sweep.worker import run_batch
+from .array import bench_array
 from .baseline_python import simulate_baseline
 
 __all__ = ["run_bench", "machine_info", "TARGETS"]
@@ -40,16 +41,17 @@ TARGETS = {
     "cold_start_s": ("<=", 2.0),
     "peak_memory_mb": ("<=", 300.0),
     "accuracy_max_rel": ("<=", 0.01),
+    "array_rtf": (">=", 100.0),
 }
 
 #: Settings of the full and the quick benchmark.
 SETTINGS = {
     "full": {"single_reps": 7, "single_processes": 3, "batch_cases": 256, "batch_duration": 1.0, "batch_reps": 5,
              "cold_reps": 5, "compile_reps": 2, "memory_duration": 3600.0, "baseline_window": 0.2,
-             "baseline_reps": 3, "sweep_cases": 32, "sweep_reps": 3},
+             "baseline_reps": 3, "sweep_cases": 32, "sweep_reps": 3, "array_duration": 30.0, "array_reps": 5},
     "quick": {"single_reps": 3, "single_processes": 2, "batch_cases": 256, "batch_duration": 0.25, "batch_reps": 2,
               "cold_reps": 2, "compile_reps": 1, "memory_duration": 360.0, "baseline_window": 0.05,
-              "baseline_reps": 1, "sweep_cases": 8, "sweep_reps": 1},
+              "baseline_reps": 1, "sweep_cases": 8, "sweep_reps": 1, "array_duration": 10.0, "array_reps": 2},
 }
 
 #: Metrics that are inputs or bookkeeping, not results of the run, left out of ``accuracy``.
@@ -358,6 +360,7 @@ def _check_targets(fig: dict) -> dict:
         "cold_start_s": fig.get("cold_start_s", {}).get("median"),
         "peak_memory_mb": fig.get("peak_memory_mb", {}).get("median"),
         "accuracy_max_rel": fig.get("accuracy", {}).get("max"),
+        "array_rtf": fig.get("array_rtf", {}).get("median"),
     }
     out = {}
     for name, (op, target) in TARGETS.items():
@@ -377,7 +380,7 @@ def run(quick: bool = False, only: list[str] | None = None) -> dict:
     steps = [("single", lambda: bench_single(s)), ("batch", lambda: bench_batch(s)),
              ("cold start / first compile", lambda: bench_cold(s)), ("peak memory", lambda: bench_memory(s)),
              ("baseline", lambda: bench_baseline(s, fig)), ("accuracy", lambda: bench_accuracy(s)),
-             ("sweep", lambda: bench_sweep(s))]
+             ("sweep", lambda: bench_sweep(s)), ("array", lambda: bench_array(s, figure, _subprocess))]
     errors = {}
     for name, fn in steps:
         if only and not any(name.startswith(o) for o in only):

@@ -316,22 +316,43 @@ def _save_row(o, P, G, B, S, sig, work, cmd, t, t_ext):
 
 
 @block
-def _unit_ends(X, G, work, start):
+def _unit_ends(X, G, work, start, carried):
     """Spin axis and axial momentum L = J_g·δ̇ + J_m·θ̇_m of every unit into work, at the period's start
-    (with the output axis, δ and δ̇) or at its end."""
+    (with the output axis, δ and δ̇) or at its end.  With ``carried`` the start's spin axis is the last
+    period's end (the same gimbal angle), and its output axis t = g × s needs no sine."""
     for i in range(G.shape[0]):
         gi = G[i]
-        s, t = unit_axes(_v(gi, GEO.s0_x), _v(gi, GEO.t0_x), X[i, STATE.gimbal_angle])
         lax = gi[GEO.j_g] * X[i, STATE.gimbal_rate] + gi[GEO.j_m] * X[i, STATE.motor_speed]
         if start:
+            if carried:
+                s = (work[i, _S1], work[i, _S1 + 1], work[i, _S1 + 2])
+                t = cross(_v(gi, GEO.g_x), s)
+            else:
+                s, t = unit_axes(_v(gi, GEO.s0_x), _v(gi, GEO.t0_x), X[i, STATE.gimbal_angle])
             work[i, _S0], work[i, _S0 + 1], work[i, _S0 + 2] = s
             work[i, _T0], work[i, _T0 + 1], work[i, _T0 + 2] = t
             work[i, _L0] = lax
             work[i, _D0] = X[i, STATE.gimbal_angle]
             work[i, _R0] = X[i, STATE.gimbal_rate]
         else:
+            s, t = unit_axes(_v(gi, GEO.s0_x), _v(gi, GEO.t0_x), X[i, STATE.gimbal_angle])
             work[i, _S1], work[i, _S1 + 1], work[i, _S1 + 2] = s
             work[i, _L1] = lax
+
+
+@block
+def _advance_units(P, X, C, G, S, cmd, w0, save, sig, status):
+    """Every unit's servo over one period, its base input from the body rate w0 and the last period's
+    acceleration; False when one stopped (status[2] the unit)."""
+    dw = (S[AST.dw_x], S[AST.dw_y], S[AST.dw_z])
+    for i in range(G.shape[0]):
+        s0 = (G[i, GEO.s0_x], G[i, GEO.s0_y], G[i, GEO.s0_z])
+        t0 = (G[i, GEO.t0_x], G[i, GEO.t0_y], G[i, GEO.t0_z])
+        g = (G[i, GEO.g_x], G[i, GEO.g_y], G[i, GEO.g_z])
+        if not unit_period(P, X, C, i, cmd[i], dot(w0, s0), dot(w0, t0), dot(w0, g), dot(dw, g), save, sig, status):
+            status[2] = i
+            return False
+    return True
 
 
 @batch_kernel
@@ -372,7 +393,7 @@ def run_array(P, X, C, G, B, S, cmd, ref, table, dist, n_periods, out, sig, work
     n_saved = 0
     for k in range(n_periods):
         kg = int(S[AST.period_index])
-        _unit_ends(X, G, work, True)
+        _unit_ends(X, G, work, True, k > 0)
         if kg % fsw_div == 0:
             _flight_software(X, G, B, S, ref[j_f] if ref.shape[0] > 0 else dist[0],
                              table[j_f] if table.shape[0] > 0 else dist[0], work, a_buf, rates, cmd)
@@ -381,7 +402,7 @@ def run_array(P, X, C, G, B, S, cmd, ref, table, dist, n_periods, out, sig, work
                 for i in range(n):
                     X[i, STATE.gimbal_rate] = cmd[i]
                     X[i, STATE.motor_speed] = G[i, GEO.ratio] * cmd[i]
-                _unit_ends(X, G, work, True)
+                _unit_ends(X, G, work, True, k > 0)
         q = (S[AST.q0], S[AST.q1], S[AST.q2], S[AST.q3])
         h = (S[AST.h_x], S[AST.h_y], S[AST.h_z])
         m0, hr0 = _stage(B, G, work, _S0, _L0, False)
@@ -390,18 +411,9 @@ def run_array(P, X, C, G, B, S, cmd, ref, table, dist, n_periods, out, sig, work
             for i in range(n):
                 X[i, STATE.gimbal_angle] += cmd[i] * T
                 X[i, STATE.motor_angle] += G[i, GEO.ratio] * cmd[i] * T
-        else:
-            dw = (S[AST.dw_x], S[AST.dw_y], S[AST.dw_z])
-            save = kg % save_div == 0
-            for i in range(n):
-                s0 = (G[i, GEO.s0_x], G[i, GEO.s0_y], G[i, GEO.s0_z])
-                t0 = (G[i, GEO.t0_x], G[i, GEO.t0_y], G[i, GEO.t0_z])
-                g = (G[i, GEO.g_x], G[i, GEO.g_y], G[i, GEO.g_z])
-                if not unit_period(P, X, C, i, cmd[i], dot(w0, s0), dot(w0, t0), dot(w0, g), dot(dw, g), save,
-                                   sig, status):
-                    status[2] = i
-                    return n_saved
-        _unit_ends(X, G, work, False)
+        elif not _advance_units(P, X, C, G, S, cmd, w0, kg % save_div == 0, sig, status):
+            return n_saved
+        _unit_ends(X, G, work, False, False)
         t_a = (dist[k, 0], dist[k, 1], dist[k, 2])
         t_b = (dist[k + 1, 0], dist[k + 1, 1], dist[k + 1, 2])
         if kg % save_div == 0:
