@@ -91,11 +91,12 @@ def test_settling_time_of_an_exponential():
 
 def test_rate_stability_finds_the_jitter_line():
     a, f = 5.0e-6, 7.25
-    rate = np.zeros((T.size, 3))
-    rate[:, 2] = a * np.sin(2 * np.pi * f * T)
+    rate = np.zeros((T_SHORT.size, 3))
+    rate[:, 2] = a * np.sin(2 * np.pi * f * T_SHORT)
     rs = pointing.rate_stability(rate, FS, 1.0)
-    # 40 s at 1 kHz: 0.025 Hz bins, 7.25 Hz on a bin, so the Hann-windowed spectrum reads the amplitude.
-    assert rs["peak_frequency"] == pytest.approx(f, abs=0.025)
+    # 12 s at 1 kHz: 1/12 Hz bins, 7.25 Hz on a bin (87 periods), so the Hann-windowed spectrum reads the
+    # amplitude.
+    assert rs["peak_frequency"] == pytest.approx(f, abs=1.0 / 12.0)
     assert rs["peak_amplitude"] == pytest.approx(a, rel=1e-6)
     # 7.25 periods in the 1 s window leave a window mean of a quarter period: the RPE is close to the amplitude.
     assert a <= rs["max"] <= 1.2 * a

@@ -85,7 +85,7 @@ def _centred_deviation(e: np.ndarray, w: int) -> np.ndarray:
     return e[half: half + means.shape[0] - 1] - 0.5 * (means[:-1] + means[1:])
 
 
-def rpe(err, fs: float, window: float, confidence: float = 99.73, chunk: int = 4096) -> dict:
+def rpe(err, fs: float, window: float, confidence: float = 99.73) -> dict:
     """Relative performance error over windows of ``window`` s.
 
     ``max``: the worst case over every placement of the window, max over windows W and samples k in W
@@ -107,7 +107,8 @@ def rpe(err, fs: float, window: float, confidence: float = 99.73, chunk: int = 4
         worst = float(np.max(np.maximum(hi - means, means - lo)))
     else:
         worst = 0.0
-        view = np.lib.stride_tricks.sliding_window_view(e, w, axis=0)   # (n − w + 1, 3, w)
+        view = np.lib.stride_tricks.sliding_window_view(e, w, axis=0)   # (n − w + 1, 3, w), no copy
+        chunk = max(1, 2_000_000 // (e.shape[1] * w))                   # ~16 MB of differences at a time
         for j in range(0, view.shape[0], chunk):
             v = view[j:j + chunk]
             d = np.linalg.norm(v - means[j:j + chunk, :, None], axis=1)
