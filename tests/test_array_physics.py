@@ -306,3 +306,20 @@ def test_jit_and_plain_python_agree_for_an_array(tmp_path):
             # agree to rounding (1e-9 of each column's scale asserted, as for the single servo).
             assert other.shape == v.shape, k
             assert np.max(np.abs(other - v)) <= 1e-9 * scale, (mode, k, np.max(np.abs(other - v)) / scale)
+
+
+def test_a_servo_that_leaves_its_bound_stops_the_run_saying_which_when_and_why():
+    """A unit whose current starts beyond its divergence bound: the kernel stops at its first speed sample,
+    and the message names the unit, the time, the state and a likely cause."""
+    from sgcmg.sim.array_engine import _failure, _run, pack_array
+    from sgcmg.sim.layout import STATE, STATUS_BOUND
+    from sgcmg.sim.manoeuvres import Manoeuvre
+
+    ap = array_from_document({"array": {}, "manoeuvre": {"kind": "hold", "duration": 1.0}})
+    packed_arrays = pack_array(ap)
+    packed_arrays["X"][2, STATE.i_q] = 1e6
+    rows, status, _ = _run(ap, Manoeuvre.from_params(ap), packed_arrays, packed_arrays["schedule"], 1.0, None)
+    assert status[0] == STATUS_BOUND and status[1] == 0 and status[2] == 2
+    assert rows.shape[0] == 0
+    msg = _failure(ap, status, packed_arrays["X"], packed_arrays["schedule"])
+    assert "unit 3's servo" in msg and "t = 0.0000 s" in msg and "i_q=1e+06" in msg and "likely cause" in msg
