@@ -212,13 +212,6 @@ def _ha(h, k, f):
 def _flight_software(X, G, B, S, ref_row, table_row, work, a_buf, rates, cmd):
     """One flight-software sample: ``cmd`` (rad/s) from the steering law or the table row; updates S."""
     n = G.shape[0]
-    if B[BODY.steered] == 0.0:
-        for i in range(n):
-            cmd[i] = table_row[i]
-        return
-    q = (S[AST.q0], S[AST.q1], S[AST.q2], S[AST.q3])
-    m, hr = _stage(B, G, work, _S0, _L0, False)
-    w = sym_solve(m, (S[AST.h_x] - hr[0], S[AST.h_y] - hr[1], S[AST.h_z] - hr[2]))
     # The flight software's model: nominal axes and momenta, rotor momentum only.
     h_est = (0.0, 0.0, 0.0)
     for i in range(n):
@@ -227,6 +220,17 @@ def _flight_software(X, G, B, S, ref_row, table_row, work, a_buf, rates, cmd):
         hn = gi[GEO.h_nom]
         h_est = (h_est[0] + hn * s[0], h_est[1] + hn * s[1], h_est[2] + hn * s[2])
         a_buf[i, 0], a_buf[i, 1], a_buf[i, 2] = hn * t[0], hn * t[1], hn * t[2]
+    if B[BODY.steered] == 0.0:
+        # A table gives the commands; the singularity measure is still the array's.
+        measure, _lam = steering_rates(a_buf, (0.0, 0.0, 0.0), 0.0, 0.0, B[BODY.h_ref], rates)
+        S[AST.measure] = measure
+        S[AST.measure_min_seen] = min(S[AST.measure_min_seen], measure)
+        for i in range(n):
+            cmd[i] = table_row[i]
+        return
+    q = (S[AST.q0], S[AST.q1], S[AST.q2], S[AST.q3])
+    m, hr = _stage(B, G, work, _S0, _L0, False)
+    w = sym_solve(m, (S[AST.h_x] - hr[0], S[AST.h_y] - hr[1], S[AST.h_z] - hr[2]))
     u = tracking_torque(q, w, (ref_row[0], ref_row[1], ref_row[2], ref_row[3]), _v(ref_row, 4), _v(ref_row, 7),
                         _m(B, BODY.jc_xx), _m(B, BODY.kp_xx), _m(B, BODY.kd_xx))
     gyro = cross(w, h_est)
