@@ -56,7 +56,7 @@ class _Nums(HTMLParser):
     def handle_starttag(self, tag, attrs):
         a = dict(attrs)
         if tag == "span" and a.get("class") == "num":
-            self._cur = [a["data-key"], a["data-value"], ""]
+            self._cur = [a["data-key"], a["data-value"], "", float(a.get("data-scale", "1.0"))]
         if tag == "img":
             self.imgs.append(a.get("src", ""))
 
@@ -115,12 +115,14 @@ def test_report_numbers_equal_metrics(study):
     out, data = study
     p = _parsed(out)
     assert len(p.nums) > 100
-    for key, value, shown in p.nums:
+    for key, value, shown, scale in p.nums:
         actual = _lookup(data, key)
         assert repr(actual) == value, key
-        assert float(shown) == pytest.approx(actual, rel=5e-4, abs=0.0), (key, shown, actual)
+        # Rates are shown in deg/s (scale 180/π), everything else in its SI unit.
+        assert scale in (1.0, 180.0 / math.pi), (key, scale)
+        assert float(shown) == pytest.approx(actual * scale, rel=5e-4, abs=0.0), (key, shown, actual)
     # The seed's table carries the checked numbers of all four cases.
-    keys = {k for k, _, _ in p.nums}
+    keys = {k for k, *_ in p.nums}
     for label in ("harmonic", "direct"):
         for sc in ("constant", "sine"):
             assert f"cases/{label}/{sc}/rate_error_lowfreq_rms" in keys
@@ -199,3 +201,15 @@ def test_report_renders_in_chromium(study, tmp_path):
     assert int(m.group(1)) == n_img and int(m.group(2)) == n_img
     console = [line for line in proc.stderr.splitlines() if "CONSOLE" in line or "Uncaught" in line]
     assert not console, console
+
+
+def test_report_prose_names_no_issue_spec_or_code(study):
+    """The report speaks of the product and its checks: no issue numbers, no 'spec', no function names."""
+    out, _ = study
+    text = (out / "report.html").read_text(encoding="utf-8")
+    body = re.sub(r"<(script|style)>.*?</\1>", "", text, flags=re.S)
+    prose = re.sub(r"<[^>]+>", " ", body)
+    assert not re.search(r"\bissues?\b", prose, flags=re.I), re.findall(r".{40}\bissues?\b.{40}", prose, flags=re.I)
+    assert not re.search(r"\bspec(ification)?'?s?\b", prose, flags=re.I)
+    assert not re.search(r"\w+\(\)", prose), re.findall(r"\w+\(\)", prose)
+    assert "scripts off" not in prose

@@ -15,7 +15,34 @@ from scipy import signal
 
 from sgcmg.analysis.spectrum import amplitude_spectrum, find_peak
 
-__all__ = ["compute_metrics", "rate_error_split", "zero_crossings"]
+__all__ = ["compute_metrics", "rate_error_split", "zero_crossings", "METRIC_INFO"]
+
+#: Short name and SI unit of every metric of :func:`compute_metrics` and of the run counters.
+METRIC_INFO = {
+    "metrics_start": ("first time in the metrics", "s"),
+    "rate_error_mean": ("mean rate error", "rad/s"),
+    "rate_error_rms": ("rate-error RMS", "rad/s"),
+    "rate_error_max": ("largest rate error", "rad/s"),
+    "rate_error_lowfreq_rms": ("low-frequency rate-error RMS", "rad/s"),
+    "rate_error_highfreq_rms": ("high-frequency rate-error RMS", "rad/s"),
+    "split_frequency": ("low/high split", "Hz"),
+    "resonance_peak_frequency": ("largest error line above the split", "Hz"),
+    "predicted_resonance_frequency": ("predicted resonance", "Hz"),
+    "zero_crossing_error_max": ("largest error near a zero crossing", "rad/s"),
+    "output_torque_error_rms": ("output-torque error RMS", "N·m"),
+    "gain_margin_db": ("gain margin", "dB"),
+    "phase_margin_deg": ("phase margin", "deg"),
+    "startup_overshoot": ("start-up overshoot", "-"),
+    "settling_time": ("settling time", "s"),
+    "rate_error_mean_rel": ("mean rate error / mean |command|", "-"),
+    "sample_rate": ("saved sample rate", "Hz"),
+    "voltage_saturation_time": ("time at the voltage limit", "s"),
+    "current_limit_time": ("time at the current limit", "s"),
+    "integrator_clamp_time": ("time with the speed integrator held", "s"),
+    "stick_events": ("stick events", "-"),
+    "stick_time": ("time stuck", "s"),
+    "convergence_max_change": ("largest metric change at half the plant step", "-"),
+}
 
 DRIVE_KINDS = ("harmonic", "direct")
 

@@ -1,11 +1,12 @@
 """The seed study's self-contained HTML report (figures embedded as base64 PNG).
 
 Every number that comes from ``metrics.json`` is written as
-``<span class="num" data-key="PATH" data-value="REPR">shown</span>``: ``PATH``
-locates it in ``metrics.json`` (``cases/<label>/<scenario>/<metric>``, or a
-slash path into the object), ``REPR`` is the exact value and the text shows
-it to four significant digits in the same SI unit.  A test reads these back
-and compares them with the file.
+``<span class="num" data-key="PATH" data-value="REPR" data-scale="S">shown</span>``:
+``PATH`` locates it in ``metrics.json`` (``cases/<label>/<scenario>/<metric>``,
+or a slash path into the object), ``REPR`` is the exact SI value, and the text
+shows value·S to four significant digits: rates in deg/s (S = 180/π), every
+other quantity in its SI unit (S = 1).  A test reads these back and compares
+them with the file.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ METRIC_DEFS = [
     ("split_frequency", "Hz", "the split used (5 Hz: below the 13.4 Hz anti-resonance, above the 0.1 Hz sine)"),
     ("resonance_peak_frequency", "Hz", "frequency of the largest local maximum of the Hann-windowed amplitude "
      "spectrum of e above split_frequency (up to 0.9·Nyquist), if it stands ≥ 6× above the band median; null if none"),
-    ("resonance_band_peak_frequency", "Hz", "(study extra) the same peak search restricted to 0.7·f_a … 1.3·f_r, "
+    ("resonance_band_peak_frequency", "Hz", "the same peak search restricted to 0.7·f_a … 1.3·f_r, "
      "where the two-inertia mode lives"),
     ("predicted_resonance_frequency", "Hz", "two-inertia resonance f_r = √(K1·(1/J_gwz + 1/(N²·(J_pw+J_hw))))/2π "
      "of the linearised model (null for the direct drive)"),
@@ -62,12 +63,18 @@ def _fmt(v) -> str:
     return html.escape(str(v))
 
 
-def _num(key: str, v, unit: str = "") -> str:
-    """A number bound to its ``metrics.json`` path."""
+#: Units shown instead of the file's SI unit, and their factor: rates in deg/s.
+SHOWN_UNITS = {"rad/s": ("deg/s", DEG), "rad/s²": ("deg/s²", DEG)}
+
+
+def _num(key: str, v, unit: str = "", show_unit: bool = True) -> str:
+    """A number bound to its ``metrics.json`` path, shown in the unit users read (rates in deg/s)."""
     if v is None or isinstance(v, (bool, str)):
         return _fmt(v)
-    u = f" {unit}" if unit else ""
-    return f'<span class="num" data-key="{html.escape(key)}" data-value="{v!r}">{_fmt(v)}</span>{u}'
+    shown_unit, scale = SHOWN_UNITS.get(unit, (unit, 1.0))
+    u = f" {shown_unit}" if shown_unit and show_unit else ""
+    return (f'<span class="num" data-key="{html.escape(key)}" data-value="{v!r}" data-scale="{scale!r}">'
+            f'{_fmt(v * scale)}</span>{u}')
 
 
 def _case(data, label, sc, key="cases"):
@@ -126,7 +133,7 @@ CASE_COLUMNS = [("rate_error_mean", "rad/s"), ("rate_error_rms", "rad/s"), ("rat
 
 
 def _suppression_section(data) -> str:
-    """Issue 5: the resonance predicted and identified, the notch, the load shift and the checks."""
+    """The resonance predicted and identified, the notch, the load shift and the suppression checks."""
     res = data.get("resonance")
     if res is None:
         return "<p>No resonance analysis in this run.</p>"
@@ -145,8 +152,8 @@ def _suppression_section(data) -> str:
     for i, c in enumerate(data.get("suppression_checks", [])):
         key = f"suppression_checks/{i}"
         if c["check"] == "suppression":
-            what = (f"{html.escape(c['label'])}, {c['scenario']}: HF {_num(f'{key}/highfreq_ratio', c.get('highfreq_ratio'))}× "
-                    f"lower, LF change {_num(f'{key}/lowfreq_change', c.get('lowfreq_change'))}")
+            what = f"{html.escape(c['label'])}, {c['scenario']}: {_hf_change(key, c.get('highfreq_ratio'))}, " \
+                   f"{_lf_change(key, c.get('lowfreq_change'))}"
         elif c["check"] == "margins":
             what = (f"{html.escape(c['label'])}: GM {_num(f'{key}/gain_margin_db', c.get('gain_margin_db'), 'dB')}, "
                     f"PM {_num(f'{key}/phase_margin_deg', c.get('phase_margin_deg'), 'deg')}")
@@ -166,15 +173,44 @@ Under the seed scenarios' flexspline torques ({_num('resonance/load_shift/load_r
 {_num('resonance/load_shift/f_r_at_max_load_hz', ls['f_r_at_max_load_hz'], 'Hz')}–{_num('resonance/load_shift/f_r_at_min_load_hz', ls['f_r_at_min_load_hz'], 'Hz')},
 {'outside' if ls['outside_notch'] else 'inside'} the notch's band
 ({_num('resonance/load_shift/notch_band_hz/0', ls['notch_band_hz'][0], 'Hz')}–{_num('resonance/load_shift/notch_band_hz/1', ls['notch_band_hz'][1], 'Hz')});
-the scheduled notch follows it (variant harmonic+scheduled-notch of <code>compensation_variants()</code>,
-docs/resonance.md).  The three resonance figures are at the end of section 7.  The margins below are each configuration's own, at its
-tuned bandwidth; the identification and the margins in <code>resonance/margins</code> are on a 5 Hz loop.</p>
+a scheduled notch can follow it (the configuration harmonic+scheduled-notch; see docs/resonance.md).
+The three resonance figures are at the end of section 7.  The margins below are each configuration's own, at its
+tuned bandwidth; the identification, and the margins listed with it in metrics.json, are on a 5 Hz loop.</p>
 <table><tr><th>check</th><th>measured</th><th>required</th><th>verdict</th></tr>{''.join(sup)}</table>"""
+
+
+def _hf_change(key: str, ratio) -> str:
+    """``HF 12.5× lower`` or, for a ratio below 1, ``HF 2.1× higher`` (the number bound to the ratio)."""
+    if ratio is None:
+        return "HF —"
+    if ratio >= 1.0 or ratio == 0.0:
+        return f"HF {_num(f'{key}/highfreq_ratio', ratio)}× lower"
+    return f"HF {_fmt(1.0 / ratio)}× higher (ratio {_num(f'{key}/highfreq_ratio', ratio)})"
+
+
+def _lf_change(key: str, change) -> str:
+    """The low-frequency change as a signed percentage (the number bound to the fraction)."""
+    if change is None:
+        return "LF —"
+    return (f"LF {'+' if change >= 0 else '−'}{_fmt(abs(100.0 * change))} % "
+            f"(fraction {_num(f'{key}/lowfreq_change', change)})")
+
+
+def _convergence_banner(data) -> str:
+    """A visible warning naming every main run whose metrics move more than the tolerance at half the step."""
+    doubtful = [c for c in data["cases"] if c.get("converged") is False]
+    if not doubtful:
+        return ""
+    names = ", ".join(f"{html.escape(c['label'])} ({c['scenario']}: {html.escape(str(c.get('convergence_worst_metric')))} "
+                      f"moves {_fmt(100 * (c.get('convergence_max_change') or 0.0))} %)" for c in doubtful)
+    return (f"<p class='warn'><b>Numerical check:</b> {len(doubtful)} of {len(data['cases'])} main runs change by "
+            f"more than 1 % when rerun at half the plant step: {names}. Those metrics rest on the step size "
+            "(typically encoder-count flips in a near-zero error), not on the model.</p>")
 
 
 def _cases_table(data, key="cases") -> str:
     cases = data[key] if key == "cases" else data[key]["cases"]
-    head = "".join(f"<th>{c}<br><small>{u}</small></th>" for c, u in CASE_COLUMNS)
+    head = "".join(f"<th>{c}<br><small>{SHOWN_UNITS.get(u, (u, 1.0))[0]}</small></th>" for c, u in CASE_COLUMNS)
     rows = []
     for c in cases:
         lab, sc = c["label"], c["scenario"]
@@ -182,7 +218,8 @@ def _cases_table(data, key="cases") -> str:
             rows.append(f"<tr><td>{html.escape(lab)}</td><td>{sc}</td><td colspan='{len(CASE_COLUMNS) + 1}'>"
                         f"failed: {html.escape(c.get('message', ''))}</td></tr>")
             continue
-        cells = "".join(f"<td>{_num(f'{key}/{lab}/{sc}/{m}', c.get(m))}</td>" for m, _ in CASE_COLUMNS)
+        cells = "".join(f"<td>{_num(f'{key}/{lab}/{sc}/{m}', c.get(m), u, show_unit=False)}</td>"
+                        for m, u in CASE_COLUMNS)
         rows.append(f"<tr><td>{html.escape(lab)}</td><td>{sc}</td>"
                     f"<td>{_num(f'{key}/{lab}/{sc}/speed_bandwidth', c.get('speed_bandwidth'))}</td>{cells}</tr>")
     return (f"<div class='wide'><table><tr><th>label</th><th>scenario</th><th>f_c<br><small>Hz</small></th>{head}</tr>"
@@ -352,7 +389,8 @@ def _conclusions(data) -> str:
         f"revolution). It lands on the lightly damped mode and is amplified there; with another slot count it would "
         f"sit elsewhere. Without cogging the largest peak is "
         f"{_cnum(data, 'harmonic', 'constant', 'resonance_peak_frequency', 'Hz', 'without_cogging')}, an encoder "
-        f"quantisation tone. Sine case: the spec's metric reports {_num('checks/5/harmonic', r2.get('harmonic'), 'Hz')} "
+        f"quantisation tone. Sine case: the largest error line above the split is at "
+        f"{_num('checks/5/harmonic', r2.get('harmonic'), 'Hz')} "
         f"(check {_verdict(r2.get('holds'))}), because the skirt of the low-frequency error just above the split is the "
         f"largest local maximum. "
         + (f"Searched where the mode lives, the sine error peaks at "
@@ -380,6 +418,7 @@ figure{margin:1.2em 0}
 figure img{max-width:100%;border:1px solid #ddd}
 figcaption{font-size:0.9em;color:#444}
 .ok{color:#060;font-weight:bold}.bad{color:#a00;font-weight:bold}.na{color:#666}
+.warn{background:#fff4e0;border-left:4px solid #e0a000;padding:6px 10px}
 code{background:#f4f4f4;padding:0 3px}
 """
 
@@ -390,7 +429,6 @@ window.addEventListener('load', function () {
   var el = document.getElementById('render-check');
   el.setAttribute('data-images', imgs.length);
   el.setAttribute('data-loaded', ok);
-  el.textContent = 'images loaded: ' + ok + '/' + imgs.length;
 });
 """
 
@@ -400,7 +438,9 @@ def build_report(data: dict, figures: list[dict], stage: Path) -> str:
     sc = data["scenarios"]
     figs = "".join(_img(stage, f, i + 1) for i, f in enumerate(figures))
     defs = "".join(f"<tr><td><code>{k}</code></td><td>{u}</td><td>{html.escape(t)}</td></tr>" for k, u, t in METRIC_DEFS)
-    quick = ("<p><b>Quick mode</b>: shorter runs and coarser curves; numbers differ slightly from the full study.</p>"
+    quick = ("<p class='warn'><b>Quick mode</b>: shorter runs (constant 10 s, sine 20 s) and coarser curves. Ratios "
+             "that rest on a few periods of a slow error, such as the constant-rate low-frequency ratio, can differ "
+             "from the full study by a factor of two or more; draw conclusions from the full study.</p>"
              if data["quick"] else "")
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8">
@@ -409,8 +449,10 @@ def build_report(data: dict, figures: list[dict], stage: Path) -> str:
 <body>
 <h1>Harmonic drive vs direct drive in a large SGCMG gimbal servo: the seed study, measured</h1>
 {quick}
-<p>All numbers are SI (rad/s, N·m, Hz) and are the values in <code>metrics.json</code> to four significant digits.
-1 deg/s = 0.017453 rad/s. Total run time {_num('total_time', data.get('total_time'), 's')}.</p>
+<p>Rates are shown in deg/s (1 deg/s = 0.017453 rad/s; metrics.json keeps them in rad/s), every other quantity
+in its SI unit (N·m, Hz, s), to four significant digits of the values in metrics.json.
+Total run time {_num('total_time', data.get('total_time'), 's')}.</p>
+{_convergence_banner(data)}
 
 <h2>1. What was run</h2>
 <p>Two commands, as in the seed: constant 2 deg/s for {_num('scenarios/constant/duration', sc['constant']['duration'], 's')},
@@ -419,8 +461,7 @@ Metrics start at {_num('scenarios/constant/metrics_start', sc['constant']['metri
 closed-loop dynamics are the PI integrators, whose zero lies a quarter of the bandwidth below crossover; for every tuned
 bandwidth here that is a time constant under 0.32 s, so the start-up is long over at 5 s. The constant window holds
 hundreds of periods of the 16 Hz mode. The sine window holds {'five' if sc['sine']['duration'] >= 30 else 'three'}
-zero crossings. Each run is every variant of <code>paper_variants()</code> with its preset and with the bandwidth
-given by the tuning rule.</p>
+zero crossings. Every configuration below runs in both scenarios, at the bandwidth the tuning rule gives it.</p>
 <p><b>Tuning rule (the same for every drive):</b> {html.escape(data['tuning_rule'])}.</p>
 {_tuning_table(data)}
 
@@ -429,7 +470,7 @@ given by the tuning rule.</p>
 <h3>Why the numbers differ</h3>
 {_why(data)}
 
-<h2>3. The issue's checks</h2>
+<h2>3. The seed's claims, checked</h2>
 {_checks_table(data['checks'], 'checks')}
 <h3>What the conclusions rest on</h3>
 {_conclusions(data)}
@@ -454,14 +495,14 @@ the backward-difference rate and its 100 Hz low-pass. Margins are taken with the
 reference. Figures 6 and 7.</p>
 {_linear_table(data)}
 
-<h2>6. Resonance suppression (issue 5)</h2>
+<h2>6. Resonance suppression</h2>
 {_suppression_section(data)}
 
 <h2>7. Figures</h2>
 {figs}
 
 <h2>8. Metric definitions</h2>
-<table><tr><th>key</th><th>unit</th><th>definition</th></tr>{defs}</table>
+<table><tr><th>key</th><th>unit in metrics.json</th><th>definition</th></tr>{defs}</table>
 
 <h2>9. Assumptions and presets</h2>
 <ul>
@@ -473,7 +514,7 @@ against cogging level show what the conclusions do as the level changes.</li>
 (T_s &lt; T_c, a rising curve, as the seed states).</li>
 <li>Direct drive: speed feedback from the 23-bit gimbal encoder; geared drive: the 17-bit motor encoder (collocated).</li>
 </ul>
-<div id="render-check" data-images="0" data-loaded="0">images not checked (scripts off)</div>
+<div id="render-check" data-images="0" data-loaded="0" hidden></div>
 <script>{CHECK_SCRIPT}</script>
 </body></html>
 """

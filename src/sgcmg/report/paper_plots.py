@@ -69,18 +69,18 @@ def fig_rates(data, runs, error: bool = False):
             if error:
                 a.plot(r.t, (r["gimbal_rate"] - r["gimbal_rate_cmd"]) * DEG, color=_color(lab), lw=0.6)
                 a.axvline(r.params.metrics.start, color="0.5", ls=":", lw=1)
-                a.set_ylabel("rate error [deg/s]")
+                a.set_ylabel("rate error (deg/s)")
                 if sc == "constant":
                     a.set_ylim(*np.percentile((r["gimbal_rate"] - r["gimbal_rate_cmd"])[r.t > 1.0] * DEG, [0.1, 99.9])
                                * np.array([1.5, 1.5]))
             else:
                 a.plot(r.t, r["gimbal_rate_cmd"] * DEG, "k--", lw=1, label="command")
                 a.plot(r.t, r["gimbal_rate"] * DEG, color=_color(lab), lw=0.8, label="gimbal rate")
-                a.set_ylabel("gimbal rate [deg/s]")
+                a.set_ylabel("gimbal rate (deg/s)")
                 a.legend(loc="lower right", fontsize=8)
             a.set_title(f"{lab}, {SCEN_TITLE[sc]} (f_c = {r.params.control.speed_bandwidth:.1f} Hz)", fontsize=10)
     for a in ax[-1]:
-        a.set_xlabel("time [s]")
+        a.set_xlabel("time (s)")
     _grid(ax)
     return fig
 
@@ -104,38 +104,49 @@ def fig_startup(data, runs):
     w = r0.t <= 0.6
     ax[0].plot(r0.t[w], r0["gimbal_rate_cmd"][w] * DEG, "k--", lw=1, label="command 2 deg/s")
     ax[0].axhspan(2 * 0.98, 2 * 1.02, color="0.85", label="±2 % settling band")
-    ax[0].set_ylabel("gimbal rate [deg/s]")
+    ax[0].set_ylabel("gimbal rate (deg/s)")
     ax[0].legend(fontsize=8)
     ax[0].set_title("Start-up transient, constant command")
-    ax[1].set_ylabel("K_t·i_q·N [N·m at the gimbal]")
-    ax[1].set_xlabel("time [s]")
+    ax[1].set_ylabel("K_t·i_q·N (N·m at the gimbal)")
+    ax[1].set_xlabel("time (s)")
     ax[1].legend(fontsize=8)
     _grid(ax)
     return fig
 
 
 def fig_zero_crossing(data, runs):
-    """Zoom on the sine's zero crossing at t = 10 s: rate, command and error."""
+    """The sine's zero crossing at t = 10 s, one panel per configuration on the same axes: the rate error
+    of that configuration, over the plain harmonic drive's in grey, and the command's sign change."""
     labels = _labels(runs)
-    fig, ax = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True, constrained_layout=True)
     tc = 10.0
-    for lab in labels:
+    cols = 2
+    rows = math.ceil(len(labels) / cols)
+    fig, ax = plt.subplots(rows, cols, figsize=(11, 2.7 * rows + 0.7), sharex=True, sharey=True, squeeze=False,
+                           constrained_layout=True)
+    plain = runs["results"].get(("harmonic", "sine"))
+    win = next(iter(runs["results"].values())).params.metrics.zero_crossing_window
+    for a, lab in zip(ax.ravel(), labels):
         r = runs["results"][(lab, "sine")]
         w = np.abs(r.t - tc) <= 0.4
-        ax[0].plot(r.t[w], r["gimbal_rate"][w] * DEG, color=_color(lab), lw=1, label=lab)
-        ax[1].plot(r.t[w], (r["gimbal_rate"] - r["gimbal_rate_cmd"])[w] * DEG, color=_color(lab), lw=1, label=lab)
-    r0 = runs["results"][(labels[0], "sine")]
-    w = np.abs(r0.t - tc) <= 0.4
-    ax[0].plot(r0.t[w], r0["gimbal_rate_cmd"][w] * DEG, "k--", lw=1, label="command")
-    win = r0.params.metrics.zero_crossing_window
-    for a in ax:
-        a.axvspan(tc - win, tc + win, color="0.92", zorder=-1)
-    ax[0].set_ylabel("gimbal rate [deg/s]")
-    ax[0].set_title(f"Sine command, zero crossing at t = {tc:g} s (shaded: ±{win:g} s metric window)")
-    ax[0].legend(fontsize=8)
-    ax[1].set_ylabel("rate error [deg/s]")
-    ax[1].set_xlabel("time [s]")
-    ax[1].legend(fontsize=8)
+        if plain is not None and lab != "harmonic":
+            wp = np.abs(plain.t - tc) <= 0.4
+            a.plot(plain.t[wp], (plain["gimbal_rate"] - plain["gimbal_rate_cmd"])[wp] * DEG, color="0.6", lw=1,
+                   label="harmonic (plain)")
+        a.plot(r.t[w], (r["gimbal_rate"] - r["gimbal_rate_cmd"])[w] * DEG, color=_color(lab), lw=1.2, label=lab)
+        a.axvspan(tc - win, tc + win, color="0.93", zorder=-1)
+        a.axvline(tc, color="k", lw=0.6, ls=":")
+        m = next((c for c in data["cases"] if c["label"] == lab and c["scenario"] == "sine"), {})
+        zc = m.get("zero_crossing_error_max")
+        a.set_title(f"{lab}: largest error near a crossing {zc * DEG:.3g} deg/s" if zc is not None else lab,
+                    fontsize=9)
+        a.legend(fontsize=7, loc="upper left")
+        a.set_ylabel("rate error (deg/s)")
+    for a in ax.ravel()[len(labels):]:
+        a.set_visible(False)
+    for a in ax[-1]:
+        a.set_xlabel("time (s)")
+    fig.suptitle(f"Sine command 10·sin(πt/5) deg/s, zero crossing at t = {tc:g} s "
+                 f"(shaded: the ±{win:g} s window of the zero-crossing metric)")
     _grid(ax)
     return fig
 
@@ -164,10 +175,10 @@ def fig_spectrum(data, runs):
                       label=f"direct cogging {ex['cogging_direct_frequency_2deg']:.2f} Hz")
         a.axvline(r.params.metrics.split_frequency, color="0.6", lw=3, alpha=0.3, label="low/high split")
         a.set_xlim(0.05, 500)
-        a.set_ylabel("error amplitude [deg/s]")
+        a.set_ylabel("error amplitude (deg/s)")
         a.set_title(f"Rate-error spectrum, {SCEN_TITLE[sc]}")
         a.legend(fontsize=7, loc="lower left")
-    ax[-1].set_xlabel("frequency [Hz]")
+    ax[-1].set_xlabel("frequency (Hz)")
     _grid(ax)
     return fig
 
@@ -191,8 +202,8 @@ def fig_plant_bode(data, runs):
         a.axvline(lin["antiresonance_frequency"], color="0.4", ls=":", lw=0.8)
     for j in range(2):
         ax[0, j].set_ylabel("|G| [rad/s per N·m]")
-        ax[1, j].set_ylabel("phase [deg]")
-        ax[1, j].set_xlabel("frequency [Hz]")
+        ax[1, j].set_ylabel("phase (deg)")
+        ax[1, j].set_xlabel("frequency (Hz)")
         ax[0, j].legend(fontsize=8)
     ax[0, 0].set_title(f"to motor speed (f_a = {lin['antiresonance_frequency']:.2f} Hz dotted, "
                        f"f_r = {lin['resonance_frequency']:.2f} Hz dashed)", fontsize=9)
@@ -225,9 +236,9 @@ def fig_loop_bode(data, runs):
     ax[0].set_ylabel("|L|")
     ax[0].set_title("Speed loop, open loop L(e^{jωT}) (broken at the current reference) and closed loop")
     ax[0].legend(fontsize=8)
-    ax[1].set_ylabel("phase of L [deg]")
+    ax[1].set_ylabel("phase of L (deg)")
     ax[2].set_ylabel("|gimbal rate / command|")
-    ax[2].set_xlabel("frequency [Hz]")
+    ax[2].set_xlabel("frequency (Hz)")
     ax[2].legend(fontsize=8)
     _grid(ax)
     return fig
@@ -257,12 +268,12 @@ def fig_curves_bandwidth(data, runs):
     rows = data["curves"]["bandwidth"]
     marks = [(data["tuning"][lab]["bandwidth"], lab) for lab in ("harmonic", "direct") if lab in data["tuning"]]
     fig, ax = plt.subplots(1, 3, figsize=(13, 4.2), constrained_layout=True)
-    _curve_panel(ax[0], rows, "rate_error_lowfreq_rms", "constant", "speed-loop bandwidth [Hz]", marks=marks)
-    ax[0].set_title("constant: low-freq. RMS [deg/s]", fontsize=10)
-    _curve_panel(ax[1], rows, "rate_error_lowfreq_rms", "sine", "speed-loop bandwidth [Hz]", marks=marks)
-    ax[1].set_title("sine: low-freq. RMS [deg/s]", fontsize=10)
-    _curve_panel(ax[2], rows, "zero_crossing_error_max", "sine", "speed-loop bandwidth [Hz]", marks=marks)
-    ax[2].set_title("sine: zero-crossing max [deg/s]", fontsize=10)
+    _curve_panel(ax[0], rows, "rate_error_lowfreq_rms", "constant", "speed-loop bandwidth (Hz)", marks=marks)
+    ax[0].set_title("constant: low-freq. RMS (deg/s)", fontsize=10)
+    _curve_panel(ax[1], rows, "rate_error_lowfreq_rms", "sine", "speed-loop bandwidth (Hz)", marks=marks)
+    ax[1].set_title("sine: low-freq. RMS (deg/s)", fontsize=10)
+    _curve_panel(ax[2], rows, "zero_crossing_error_max", "sine", "speed-loop bandwidth (Hz)", marks=marks)
+    ax[2].set_title("sine: zero-crossing max (deg/s)", fontsize=10)
     ax[0].legend(fontsize=8, title="dashed: tuned; dotted: diverged", title_fontsize=7)
     _grid(ax)
     return fig
@@ -272,7 +283,7 @@ def fig_curves_friction(data, runs):
     """Errors against bearing Coulomb torque K_c, mesh friction scale and motor cogging level."""
     c = data["curves"]
     fig, ax = plt.subplots(3, 3, figsize=(13, 11), constrained_layout=True)
-    specs = [("bearing_coulomb", "bearing Coulomb torque K_c [N·m]", 0.3),
+    specs = [("bearing_coulomb", "bearing Coulomb torque K_c (N·m)", 0.3),
              ("mesh_scale", "mesh friction T_c, T_s × factor (seed = 1)", 1.0),
              ("cogging_percent", "motor cogging [% of rated torque]", 1.0)]
     for i, (key, xlab, seed) in enumerate(specs):
@@ -289,7 +300,7 @@ def fig_curves_friction(data, runs):
                 ref = next((m[k] for m in data["cases"] if m["label"] == "direct" and m["scenario"] == sc), None)
                 if ref:
                     ax[i, j].axhline(ref * DEG, color=_color("direct"), ls="-", lw=1, label="direct (no gear)")
-        ax[i, 0].set_ylabel("error [deg/s]")
+        ax[i, 0].set_ylabel("error (deg/s)")
     ax[0, 0].set_title("constant: low-freq. RMS", fontsize=10)
     ax[0, 1].set_title("sine: low-freq. RMS", fontsize=10)
     ax[0, 2].set_title("sine: zero-crossing max", fontsize=10)
@@ -314,14 +325,14 @@ def fig_ratio(data, runs):
         if ref:
             ax[0].axhline(ref * DEG, color="C3", ls=":", lw=0.8)
     ax[0].set_xlabel("gear ratio N")
-    ax[0].set_ylabel("error [deg/s] (dotted red: direct drive)")
+    ax[0].set_ylabel("error (deg/s) (dotted red: direct drive)")
     ax[0].set_title("harmonic drive, each ratio tuned by the rule", fontsize=10)
     ax[0].legend(fontsize=8)
     ax[1].plot(n, [r["resonance_frequency"] for r in rows], "o-", color="k", label="resonance f_r")
     ax[1].plot(n, [r["antiresonance_frequency"] for r in rows], "o:", color="0.4", label="anti-resonance f_a")
     ax[1].plot(n, [r["bandwidth"] or np.nan for r in rows], "s-", color="C0", label="tuned bandwidth")
     ax[1].set_xlabel("gear ratio N")
-    ax[1].set_ylabel("frequency [Hz]")
+    ax[1].set_ylabel("frequency (Hz)")
     ax[1].legend(fontsize=8)
     ax[1].set_title("resonance and tuned bandwidth", fontsize=10)
     _grid(ax)

@@ -13,7 +13,10 @@ Which figures :func:`plot_sweep` draws depends on what was varied:
   all ok cases, with its 5th, 50th and 95th percentiles.
 - ``sensitivity.png``: standardized regression coefficients of each metric
   on the numeric varied keys, with R² in each title (see
-  :mod:`sgcmg.studies.sensitivity`; trust the bars only where R² is high).
+  :mod:`sgcmg.analysis.sensitivity`; trust the bars only where R² is high).
+
+Rates are drawn in deg/s (the table keeps rad/s); every axis and colour bar
+names its unit.
 
 Failed cases are left out of every figure.
 """
@@ -32,6 +35,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from ..analysis.sensitivity import R2, rank_sensitivity
+from .labels import axis_label, display
 
 __all__ = ["plot_sweep"]
 
@@ -60,7 +64,20 @@ def _grid(n: int) -> tuple[Figure, list]:
 
 
 def _fmt(v: object) -> str:
-    return f"{v:.4g}" if isinstance(v, (float, np.floating)) else str(v)
+    """One format for every tick and legend value: four significant digits, no trailing zeros."""
+    if isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool):
+        x = float(v)
+        if x == 0.0 or not math.isfinite(x):
+            return f"{x:g}"
+        if 1e-3 <= abs(x) < 1e6:  # fixed notation with four significant digits (17720, 2549, 0.01234)
+            return f"{x:.{max(0, 3 - math.floor(math.log10(abs(x))))}f}"
+        return f"{x:.3e}"
+    return str(v)
+
+
+def _scaled(ok: pd.DataFrame, metric: str) -> pd.Series:
+    """A metric column in the unit it is shown in (rates in deg/s)."""
+    return ok[metric] * display(metric)[2]
 
 
 def _wide_range(values: np.ndarray) -> bool:
@@ -138,51 +155,54 @@ def _lines(ok: pd.DataFrame, key: str, others: list[str], metrics: Sequence[str]
     fig, axes = _grid(len(metrics))
     for ax, metric in zip(axes, metrics):
         for label, sub in groups:
-            stats = sub.groupby(key)[metric].quantile([0.05, 0.5, 0.95]).unstack()
+            stats = sub.assign(_y=_scaled(sub, metric)).groupby(key)["_y"].quantile([0.05, 0.5, 0.95]).unstack()
             x = stats.index.to_numpy(dtype=float)
-            name = None if split is None else f"{split} = {_fmt(label)}"
+            name = None if split is None else f"{display(split)[0]} = {_fmt(label)} {display(split)[1]}".strip()
             line, = ax.plot(x, stats[0.5], marker="o", ms=3, label=name)
             if sub.groupby(key)[metric].size().max() > 1:
                 ax.fill_between(x, stats[0.05], stats[0.95], color=line.get_color(), alpha=0.2, lw=0)
         if _wide_range(ok[key].to_numpy(dtype=float)):
             ax.set_xscale("log")
-        ax.set_xlabel(key)
-        ax.set_ylabel(metric)
+        ax.set_xlabel(axis_label(key))
+        ax.set_ylabel(axis_label(metric))
+        ax.set_title(display(metric)[0], fontsize="small")
         ax.grid(True, alpha=0.3)
         if split is not None:
             ax.legend(fontsize="x-small")
-    fig.suptitle(f"metrics against {key}" + ("" if split else " (median, 5-95 % band over the other keys)"))
+    fig.suptitle(f"metrics against {display(key)[0]}" + ("" if split else " (median, 5-95 % band over the other keys)"))
     return fig
 
 
 def _heatmaps(ok: pd.DataFrame, k1: str, k2: str, metrics: Sequence[str]) -> Figure:
     fig, axes = _grid(len(metrics))
     for ax, metric in zip(axes, metrics):
-        table = ok.pivot_table(values=metric, index=k2, columns=k1, aggfunc="median").sort_index().sort_index(axis=1)
+        table = ok.assign(_y=_scaled(ok, metric)).pivot_table(values="_y", index=k2, columns=k1, aggfunc="median")
+        table = table.sort_index().sort_index(axis=1)
         image = ax.imshow(table.to_numpy(dtype=float), origin="lower", aspect="auto", cmap="viridis")
         ax.set_xticks(range(table.shape[1]), [_fmt(v) for v in table.columns],
                       rotation=45, fontsize="x-small")
         ax.set_yticks(range(table.shape[0]), [_fmt(v) for v in table.index],
                       fontsize="x-small")
-        ax.set_xlabel(k1)
-        ax.set_ylabel(k2)
-        ax.set_title(metric, fontsize="small")
-        fig.colorbar(image, ax=ax)
-    fig.suptitle(f"median of each metric over {k1} x {k2}")
+        ax.set_xlabel(axis_label(k1))
+        ax.set_ylabel(axis_label(k2))
+        ax.set_title(display(metric)[0], fontsize="small")
+        fig.colorbar(image, ax=ax, label=display(metric)[1] or None)
+    fig.suptitle(f"median of each metric over {display(k1)[0]} × {display(k2)[0]}")
     return fig
 
 
 def _histograms(ok: pd.DataFrame, metrics: Sequence[str]) -> Figure:
     fig, axes = _grid(len(metrics))
     for ax, metric in zip(axes, metrics):
-        values = ok[metric].dropna().to_numpy(dtype=float)
+        values = _scaled(ok, metric).dropna().to_numpy(dtype=float)
         bins = int(np.clip(np.sqrt(values.size), 10, 50))
         ax.hist(values, bins=bins, color="0.6")
         for q, style in zip((5, 50, 95), (":", "-", ":")):
             v = np.percentile(values, q)
-            ax.axvline(v, color="C3", ls=style, label=f"P{q} = {v:.4g}")
-        ax.set_xlabel(metric)
+            ax.axvline(v, color="C3", ls=style, label=f"P{q} = {_fmt(v)} {display(metric)[1]}".strip())
+        ax.set_xlabel(axis_label(metric))
         ax.set_ylabel("cases")
+        ax.set_title(display(metric)[0], fontsize="small")
         ax.legend(fontsize="x-small")
     fig.suptitle(f"distribution of the metrics over {len(ok)} ok cases")
     return fig
@@ -199,10 +219,10 @@ def _sensitivity(ok: pd.DataFrame, inputs: list[str], metrics: Sequence[str]) ->
     for ax, metric in zip(axes, outputs):
         src = table.loc[order, metric]
         ax.barh(range(len(order)), src.fillna(0.0), color=["C0" if v >= 0 else "C3" for v in src.fillna(0.0)])
-        ax.set_yticks(range(len(order)), order, fontsize="x-small")
+        ax.set_yticks(range(len(order)), [display(k)[0] for k in order], fontsize="x-small")
         ax.axvline(0.0, color="k", lw=0.8)
         ax.set_xlim(-1.05, 1.05)
-        ax.set_xlabel("SRC")
-        ax.set_title(f"{metric} (R² = {table.loc[R2, metric]:.2f})", fontsize="small")
+        ax.set_xlabel("standardized regression coefficient (-)")
+        ax.set_title(f"{display(metric)[0]} (R² = {table.loc[R2, metric]:.2f})", fontsize="small")
     fig.suptitle("standardized regression coefficients (meaningful where R² is high)")
     return fig

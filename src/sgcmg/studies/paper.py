@@ -258,7 +258,8 @@ def _closed_loop_mode(loop, p: Params) -> dict | None:
     d = p.derived()
     if not p.harmonic:
         return None
-    s = np.log(loop.closed_loop.poles().astype(complex)) / loop.Ts
+    z = loop.closed_loop.poles().astype(complex)
+    s = np.log(z[np.abs(z) > 1e-12]) / loop.Ts   # poles at z = 0 (pure delays) have no frequency
     s = s[s.imag > 0]
     lo, hi = 2 * math.pi * 0.5 * d.antiresonance_frequency, 2 * math.pi * 2.0 * d.resonance_frequency
     s = s[(np.abs(s) > lo) & (np.abs(s) < hi)]

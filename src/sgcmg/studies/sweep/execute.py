@@ -7,6 +7,7 @@ import hashlib
 import importlib
 import itertools
 import json
+import logging
 import os
 import sys
 import time
@@ -243,8 +244,11 @@ def run_sweep(
                         _execute_dask(client, run_batch, spec, chunks, done)
                 else:
                     n = workers or os.cpu_count() or 1
+                    # Worker and nanny chatter (start-up, shutdown timeouts) is not the user's business:
+                    # failed cases are rows of the table, and errors still show.
                     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                      dashboard_address="127.0.0.1:0") as cluster, Client(cluster) as client:
+                                      dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR) as cluster, \
+                            Client(cluster) as client:
                         _execute_dask(client, run_batch, spec, chunks, done)
         finally:
             bar.close()
