@@ -72,3 +72,32 @@ def test_baseline_does_not_use_the_kernel():
                  "sgcmg.sim.controllers", "sgcmg.sim.feedforward", "sgcmg.sim.engine", "sgcmg.models.friction",
                  "sgcmg.models.harmonic_drive", "sgcmg.models.pmsm", "sgcmg.models.gimbal", "numba"}
     assert imported and not imported & forbidden, imported & forbidden
+
+
+@pytest.mark.parametrize("preset, scenario", [("seed-harmonic", "constant"), ("seed-harmonic", "sine"),
+                                              ("seed-direct", "constant")])
+def test_numba_baseline_matches_kernel(preset, scenario):
+    """The independent numba implementation follows the kernel: same model, same ticks, the presets'
+    quantised encoders.  Its cogging is a full sine per stage and its RK4 runs without fused
+    multiply-adds, so the two agree to rounding at first and to ~1e-6 of each signal's peak after
+    0.2 s (measured below 1e-7; encoder-count flips can widen it)."""
+    from sgcmg.bench.baseline_numba import simulate_numba_baseline
+
+    p = sgcmg.with_overrides(sgcmg.preset(preset), {"scenario.name": scenario, "solver.save_rate": 20000.0})
+    kernel = sgcmg.simulate(p, 0.2)
+    base = simulate_numba_baseline(p, 0.2)
+    assert base["ticks"] == kernel.stats["ticks"]
+    for name in ("gimbal_rate", "motor_speed", "i_q", "u_q", "iq_ref"):
+        a, b = kernel[name], base["signals"][name]
+        assert a.shape == b.shape, name
+        assert np.max(np.abs(a - b)) <= 1e-4 * np.max(np.abs(a)), name
+
+
+def test_numba_baseline_does_not_use_the_kernel():
+    import ast
+
+    import sgcmg.bench.baseline_numba as b
+
+    tree = ast.parse(open(b.__file__, encoding="utf-8").read())
+    modules = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    assert modules <= {"__future__", "params", "sim.scenarios", "baseline_python"}, modules

@@ -52,10 +52,14 @@ def _choose_target() -> dict:
     for that CPU's model: on an AVX-512 Xeon that schedule was 2-4 times slower
     than on the machine the kernel was tuned on.  One explicit target gives the
     same code, the same speed class and the same floating-point results on
-    every modern x86 machine, Intel and AMD.  A user's ``NUMBA_CPU_NAME`` wins;
-    other architectures (arm64) keep the host target.
+    every modern x86 machine, Intel and AMD.  A user's ``NUMBA_CPU_NAME`` wins
+    (``host`` for LLVM's own choice); other architectures (arm64) keep the host target.
     """
     host = ll.get_host_cpu_name()
+    if numba.config.CPU_NAME == "host":  # LLVM's own choice for this CPU, name and features
+        numba.config.CPU_NAME = None
+        numba.config.CPU_FEATURES = None
+        return {"name": host, "features": "host", "host": host, "chosen_by": "NUMBA_CPU_NAME=host"}
     if numba.config.CPU_NAME is not None:
         return {"name": numba.config.CPU_NAME, "features": numba.config.CPU_FEATURES or "host",
                 "host": host, "chosen_by": "NUMBA_CPU_NAME"}

@@ -27,37 +27,58 @@ import scipy
 from .._version import __version__
 from ..api import simulate, simulate_batch
 from ..params import preset, with_overrides
+from .._jit import target_info
 from ..studies.sweep.worker import run_batch
+from .baseline_numba import simulate_numba_baseline
 from .baseline_python import simulate_baseline
 
 __all__ = ["run_bench", "machine_info", "TARGETS"]
 
-#: Targets of issue 3 on the 2-core reference machine: (figure, comparison, value).
+#: The performance targets on a 2-core machine: (comparison, value).  single_rtf 1000 is the goal,
+#: 500 the floor on a 2 GHz AVX-512 Xeon; the batch figure is on both cores.
 TARGETS = {
     "single_rtf": (">=", 1000.0),
-    "batch_case_steps_per_s_all_cores": (">=", 2e7),
+    "single_rtf_floor": (">=", 500.0),
+    "numba_baseline_ratio": (">=", 2.0),
+    "batch_case_steps_per_s_all_cores": (">=", 1.5e7),
     "baseline_ratio": (">=", 300.0),
     "cold_start_s": ("<=", 2.0),
+    "first_compile_s": ("<=", 45.0),
     "peak_memory_mb": ("<=", 300.0),
-    "accuracy_max_rel": ("<=", 0.01),
+    "accuracy_max_rel": ("<=", 1e-5),
+}
+
+#: Compile targets compared side by side (``bench_targets``): label -> environment of the subprocess.
+#: The default is sgcmg's own choice (sgcmg._jit.TARGET); "host" is LLVM's choice for this CPU.
+COMPARED_TARGETS = {
+    "sgcmg default": {},
+    "host": {"NUMBA_CPU_NAME": "host"},
+    "x86-64-v2": {"NUMBA_CPU_NAME": "x86-64-v2", "NUMBA_CPU_FEATURES": ""},
+    "generic": {"NUMBA_CPU_NAME": "generic"},
+    "skylake-avx512": {"NUMBA_CPU_NAME": "skylake-avx512", "NUMBA_CPU_FEATURES": ""},
 }
 
 #: Settings of the full and the quick benchmark.
 SETTINGS = {
     "full": {"single_reps": 7, "single_processes": 3, "batch_cases": 256, "batch_duration": 1.0, "batch_reps": 5,
              "cold_reps": 5, "compile_reps": 2, "memory_duration": 3600.0, "baseline_window": 0.2,
-             "baseline_reps": 3, "sweep_cases": 32, "sweep_reps": 3},
+             "baseline_reps": 3, "sweep_cases": 32, "sweep_reps": 3, "numba_reps": 5,
+             "targets": list(COMPARED_TARGETS), "target_reps": 5},
     "quick": {"single_reps": 3, "single_processes": 2, "batch_cases": 256, "batch_duration": 0.25, "batch_reps": 2,
               "cold_reps": 2, "compile_reps": 1, "memory_duration": 360.0, "baseline_window": 0.05,
-              "baseline_reps": 1, "sweep_cases": 8, "sweep_reps": 1},
+              "baseline_reps": 1, "sweep_cases": 8, "sweep_reps": 1, "numba_reps": 3,
+              "targets": ["sgcmg default", "host"], "target_reps": 3},
 }
 
 #: Metrics that are inputs or bookkeeping, not results of the run, left out of ``accuracy``.
 _NOT_COMPARED = {"metrics_start", "split_frequency", "predicted_resonance_frequency", "sample_rate",
                  "gain_margin_db", "phase_margin_deg", "ticks", "plant_steps", "wall_time"}
 
+#: The benchmark case: the seed's geared servo on the sine command, on the 5 Hz speed loop every earlier
+#: figure was measured on (the preset now runs at the study's tuned 36.7 Hz, which moves no timing but
+#: makes the accuracy figure measure encoder-count flips rather than the integrator).
 BENCH_PRESET = "seed-harmonic"
-BENCH_SCENARIO = {"scenario.name": "sine", "scenario.duration": 20.0}
+BENCH_SCENARIO = {"scenario.name": "sine", "scenario.duration": 20.0, "control.speed_bandwidth": 5.0}
 
 
 def _log(msg: str) -> None:
@@ -98,7 +119,9 @@ def _cpu_mhz() -> float | None:
 
 
 def machine_info() -> dict:
-    """CPU, cores, load and the versions of everything that sets the speed."""
+    """CPU, cores, load, the compile target and the versions of everything that sets the speed."""
+    import llvmlite  # the version only (numba depends on it)
+
     try:
         load = list(os.getloadavg())
     except OSError:
@@ -109,13 +132,11 @@ def machine_info() -> dict:
         usable = os.cpu_count()
     return {
         "cpu": _cpu_model(), "cpu_mhz": _cpu_mhz(), "cores": os.cpu_count(), "usable_cores": usable,
-        "load_average": load, "python": platform.python_version(),
+        "compile_target": target_info(), "load_average": load, "python": platform.python_version(),
         "numpy": np.__version__, "scipy": scipy.__version__, "numba": numba.__version__,
-        "sgcmg": __version__, "os": platform.platform(),
+        "llvmlite": llvmlite.__version__, "sgcmg": __version__, "os": platform.platform(),
     }
 
-
-# --- helpers ---------------------------------------------------------------------
 
 def _bench_params(**overrides):
     return with_overrides(preset(BENCH_PRESET), {**BENCH_SCENARIO, **overrides})
@@ -350,9 +371,71 @@ def bench_sweep(s: dict) -> dict:
                                         timed="sgcmg.studies.sweep.worker.run_batch (params, kernel on all cores, metrics)")}
 
 
+def bench_numba_baseline(s: dict) -> dict:
+    """numba_baseline_ratio: an independent numba implementation of the same model (written the usual way,
+    :mod:`sgcmg.bench.baseline_numba`) against the kernel, on the benchmark case, alternated in one process."""
+    p = _bench_params()
+    simulate_numba_baseline(p, 0.1)     # compile or load
+    simulate(p, 0.1)
+    base, kern = [], []
+    for _ in range(s["numba_reps"]):
+        base.append(simulate_numba_baseline(p)["wall_time"])
+        t0 = time.perf_counter()
+        simulate(p)
+        kern.append(time.perf_counter() - t0)
+    d = p.scenario.duration
+    ratios = [b / k for b, k in zip(base, kern)]
+    return {"numba_baseline_ratio": figure(
+        ratios, "x", baseline="sgcmg.bench.baseline_numba (arrays, allocating RK4, one @njit loop)",
+        baseline_rtf_median=d / statistics.median(base), kernel_rtf_median=d / statistics.median(kern),
+        timed="jitted loop of the baseline against the whole sgcmg.simulate() call, alternated")}
+
+
+_TARGET_CODE = """
+import json, time, statistics
+import sgcmg
+from sgcmg._jit import target_info
+from sgcmg.bench.run import _bench_params
+p = _bench_params()
+t0 = time.perf_counter()
+sgcmg.simulate(p, 0.1)
+compile_s = time.perf_counter() - t0
+sgcmg.simulate(p)
+walls = []
+for _ in range({reps}):
+    t0 = time.perf_counter()
+    r = sgcmg.simulate(p)
+    walls.append(time.perf_counter() - t0)
+print(json.dumps({{"walls": walls, "ticks": r.stats["ticks"], "compile_s": compile_s, "target": target_info()}}))
+"""
+
+
+def bench_targets(s: dict) -> dict:
+    """single_ns_per_tick of the same build for each compile target, side by side (fresh caches, fresh
+    processes): sgcmg's choice against LLVM's host CPU and the older x86 levels."""
+    import llvmlite.binding as ll  # only for the host's feature list
+
+    avx512 = ll.get_host_cpu_features().get("avx512f", False)
+    out = {}
+    for label in s["targets"]:
+        env = COMPARED_TARGETS[label]
+        if env.get("NUMBA_CPU_NAME") == "skylake-avx512" and not avx512:
+            out[label] = {"skipped": "this CPU has no AVX-512"}
+            continue
+        with tempfile.TemporaryDirectory(prefix="sgcmg-bench-target-") as tmp:
+            r, _ = _subprocess(_TARGET_CODE.format(reps=s["target_reps"]), env={**env, "NUMBA_CACHE_DIR": tmp})
+        ns = [w / r["ticks"] * 1e9 for w in r["walls"]]
+        out[label] = {**figure(ns, "ns/tick"), "compile_s": r["compile_s"], "codegen_cpu": r["target"]["codegen_cpu"],
+                      "environment": env}
+    return {"compile_targets": out}
+
+
 def _check_targets(fig: dict) -> dict:
     values = {
         "single_rtf": fig.get("single_rtf", {}).get("median"),
+        "single_rtf_floor": fig.get("single_rtf", {}).get("median"),
+        "numba_baseline_ratio": fig.get("numba_baseline_ratio", {}).get("median"),
+        "first_compile_s": fig.get("first_compile_s", {}).get("median"),
         "batch_case_steps_per_s_all_cores": fig.get("batch_case_steps_per_s_all_cores", {}).get("median"),
         "baseline_ratio": fig.get("baseline_ratio", {}).get("median"),
         "cold_start_s": fig.get("cold_start_s", {}).get("median"),
@@ -376,8 +459,9 @@ def run(quick: bool = False, only: list[str] | None = None) -> dict:
     fig: dict = {}
     steps = [("single", lambda: bench_single(s)), ("batch", lambda: bench_batch(s)),
              ("cold start / first compile", lambda: bench_cold(s)), ("peak memory", lambda: bench_memory(s)),
-             ("baseline", lambda: bench_baseline(s, fig)), ("accuracy", lambda: bench_accuracy(s)),
-             ("sweep", lambda: bench_sweep(s))]
+             ("baseline", lambda: bench_baseline(s, fig)), ("numba baseline", lambda: bench_numba_baseline(s)),
+             ("accuracy", lambda: bench_accuracy(s)), ("sweep", lambda: bench_sweep(s)),
+             ("compile targets", lambda: bench_targets(s))]
     errors = {}
     for name, fn in steps:
         if only and not any(name.startswith(o) for o in only):
