@@ -167,17 +167,32 @@ print(json.dumps({"import_s": t1 - t0, "run_s": t2 - t1, "total_s": t2 - t0}))
 
 _MEMORY_CODE = """
 import json, resource, sys, time
+
+
+def peak_kb():
+    # VmHWM: the peak resident set of this process image.  ru_maxrss would also count the parent's
+    # memory at the fork that started this process (Linux carries it over across exec).
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+
 import sgcmg
 d = float(sys.argv[1]) if len(sys.argv) > 1 else {duration!r}
 p = sgcmg.with_overrides(sgcmg.preset("seed-harmonic"),
                          {{"scenario.name": "sine", "solver.save_rate": 100.0}})
-r0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+r0 = peak_kb()
 sgcmg.simulate(p, 1.0)
-r1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+r1 = peak_kb()
 t = time.perf_counter()
 r = sgcmg.simulate(p, d)
 wall = time.perf_counter() - t
-r2 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+r2 = peak_kb()
 print(json.dumps({{"import_kb": r0, "warm_kb": r1, "peak_kb": r2, "samples": int(r.t.size),
                    "signals": len(r.signals), "wall_s": wall}}))
 """
@@ -316,7 +331,7 @@ def bench_memory(s: dict) -> dict:
     return {"peak_memory_mb": figure(
         [r["peak_kb"] / kb], "MB", duration_s=d, save_rate_hz=100.0, samples=r["samples"],
         signals=r["signals"], after_import_mb=r["import_kb"] / kb, after_1s_run_mb=r["warm_kb"] / kb,
-        run_wall_s=r["wall_s"], measured="ru_maxrss of a fresh process")}
+        run_wall_s=r["wall_s"], measured="VmHWM (peak resident set) of a fresh process")}
 
 
 def bench_baseline(s: dict, single: dict) -> dict:

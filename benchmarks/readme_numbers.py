@@ -1,0 +1,173 @@
+"""Regenerate the measured numbers of the README from runs made here, and say where they were made.
+
+The README's number blocks sit between markers ``<!-- numbers:NAME -->`` and
+``<!-- /numbers:NAME -->``; this script replaces each block's content:
+
+* ``main-job``: the README's main command (the geared preset, constant 2 deg/s, 20 s), its metrics;
+* ``study``: the seed study's four cases and its headline checks, from a full ``sgcmg paper``;
+* ``sweep``: the example sweep's wall time;
+* ``performance``: the figures of a ``sgcmg bench`` JSON (given, or the newest in benchmarks/results).
+
+It also redraws the README's figures in docs/figures from the same runs.
+
+    python benchmarks/readme_numbers.py                 # runs the main job, the study and the sweep
+    python benchmarks/readme_numbers.py --paper out/paper --bench benchmarks/results/bench-...json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import sgcmg
+from sgcmg.bench.run import machine_info
+
+REPO = Path(__file__).resolve().parents[1]
+DEG = 180.0 / math.pi
+
+
+def _machine_line(m: dict | None = None) -> str:
+    m = m or machine_info()
+    target = m.get("compile_target", {})
+    return (f"*Measured on {m['cpu']} ({m['usable_cores']} cores), Python {m['python']}, numba {m['numba']}, "
+            f"compile target {target.get('codegen_cpu', '?')}, {time.strftime('%Y-%m-%d')}.*")
+
+
+FIGURES = REPO / "docs" / "figures"
+
+
+def main_job() -> str:
+    run = sgcmg.simulate("seed-harmonic")
+    m = run.metrics()
+    sine = sgcmg.simulate(sgcmg.with_overrides(sgcmg.preset("seed-harmonic"), {"scenario.name": "sine"}))
+    sine.plot(FIGURES / "run-seed-harmonic-sine.png")
+    rows = [("rate error RMS", m["rate_error_rms"]), ("low-frequency RMS (below 5 Hz)", m["rate_error_lowfreq_rms"]),
+            ("high-frequency RMS", m["rate_error_highfreq_rms"]), ("largest error", m["rate_error_max"])]
+    lines = ["| metric (from 5 s) | deg/s | rad/s |", "|---|---|---|"]
+    lines += [f"| {name} | {v * DEG:.4g} | {v:.4g} |" for name, v in rows]
+    lines.append(f"| largest error line above 5 Hz | {m['resonance_peak_frequency']:.4g} Hz (predicted resonance "
+                 f"{m['predicted_resonance_frequency']:.4g} Hz) | |")
+    lines.append(f"| gain / phase margin | {m['gain_margin_db']:.3g} dB / {m['phase_margin_deg']:.3g}° | |")
+    return "\n".join(lines) + "\n\n" + _machine_line()
+
+
+def study(paper_dir: Path | None) -> str:
+    if paper_dir is None:
+        paper_dir = Path(tempfile.mkdtemp(prefix="sgcmg-readme-")) / "paper"
+        subprocess.run([sys.executable, "-m", "sgcmg", "paper", "--out", str(paper_dir)], check=True)
+    data = json.loads((paper_dir / "metrics.json").read_text())
+    shutil.copyfile(paper_dir / "zero_crossing.png", FIGURES / "study-zero-crossing.png")
+    shutil.copyfile(paper_dir / "spectrum.png", FIGURES / "study-spectrum.png")
+
+    def case(label, sc):
+        return next(c for c in data["cases"] if c["label"] == label and c["scenario"] == sc)
+
+    lines = ["| case | tuned bandwidth | low-freq. RMS | high-freq. RMS | zero-crossing max | "
+             "largest error line above 5 Hz |", "|---|---|---|---|---|---|"]
+    for label, sc, title in (("harmonic", "constant", "harmonic, constant 2 deg/s"),
+                             ("direct", "constant", "direct, constant 2 deg/s"),
+                             ("harmonic", "sine", "harmonic, sine 10 sin(πt/5) deg/s"),
+                             ("direct", "sine", "direct, sine")):
+        c = case(label, sc)
+        zc = c["zero_crossing_error_max"]
+        peak = c["resonance_peak_frequency"]
+        lines.append(f"| {title} | {c['speed_bandwidth']:.3g} Hz | {c['rate_error_lowfreq_rms'] * DEG:.3g} | "
+                     f"{c['rate_error_highfreq_rms'] * DEG:.3g} | {'—' if zc is None else f'{zc * DEG:.3g}'} | "
+                     f"{'—' if peak is None else f'{peak:.4g} Hz'} |")
+    checks = {(c["check"], c["scenario"]): c for c in data["checks"]}
+    lf_c, lf_s = checks[("lowfreq", "constant")], checks[("lowfreq", "sine")]
+    zc = checks[("zero_crossing", "sine")]
+    sup = data["suppression_checks"]
+    ff = {c["scenario"]: c for c in sup if c["check"] == "suppression" and c.get("label") == "harmonic+ff"}
+    lines += ["", "Rates in deg/s, metrics from 5 s; constant 20 s, sine 30 s.  Direct/harmonic low-frequency "
+              f"ratio: constant {lf_c['ratio']:.3g}×, sine {lf_s['ratio']:.3g}×; zero-crossing ratio "
+              f"{zc['ratio']:.3g}×.  With model-based feedforward (harmonic+ff) the high-frequency error falls "
+              f"{ff['constant']['highfreq_ratio']:.3g}× (constant) and {ff['sine']['highfreq_ratio']:.3g}× (sine).  "
+              f"The study ran in {data['total_time']:.0f} s.", "", _machine_line()]
+    return "\n".join(lines)
+
+
+def sweep() -> str:
+    out = Path(tempfile.mkdtemp(prefix="sgcmg-readme-sweep-")) / "sweep"
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "sgcmg", "sweep", str(REPO / "examples" / "ratio-stiffness.toml"),
+                    "--out", str(out), "--no-progress"], check=True)
+    wall = time.perf_counter() - t0
+    plots = Path(tempfile.mkdtemp(prefix="sgcmg-readme-plots-"))
+    subprocess.run([sys.executable, "-m", "sgcmg", "plot-sweep", str(out), "--out", str(plots)], check=True,
+                   stdout=subprocess.DEVNULL)
+    shutil.copyfile(plots / "line_harmonic_drive.ratio.png", FIGURES / "sweep-ratio-stiffness.png")
+    return f"The example sweep (200 cases of 10 s) took {wall:.0f} s.\n\n" + _machine_line()
+
+
+def performance(bench_file: Path | None) -> str:
+    if bench_file is None:
+        files = sorted((REPO / "benchmarks" / "results").glob("bench-*-full.json"))
+        if not files:
+            raise SystemExit("no full benchmark JSON in benchmarks/results; run benchmarks/run.sh first")
+        bench_file = files[-1]
+    r = json.loads(Path(bench_file).read_text())
+    f = r["figures"]
+
+    def med(name, fmt="{:.3g}"):
+        return fmt.format(f[name]["median"]) if name in f else "—"
+
+    rows = [
+        ("`single_rtf` (20 s seed sine, 5 Hz loop)", f"{med('single_rtf', '{:.0f}')} "
+         f"({med('single_ns_per_tick', '{:.0f}')} ns per tick)", "≥ 1000 goal, ≥ 500 floor"),
+        ("`numba_baseline_ratio` (an independent numba implementation)", f"{med('numba_baseline_ratio')}×", "≥ 2"),
+        ("`batch_case_steps_per_s`, 1 thread / all cores",
+         f"{med('batch_case_steps_per_s_1_thread')} / {med('batch_case_steps_per_s_all_cores')}", "≥ 1.5e7 on 2 cores"),
+        ("`baseline_ratio` (against `solve_ivp` + Python controllers)", f"{med('baseline_ratio', '{:.0f}')}×", "≥ 300"),
+        ("`cold_start_s` / `first_compile_s`", f"{med('cold_start_s')} s / {med('first_compile_s')} s",
+         "≤ 2 s / ≤ 45 s"),
+        ("`peak_memory_mb` (3600 s at 100 Hz)", f"{med('peak_memory_mb', '{:.0f}')} MB", "≤ 300 MB"),
+        ("`accuracy` (against a quarter of the plant step)", f"{f['accuracy']['max']:.2g}" if "accuracy" in f else "—",
+         "≤ 1e-5"),
+    ]
+    lines = ["| figure | measured | target |", "|---|---|---|"] + [f"| {a} | {b} | {c} |" for a, b, c in rows]
+    targets = f.get("compile_targets", {})
+    if targets:
+        lines += ["", "The same build for other compile targets (ns per tick): " + ", ".join(
+            f"{k} {v['median']:.0f}" for k, v in targets.items() if "median" in v) + "."]
+    lines += ["", _machine_line(r["machine"]) + f" From `{Path(bench_file).relative_to(REPO)}`."]
+    return "\n".join(lines)
+
+
+def replace_block(text: str, name: str, content: str) -> str:
+    pattern = re.compile(rf"(<!-- numbers:{name} -->\n).*?(\n<!-- /numbers:{name} -->)", re.S)
+    if not pattern.search(text):
+        raise SystemExit(f"README.md has no block <!-- numbers:{name} --> ... <!-- /numbers:{name} -->")
+    return pattern.sub(lambda m: m.group(1) + content + m.group(2), text)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--paper", type=Path, help="a finished full `sgcmg paper` folder to read instead of running it")
+    ap.add_argument("--bench", type=Path, help="a `sgcmg bench` JSON (default: the newest full one in "
+                                               "benchmarks/results)")
+    ap.add_argument("--only", action="append", choices=("main-job", "study", "sweep", "performance"))
+    args = ap.parse_args(argv)
+    readme = REPO / "README.md"
+    text = readme.read_text(encoding="utf-8")
+    blocks = {"main-job": main_job, "study": lambda: study(args.paper), "sweep": sweep,
+              "performance": lambda: performance(args.bench)}
+    for name, make in blocks.items():
+        if args.only and name not in args.only:
+            continue
+        print(f"readme_numbers: {name} ...", file=sys.stderr)
+        text = replace_block(text, name, make())
+    readme.write_text(text, encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
