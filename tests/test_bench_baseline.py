@@ -52,22 +52,34 @@ def test_baseline_matches_kernel_sine_quantised_encoders():
     _compare(p, 0.05, TOL)
 
 
-def test_baseline_does_not_use_the_kernel():
-    """The baseline imports none of the kernel's modules or laws (any form of import, anywhere in the file)."""
+def _imported_modules(source: str, package: str) -> set[str]:
+    """Every module and name ``source`` imports, in any form and anywhere (also inside functions)."""
     import ast
 
-    import sgcmg.bench.baseline_python as b
-
-    tree = ast.parse(open(b.__file__, encoding="utf-8").read())
     imported = set()
-    for node in ast.walk(tree):
+    for node in ast.walk(ast.parse(source)):
         if isinstance(node, ast.Import):
             imported.update(a.name for a in node.names)
         elif isinstance(node, ast.ImportFrom):
-            base = "sgcmg.bench" if node.level == 1 else "sgcmg" if node.level == 2 else ""
+            base = package.rsplit(".", node.level - 1)[0] if node.level else ""
             stem = ".".join(x for x in (base, node.module) if x)
             imported.add(stem)
             imported.update(f"{stem}.{a.name}" for a in node.names)
+    return imported
+
+
+def test_import_collector_sees_every_form_of_import():
+    src = ("import numpy as np\nfrom ..sim import kernel\nfrom . import baseline_numba\n"
+           "def f():\n    import sgcmg  # inside a function\n    return sgcmg\n")
+    assert _imported_modules(src, "sgcmg.bench") >= {"numpy", "sgcmg", "sgcmg.sim.kernel",
+                                                     "sgcmg.bench.baseline_numba"}
+
+
+def test_baseline_does_not_use_the_kernel():
+    """The baseline imports none of the kernel's modules or laws (any form of import, anywhere in the file)."""
+    import sgcmg.bench.baseline_python as b
+
+    imported = _imported_modules(open(b.__file__, encoding="utf-8").read(), "sgcmg.bench")
     forbidden = {"sgcmg", "sgcmg.api", "sgcmg.sim.kernel", "sgcmg.sim.plant", "sgcmg.sim.integrators",
                  "sgcmg.sim.controllers", "sgcmg.sim.feedforward", "sgcmg.sim.engine", "sgcmg.models.friction",
                  "sgcmg.models.harmonic_drive", "sgcmg.models.pmsm", "sgcmg.models.gimbal", "numba"}
@@ -94,10 +106,10 @@ def test_numba_baseline_matches_kernel(preset, scenario):
 
 
 def test_numba_baseline_does_not_use_the_kernel():
-    import ast
-
+    """It may read the parameter set and the scenario tables, nothing of the kernel or its laws."""
     import sgcmg.bench.baseline_numba as b
 
-    tree = ast.parse(open(b.__file__, encoding="utf-8").read())
-    modules = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
-    assert modules <= {"__future__", "params", "sim.scenarios", "baseline_python"}, modules
+    imported = _imported_modules(open(b.__file__, encoding="utf-8").read(), "sgcmg.bench")
+    packages = {m for m in imported if m.startswith("sgcmg")}
+    allowed = ("sgcmg.params", "sgcmg.sim.scenarios", "sgcmg.bench.baseline_python")
+    assert packages and all(m.startswith(allowed) for m in packages), packages

@@ -1,6 +1,6 @@
 """Property-based tests over parameter files, CSV tables and command lines.
 
-The contract (interface.md, issue 4): every input either runs or is answered
+The contract (README, "Bad input, broken runs"): every input either runs or is answered
 with exit 2 and ONE line on stderr that names the file and the key or line,
 never a traceback and never exit 1 for an input error.  Most examples only
 parse and validate (``sgcmg validate`` / ``sgcmg params``, in-process); the

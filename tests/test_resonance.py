@@ -1,4 +1,4 @@
-"""Tests of the resonance tooling (issue 5): identification, notch schedule, disturbance observer.
+"""Tests of the resonance tooling: identification, notch schedule, disturbance observer.
 
 References: docs/parameters.md §V3 (two-inertia f_a, f_r), V5 (mesh friction at
 4.189 rad/s), V6 (steady torque balance at 2 deg/s); the tangent stiffness of

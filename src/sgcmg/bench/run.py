@@ -74,9 +74,9 @@ SETTINGS = {
 _NOT_COMPARED = {"metrics_start", "split_frequency", "predicted_resonance_frequency", "sample_rate",
                  "gain_margin_db", "phase_margin_deg", "ticks", "plant_steps", "wall_time"}
 
-#: The benchmark case: the seed's geared servo on the sine command, on the 5 Hz speed loop every earlier
-#: figure was measured on (the preset now runs at the study's tuned 36.7 Hz, which moves no timing but
-#: makes the accuracy figure measure encoder-count flips rather than the integrator).
+#: The benchmark case: the seed's geared servo on the sine command with a 5 Hz speed loop.  The
+#: timing does not depend on the bandwidth; at the preset's 36.7 Hz the accuracy figure would measure
+#: encoder-count flips (2.5e-4) rather than the integrator (7.5e-6).
 BENCH_PRESET = "seed-harmonic"
 BENCH_SCENARIO = {"scenario.name": "sine", "scenario.duration": 20.0, "control.speed_bandwidth": 5.0}
 

@@ -14,7 +14,7 @@ What it does, in order (each step is one line of progress on stderr):
    friction and cogging level, and a design curve against the gear ratio
    (each ratio tuned by the same rule); the resonance predicted, identified by a
    chirp, the notch design and the load shift (:mod:`sgcmg.studies.resonance`),
-   and the resonance-suppression checks of issue 5;
+   and the resonance-suppression checks;
 5. figures, ``metrics.json`` and a self-contained ``report.html``, written
    into a staging folder that is renamed into place only when complete.
 
@@ -95,14 +95,16 @@ MAIN_SIGNALS = ["gimbal_rate_cmd", "gimbal_rate", "output_torque", "motor_speed"
                 "flexspline_torque", "twist", "bearing_friction", "mesh_friction"]
 CURVE_SIGNALS = ["gimbal_rate_cmd", "gimbal_rate", "output_torque"]
 
-#: Check thresholds of the issue.
+#: Thresholds of the seed's conclusions as checked here: the direct drive's low-frequency and
+#: zero-crossing errors at least these many times the geared servo's, the error-spectrum peak within
+#: this fraction of the predicted resonance.
 LOWFREQ_RATIO = 5.0
 ZERO_CROSSING_RATIO = 3.0
 RESONANCE_TOLERANCE = 0.05
 #: Largest relative change of a metric between the run and its rerun at half the plant step.
 CONVERGENCE_TOLERANCE = 0.01
 
-#: Resonance suppression (issue 5): high-frequency RMS at least this many times lower than the plain
+#: Resonance suppression: high-frequency RMS at least this many times lower than the plain
 #: harmonic drive's, low-frequency RMS at most this fraction higher, margins at least these, and the
 #: identified resonance within this fraction of the predicted one on the linearised plant.
 SUPPRESSION_HF_RATIO = 10.0
@@ -146,7 +148,7 @@ def _batch(params: list[Params], duration: float, signals) -> list:
 
 
 def _metrics(result, linear: bool = True) -> dict:
-    """The spec's metrics plus the study's extras (success flag, resonance-band peak)."""
+    """The run metrics (the result-file contract) plus the study's extras (success flag, resonance-band peak)."""
     if not result.success:
         return {"success": False, "message": result.message}
     m = run_metrics(result, linear=linear)
@@ -158,7 +160,7 @@ def _metrics(result, linear: bool = True) -> dict:
 def _band_peak(result) -> float | None:
     """Largest error-spectrum peak between 0.7·f_a and 1.3·f_r (harmonic drive), Hz.
 
-    The spec's ``resonance_peak_frequency`` searches everything above the split
+    The run metric ``resonance_peak_frequency`` searches everything above the split
     frequency, where in the sine case the skirt of the low-frequency error is
     the largest local maximum; this looks only where the two-inertia mode lives.
     """
@@ -183,7 +185,7 @@ def _find(cases: list[dict], label: str, scenario: str) -> dict | None:
 
 
 def evaluate_checks(cases: list[dict]) -> list[dict]:
-    """The issue's checks on the 'harmonic' and 'direct' cases, one dict per check and scenario."""
+    """The seed's conclusions as checks on the 'harmonic' and 'direct' cases, one dict per check and scenario."""
     out = []
     for sc in SCENARIOS:
         h, d = _find(cases, "harmonic", sc), _find(cases, "direct", sc)
@@ -212,7 +214,7 @@ def evaluate_checks(cases: list[dict]) -> list[dict]:
 
 
 def evaluate_suppression_checks(cases: list[dict], linear: dict, resonance: dict | None) -> list[dict]:
-    """Issue 5's checks: every ``harmonic+…`` case against the plain harmonic drive in its scenario, the
+    """The resonance-suppression checks: every ``harmonic+…`` case against the plain harmonic drive in its scenario, the
     margins of every configuration (``linear``: :func:`linear_summary` by label), and the identified
     resonance against the predicted one."""
     out = []
