@@ -15,7 +15,7 @@ import math
 
 from .._jit import law, vectorized
 
-__all__ = ["base_coupling_torque", "output_torque", "base_coupling_torque_array"]
+__all__ = ["base_coupling_torque", "output_torque", "output_torque_vector", "base_coupling_torque_array"]
 
 
 @law
@@ -50,6 +50,38 @@ def output_torque(h, delta_rate, w_z):
     ``h·(δ̇ + ω_z)`` about −y_g.
     """
     return h * (delta_rate + w_z)
+
+
+@law
+def output_torque_vector(h, delta, delta_rate, w_x, w_y, w_z):
+    """CMG output torque on the spacecraft as a vector in the base frame {g0}, N·m: (τ_x, τ_y, τ_z).
+
+    The rotor momentum h·s, s = (cos δ, sin δ, 0) in {g0}, changes in inertial space at
+    d(h·s)/dt + ω × (h·s) (its rate in the base frame plus the turn of the base at ω); the
+    reaction on the base is
+
+        τ = −h·δ̇·(−sin δ, cos δ, 0) − ω × (h·s)
+          = h·((δ̇ + ω_z)·sin δ, −(δ̇ + ω_z)·cos δ, ω_y·cos δ − ω_x·sin δ).
+
+    Its component along −y_g = (sin δ, −cos δ, 0) is :func:`output_torque`, h·(δ̇ + ω_z); its
+    z-component is h·ω_t (ω_t = −ω_x·sin δ + ω_y·cos δ, the transverse base rate), the
+    gyroscopic torque the gimbal axis carries (:func:`base_coupling_torque`).  Like
+    :func:`output_torque` it counts the rotor's spin momentum only, not the rotor's and the
+    gimbal's own inertia turning with δ̇ and ω.
+
+    Parameters
+    ----------
+    h : float
+        Rotor angular momentum I_w,x·Ω, N·m·s.
+    delta, delta_rate : float
+        Gimbal angle δ (rad) and rate δ̇ (rad/s).
+    w_x, w_y, w_z : float
+        Base angular velocity in {g0}, rad/s.
+    """
+    c = math.cos(delta)
+    s = math.sin(delta)
+    w = delta_rate + w_z
+    return h * w * s, -h * w * c, h * (w_y * c - w_x * s)
 
 
 #: Array entry point: the same compiled law, element-wise.

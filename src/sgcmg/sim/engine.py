@@ -19,7 +19,8 @@ from .pack import initial_controller, initial_state, pack_params
 from .result import SimulationResult
 from .scenarios import Scenario
 
-__all__ = ["SimulationError", "simulate", "simulate_batch", "schedule", "prepare_kernel", "COMPILE_NOTICE"]
+__all__ = ["SimulationError", "simulate", "simulate_batch", "schedule", "prepare_kernel", "failure_message",
+           "COMPILE_NOTICE"]
 
 #: What a first run says while the kernel compiles.
 COMPILE_NOTICE = ("compiling the simulation kernel (once per machine and sgcmg version: about a minute on a "
@@ -80,7 +81,8 @@ def _likely_cause(p: Params) -> str:
     return "; or ".join(causes)
 
 
-def _failure_message(p: Params, code: int, tick: int, x: np.ndarray, dt: float) -> str:
+def failure_message(p: Params, code: int, tick: int, x: np.ndarray, dt: float) -> str:
+    """What a stopped case says: the time (tick·dt, s), what left its bound, the state x and the likely cause."""
     what = "a state became non-finite" if code == STATUS_NONFINITE else (
         f"the current left ±{p.solver.divergence_current_factor:g} x the current limit")
     state = ", ".join(f"{n}={v:.4g}" for n, v in zip(STATE_NAMES, x))
@@ -282,7 +284,7 @@ def simulate_batch(params: Sequence[Params], duration: float | None = None, *, s
         if status[i, 0] != 0:
             n_ok = (int(status[i, 1]) - 1) // save_div + 1  # samples saved before the stop tick
             success = False
-            message = _failure_message(p, int(status[i, 0]), int(status[i, 1]), X[i], dt)
+            message = failure_message(p, int(status[i, 0]), int(status[i, 1]), X[i], dt)
         sig = {name: saved[i, :n_ok, j] for j, name in enumerate(keep)}
         p_run = p if p.scenario.duration == duration else with_overrides(p, {"scenario.duration": duration})
         results.append(SimulationResult(sig["t"], sig, p_run, success, message,

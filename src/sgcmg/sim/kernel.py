@@ -115,9 +115,12 @@ def run_case(p, xs, c, cmd, base, inj, n_ticks, out, status):
         Current added to i_q* at each speed sample, A (frequency-response
         tests), or an empty array for none.
     n_ticks : int
-        Ticks in this chunk (a multiple of speed_div and save_div).
-    out : float[n_ticks // save_div, NS]
-        Saved signals.
+        Ticks in this chunk.  A chunk may start and end at any tick of the clock: the speed
+        samples and the saved samples stay on the whole multiples of speed_div and save_div
+        counted from the run's start (a run's chunks are multiples of both; a co-simulation
+        step need not be).
+    out : float[n_saved, NS]
+        Saved signals; n_saved is the number of multiples of save_div among the chunk's ticks.
     status : int64[2]
         (code, tick) of a stop; code 0 means the chunk ran through.
     """
@@ -133,11 +136,11 @@ def run_case(p, xs, c, cmd, base, inj, n_ticks, out, status):
     x_good = x
     # (θ_ref, sin, cos) of the cogging phase (see sim.plant.motor_torque), carried across chunks in c.
     ref = (c[CTRL.cog_ref_theta], c[CTRL.cog_ref_sin], c[CTRL.cog_ref_cos])
-    speed0 = tick0 // speed_div   # speed samples before this chunk
+    speed0 = -(-tick0 // speed_div)         # speed samples before this chunk's first one
     done = n_ticks
-    j = 0          # speed sample within the chunk
-    to_speed = 0   # ticks until the next speed sample
-    to_save = 0    # ticks until the next saved sample
+    j = 0                                   # speed sample within the chunk
+    to_speed = speed0 * speed_div - tick0   # ticks until the next speed sample
+    to_save = -tick0 % save_div             # ticks until the next saved sample
     n_saved = 0
     for k in range(n_ticks):
         if to_speed == 0:
