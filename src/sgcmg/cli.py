@@ -177,6 +177,20 @@ def cmd_plot_sweep(args) -> int:
     return EXIT_OK
 
 
+def cmd_fmu(args) -> int:
+    from .fmu import build_fmu  # deferred: see above (the FMU's checks bring SciPy)
+
+    p = _params_from_args(args)
+    t0 = time.perf_counter()
+    path, warnings = build_fmu(p, Path(args.out), overwrite=args.overwrite)
+    for key, text in warnings.items():
+        _warn(key, text)
+    print(f"FMI 2.0 co-simulation FMU of the {p.drive.kind} servo ({p.source}) written to {path} "
+          f"in {time.perf_counter() - t0:.1f} s; one communication step = a whole number of "
+          f"{1e6 / p.control.current_loop_rate:g} µs ticks")
+    return EXIT_OK
+
+
 def cmd_bench(args) -> int:
     from .bench import run_bench  # deferred: see above
 
@@ -244,6 +258,13 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", help="figure folder (default DIR/plots)")
     sp.add_argument("--metrics", help="comma-separated metric names")
     sp.set_defaults(func=cmd_plot_sweep)
+
+    sp = sub.add_parser("fmu", help="write an FMI 2.0 co-simulation FMU of the servo")
+    _add_source(sp)
+    sp.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter, e.g. harmonic_drive.ratio=80")
+    sp.add_argument("--out", required=True, help="the FMU file to write, e.g. servo.fmu")
+    sp.add_argument("--overwrite", action="store_true", help="replace an existing file")
+    sp.set_defaults(func=cmd_fmu)
 
     sp = sub.add_parser("bench", help="performance benchmark, JSON on stdout")
     sp.add_argument("--quick", action="store_true", help="fewer repetitions and shorter runs (about a minute)")
