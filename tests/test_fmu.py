@@ -9,10 +9,12 @@ path is the same kernel over the same ticks, so they agree to the bit here.
 from __future__ import annotations
 
 import ctypes
+import json
 import math
 import subprocess
 import sys
 import textwrap
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -330,6 +332,37 @@ def test_other_refusals_name_what_to_do(fmus):
     _refused(s, lambda: s.step(0.0005), "communication point 10.1 s: the FMU is at 10.0005 s")
 
 
+def _edited(path, tmp_path, name, edit):
+    """A copy of the FMU at ``path`` with its resource ``name`` passed through ``edit(text) -> text``."""
+    out = tmp_path / f"edited-{name}.fmu"
+    with zipfile.ZipFile(path) as src, zipfile.ZipFile(out, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item.filename)
+            if item.filename == f"resources/{name}":
+                data = edit(data.decode("utf-8")).encode("utf-8")
+            dst.writestr(item, data)
+    return out
+
+
+def test_an_fmu_of_another_sgcmg_version_says_so(fmus, tmp_path):
+    path = fmus["seed-harmonic"]
+    # a set that this version cannot load: refused when initialisation ends, with the reason
+    broken = _edited(path, tmp_path, "params.toml", lambda text: text + "\n[motor_extra]\nx = 1\n")
+    s = Session(broken, initialise=False)
+    _refused(s, s.fmu.exitInitializationMode, "does not load into sgcmg")
+    assert "unknown section or key 'motor_extra'" in s.messages()
+    # variables laid out differently from this version's: refused (value references would not match)
+    other = _edited(path, tmp_path, "build.json",
+                    lambda text: json.dumps({**json.loads(text), "variables": ["a", "b"], "sgcmg": "0.0.1"}))
+    s = Session(other, initialise=False)
+    _refused(s, s.fmu.exitInitializationMode, "whose variables differ")
+    # only the version differs: a warning, and the FMU runs
+    older = _edited(path, tmp_path, "build.json", lambda text: json.dumps({**json.loads(text), "sgcmg": "0.0.1"}))
+    s = Session(older)
+    s.step(0.0005, gimbal_rate_cmd=0.03)
+    assert any(status == 1 and "built with sgcmg 0.0.1" in m for status, m in s.log), s.messages()
+
+
 def test_the_importer_survives_refusals_and_frees_the_instances(fmus, tmp_path):
     # In a process of its own (a crash must not take the test run with it): each refusal, then the
     # instance terminated and freed, then a clean run; the process exits normally.
@@ -425,3 +458,11 @@ def test_an_output_that_is_not_an_fmu_file_exits_2(tmp_path, capsys):
     assert "ends in .fmu" in capsys.readouterr().err
     assert main(["fmu", "--preset", "seed-harmonic", "--out", str(tmp_path)]) == 2
     assert "ends in .fmu" in capsys.readouterr().err
+
+
+def test_without_pythonfmu_the_command_says_what_to_install(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "pythonfmu", None)  # an import of it now fails
+    assert main(["fmu", "--preset", "seed-harmonic", "--out", str(tmp_path / "x.fmu")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "pip install 'sgcmg[fmu]'" in err and len(err.splitlines()) == 1, err
+    assert list(tmp_path.iterdir()) == []

@@ -256,8 +256,8 @@ class SgcmgServo(Fmi2Slave):
         return root
 
 
-
 def _built_with(resources: Path) -> str:
+    """The sgcmg version that built the FMU, as its build record says."""
     try:
         return json.loads((resources / BUILD_FILE).read_text(encoding="utf-8")).get("sgcmg", "an unknown version")
     except (OSError, ValueError):
