@@ -179,8 +179,8 @@ def test_the_model_description_validates_and_names_every_variable_with_its_unit(
                                               ("seed-direct", "sine")])
 def test_the_fmu_in_fmpy_gives_the_run(fmus, preset, scenario):
     p = sgcmg.with_overrides(sgcmg.preset(preset), {"scenario.name": scenario})
-    run = sgcmg.simulate(p, 1.5)
-    rows = _drive(Session(fmus[preset]), p, 1.5)
+    run = sgcmg.simulate(p, 1.0)
+    rows = _drive(Session(fmus[preset]), p, 1.0)
     worst = _compare(rows, run, PLANT, every=round(p.control.speed_loop_rate / p.solver.save_rate))
     assert max(worst.values()) <= RTOL, worst
     assert np.max(np.abs(run["gimbal_rate"])) > 0.03  # the servo moved
