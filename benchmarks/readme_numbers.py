@@ -6,7 +6,8 @@ The README's number blocks sit between markers ``<!-- numbers:NAME -->`` and
 * ``main-job``: the README's main command (the geared preset, constant 2 deg/s, 20 s), its metrics;
 * ``study``: the seed study's four cases and its headline checks, from a full ``sgcmg paper``;
 * ``sweep``: the example sweep's wall time;
-* ``performance``: the figures of a ``sgcmg bench`` JSON (given, or the newest in benchmarks/results).
+* ``performance``: the figures of a ``sgcmg bench`` JSON (given, or the newest in benchmarks/results);
+* ``fmu``: the FMU's build time and examples/fmu_fmpy.py's FMPy run of the seed sine against ``sgcmg run``.
 
 It also redraws the README's figures in docs/figures from the same runs.
 
@@ -142,6 +143,32 @@ def performance(bench_file: Path | None) -> str:
     return "\n".join(lines)
 
 
+def fmu() -> str:
+    path = Path(tempfile.mkdtemp(prefix="sgcmg-readme-fmu-")) / "servo.fmu"
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "sgcmg", "fmu", "--preset", "seed-harmonic", "--out", str(path)],
+                   check=True, stdout=subprocess.DEVNULL)
+    build = time.perf_counter() - t0
+    done = subprocess.run([sys.executable, str(REPO / "examples" / "fmu_fmpy.py"), str(path),
+                           str(FIGURES / "fmu-fmpy.png"), "--json"], check=True, capture_output=True, text=True)
+    r = json.loads(done.stdout.strip().splitlines()[-1])
+    c, s = r["compare"], r["step_by_step"]
+    worst = max(c["worst"].values())
+    rows = [
+        ("`sgcmg fmu --preset seed-harmonic` (starting Python and sgcmg included)", f"{build:.1f} s"),
+        ("instantiate (imports sgcmg) / initialise (checks, the kernel from the cache)",
+         f"{s['instantiate']:.1f} s / {s['initialise']:.2f} s"),
+        (f"{c['duration']:g} s of the seed sine in FMPy's `simulate_fmu`, {c['steps']} steps of 0.5 ms",
+         f"{c['fmu_wall']:.1f} s ({1e6 * c['fmu_wall'] / c['steps']:.0f} µs per step)"),
+        ("one step by FMPy's calls (set the command, doStep, read six outputs)",
+         f"{1e6 * s['loop'] / s['steps']:.0f} µs"),
+        ("`sgcmg run`'s kernel for the same 20 s", f"{c['kernel_wall']:.3f} s"),
+        ("largest difference FMU − run, six signals, relative", "0 (to the bit)" if worst == 0.0 else f"{worst:.2g}"),
+    ]
+    lines = ["| the FMU | measured |", "|---|---|"] + [f"| {a} | {b} |" for a, b in rows]
+    return "\n".join(lines) + "\n\n" + _machine_line()
+
+
 def replace_block(text: str, name: str, content: str) -> str:
     pattern = re.compile(rf"(<!-- numbers:{name} -->\n).*?(\n<!-- /numbers:{name} -->)", re.S)
     if not pattern.search(text):
@@ -154,12 +181,12 @@ def main(argv=None) -> int:
     ap.add_argument("--paper", type=Path, help="a finished full `sgcmg paper` folder to read instead of running it")
     ap.add_argument("--bench", type=Path, help="a `sgcmg bench` JSON (default: the newest full one in "
                                                "benchmarks/results)")
-    ap.add_argument("--only", action="append", choices=("main-job", "study", "sweep", "performance"))
+    ap.add_argument("--only", action="append", choices=("main-job", "study", "sweep", "performance", "fmu"))
     args = ap.parse_args(argv)
     readme = REPO / "README.md"
     text = readme.read_text(encoding="utf-8")
     blocks = {"main-job": main_job, "study": lambda: study(args.paper), "sweep": sweep,
-              "performance": lambda: performance(args.bench)}
+              "performance": lambda: performance(args.bench), "fmu": fmu}
     for name, make in blocks.items():
         if args.only and name not in args.only:
             continue

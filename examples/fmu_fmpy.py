@@ -4,7 +4,7 @@ Build the FMU, then run this script (it writes the figure and prints the timings
 the largest differences):
 
     sgcmg fmu --preset seed-harmonic --out out/servo.fmu
-    python examples/fmu_fmpy.py out/servo.fmu out/fmu-fmpy.png
+    python examples/fmu_fmpy.py out/servo.fmu out/fmu-fmpy.png     # --json: the numbers as JSON
 
 FMPy is the master: ``simulate_fmu`` steps the FMU every 0.5 ms (the speed-loop
 period) with the command as an input table.  Each value in the table is the run's
@@ -14,8 +14,9 @@ sees exactly what the kernel of ``sgcmg run`` sees.
 
 from __future__ import annotations
 
+import argparse
+import json
 import math
-import sys
 import time
 
 import matplotlib
@@ -23,7 +24,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from fmpy import simulate_fmu  # noqa: E402
+from fmpy import extract, read_model_description, simulate_fmu  # noqa: E402
+from fmpy.fmi2 import FMU2Slave  # noqa: E402
 
 import sgcmg  # noqa: E402
 from sgcmg.sim.scenarios import Scenario  # noqa: E402
@@ -32,7 +34,9 @@ SIGNALS = ("gimbal_rate", "gimbal_angle", "motor_speed", "i_q", "flexspline_torq
            "output_torque_x", "output_torque_y", "output_torque_z")
 
 
-def main(fmu_path: str, figure: str | None = None, duration: float = 20.0) -> None:
+def compare(fmu_path: str, figure: str | None = None, duration: float = 20.0) -> dict:
+    """Run the seed sine through the FMU in FMPy and through ``sgcmg run``'s engine; returns the step
+    count, both wall times (s) and the largest relative difference of each compared signal."""
     p = sgcmg.with_overrides(sgcmg.preset("seed-harmonic"), {"scenario.name": "sine"})
     step = 1.0 / p.control.speed_loop_rate                       # 0.5 ms
     ticks_per_step = round(p.control.current_loop_rate * step)   # 10 ticks of 50 µs
@@ -54,12 +58,6 @@ def main(fmu_path: str, figure: str | None = None, duration: float = 20.0) -> No
         got, want = res[name][: n * every: every], run[name]
         worst[name] = float(np.max(np.abs(got - want)) / np.max(np.abs(want)))
     steps = len(k) - 1
-    print(f"FMPy: {duration:g} s in {steps} steps of {step * 1e3:g} ms: {fmu_wall:.2f} s wall "
-          f"({1e6 * fmu_wall / steps:.0f} µs per step)")
-    print(f"sgcmg run's kernel: {run.stats['wall_time']:.3f} s ({run_wall:.2f} s with the engine); "
-          f"overhead per step {1e6 * (fmu_wall - run.stats['wall_time']) / steps:.0f} µs")
-    print("largest |FMU - run| / max |run|: " + ", ".join(f"{k_} {v:.2g}" for k_, v in worst.items()))
-
     if figure:
         deg = 180.0 / math.pi
         agree = ("identical to the bit" if max(worst.values()) == 0.0
@@ -92,10 +90,57 @@ def main(fmu_path: str, figure: str | None = None, duration: float = 20.0) -> No
         for a in ax:
             a.grid(True, alpha=0.3)
         fig.savefig(figure, dpi=100)
-        print(f"figure: {figure}")
+        plt.close(fig)
+    return {"steps": steps, "step": step, "duration": duration, "fmu_wall": fmu_wall,
+            "kernel_wall": run.stats["wall_time"], "engine_wall": run_wall, "worst": worst}
+
+
+def step_by_step(fmu_path: str, steps: int = 20000) -> dict:
+    """FMPy's FMI 2.0 calls one by one: instantiate, initialise, then ``steps`` steps of 0.5 ms at 2 deg/s,
+    each setting the command and reading six outputs; returns the wall times (s)."""
+    md = read_model_description(fmu_path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu_path),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="servo")
+    t0 = time.perf_counter()
+    fmu.instantiate()                      # imports sgcmg into the importer's Python
+    t1 = time.perf_counter()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()           # validates the set, loads the kernel
+    t2 = time.perf_counter()
+    outputs = [vr[n] for n in SIGNALS[:6]]
+    for k in range(steps):
+        fmu.setReal([vr["gimbal_rate_cmd"]], [math.radians(2.0)])
+        fmu.doStep(currentCommunicationPoint=k * 0.0005, communicationStepSize=0.0005)
+        fmu.getReal(outputs)
+    t3 = time.perf_counter()
+    fmu.terminate()
+    fmu.freeInstance()
+    return {"instantiate": t1 - t0, "initialise": t2 - t1, "steps": steps, "loop": t3 - t2}
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description="the servo's FMU in FMPy against sgcmg run")
+    ap.add_argument("fmu", help="the FMU, from sgcmg fmu --preset seed-harmonic")
+    ap.add_argument("figure", nargs="?", help="where to draw the figure (PNG)")
+    ap.add_argument("--json", action="store_true", help="print the measurements as JSON")
+    args = ap.parse_args(argv)
+    loop = step_by_step(args.fmu)          # first, in a fresh process: the cold start is the FMU's own
+    r = compare(args.fmu, args.figure)
+    if args.json:
+        print(json.dumps({"compare": r, "step_by_step": loop}))
+        return
+    steps = r["steps"]
+    print(f"instantiate {loop['instantiate']:.2f} s, initialise {loop['initialise']:.2f} s; "
+          f"{loop['steps']} steps one by one: {1e6 * loop['loop'] / loop['steps']:.0f} µs per step")
+    print(f"FMPy simulate_fmu: {r['duration']:g} s in {steps} steps of {r['step'] * 1e3:g} ms: "
+          f"{r['fmu_wall']:.2f} s wall ({1e6 * r['fmu_wall'] / steps:.0f} µs per step)")
+    print(f"sgcmg run's kernel: {r['kernel_wall']:.3f} s ({r['engine_wall']:.2f} s with the engine)")
+    print("largest |FMU - run| / max |run|: " + ", ".join(f"{k} {v:.2g}" for k, v in r["worst"].items()))
+    if args.figure:
+        print(f"figure: {args.figure}")
 
 
 if __name__ == "__main__":
-    if len(sys.argv) < 2:
-        raise SystemExit("usage: python examples/fmu_fmpy.py SERVO.fmu [FIGURE.png]")
-    main(sys.argv[1], sys.argv[2] if len(sys.argv) > 2 else None)
+    main()
