@@ -48,8 +48,9 @@ def _stepped(p, duration, step_ticks, every=None):
             seen[st.ticks] = st.signals().copy()
         if st.ticks == n_total:
             break
-        cmd = float(sc.command(np.array([st.time]))[0])
-        st.advance(min(step_ticks, n_total - st.ticks), cmd, base[:3], base[3])
+        t = np.array([st.time])
+        base = sc.base(t)[0]
+        st.advance(min(step_ticks, n_total - st.ticks), float(sc.command(t)[0]), base[:3], base[3])
     return seen
 
 
@@ -215,3 +216,37 @@ def test_the_stepper_output_torque_vector_uses_the_held_base_rate():
     minus_y_g = np.array([math.sin(s[SIG.gimbal_angle]), -math.cos(s[SIG.gimbal_angle]), 0.0])
     assert np.array(tau) @ minus_y_g == pytest.approx(s[SIG.output_torque], rel=1e-12)
     assert SIGNAL_NAMES[SIG.output_torque] == "output_torque"
+
+
+def test_the_base_acceleration_input_gives_the_inertial_torque_on_the_gimbal_axis():
+    # With no base rate, T_gw = J_g·ω̇_z (models.gimbal.base_coupling_torque), J_g = I_w,z + I_g,z.
+    p = _params()
+    st = Stepper(p)
+    st.advance(10, 0.0, (0.0, 0.0, 0.0), 0.02)
+    j_g = p.gimbal.rotor_inertia[2] + p.gimbal.gimbal_inertia[2]
+    assert st.signals()[SIG.base_torque] == pytest.approx(j_g * 0.02, rel=1e-15)
+
+
+def test_a_base_rate_ramp_fed_with_its_acceleration_gives_the_run_of_the_ramp(tmp_path):
+    # The run takes ω(t) and ω̇_z(t) of a base-rate table at each speed sample; a stepper given both at
+    # the speed period takes the same values: the same bits.
+    table = tmp_path / "slew.csv"
+    table.write_text("t,wx,wy,wz\n0,0,0,0\n0.25,0.001,0.002,0.004\n0.5,0.001,0.0,-0.002\n", encoding="utf-8")
+    p = _params(**{"scenario.name": "sine", "scenario.base_rate_table": str(table)})
+    run = sgcmg.simulate(p, 0.5)
+    seen = _stepped(p, 0.5, 10)
+    rows = sorted(seen)[: len(run.t)]
+    for name in STATE_SIGNALS:
+        if name == "output_torque":
+            continue  # below: it takes the base rate held over the last step
+        got = np.array([seen[k][SIG._fields.index(name)] for k in rows])
+        assert np.array_equal(got, run[name][[k // 20 for k in rows]]), name
+    assert np.ptp(run["base_torque"]) > 0.01  # the ramp's J_g·ω̇_z and h·ω_t are there
+    # The run's sample at t takes ω_z(t); the stepper's output at the end of a step, the ω_z it held
+    # over the step (taken at its start, 0.5 ms earlier): h·(δ̇ + ω_z(t − 0.5 ms)).
+    h = p.derived().angular_momentum
+    sc = Scenario.from_params(p.scenario)
+    later = [k for k in rows if k > 0]
+    held_wz = sc.base(np.array([(k - 10) * (1.0 / 20000.0) for k in later]))[:, 2]
+    got = np.array([seen[k][SIG.output_torque] for k in later])
+    assert np.allclose(got, h * (run["gimbal_rate"][[k // 20 for k in later]] + held_wz), rtol=1e-14, atol=1e-12)
