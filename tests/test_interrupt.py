@@ -24,6 +24,13 @@ import pandas as pd
 import pytest
 
 from sgcmg.cli import main
+from sgcmg.sim.engine import prepare_kernel
+
+
+@pytest.fixture(scope="module", autouse=True)
+def compiled_kernel():
+    """The kernel in the disk cache before any run starts, so a run's stderr holds only what the test sends."""
+    prepare_kernel()
 
 # A run long enough to be interrupted (about 6 s of kernel time), with few saved samples.
 LONG = ["--duration", "1000", "--set", "solver.save_rate=100", "--no-plots"]

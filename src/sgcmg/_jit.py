@@ -42,7 +42,7 @@ import numpy as np
 from numba.core import caching
 from numba.core.registry import cpu_target
 
-__all__ = ["law", "inline", "block", "batch_kernel", "vectorized", "FASTMATH", "TARGET", "target_info"]
+__all__ = ["law", "inline", "block", "batch_kernel", "vectorized", "is_cached", "FASTMATH", "TARGET", "target_info"]
 
 
 def _choose_target() -> dict:
@@ -165,3 +165,18 @@ def vectorized(scalar_law):
     this on arrays; both run the same compiled code.
     """
     return np.vectorize(scalar_law, otypes=[float])
+
+
+def is_cached(kernel, args) -> bool | None:
+    """Whether the disk cache holds ``kernel`` compiled for the types of ``args``; None when it cannot tell.
+
+    Reads the cache index only (no load).  It relies on numba's cache internals
+    (``Cache._index_key``, the index file); where a release changes them the
+    answer is None and callers fall back to timing the load.
+    """
+    try:
+        sig = tuple(kernel.typeof_pyval(a) for a in args)
+        cache = kernel._cache
+        return cache._index_key(sig, kernel.targetctx.codegen()) in cache._cache_file._load_index()
+    except Exception:  # noqa: BLE001 - any change in numba's internals means "cannot tell"
+        return None

@@ -12,6 +12,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numba
 import numpy as np
 
+from .._jit import is_cached
 from ..params import ParameterError, Params, load, with_overrides
 from .kernel import run_cases
 from .layout import CTRL, NC, NP, NS, NX, SIGNAL_NAMES, STATE_NAMES, STATUS_NONFINITE
@@ -135,9 +136,9 @@ def prepare_kernel(say: Callable[[str], None] | None = None, after_s: float = 1.
     """Load the compiled kernel, compiling it first where no cache has it; returns the seconds it took.
 
     Runs call this on their own; calling it first lets a caller say what is
-    happening: ``say`` receives :data:`COMPILE_NOTICE` once loading has taken
-    ``after_s`` seconds (a cache hit takes a fraction of that), and a line with
-    the time once the kernel is ready.
+    happening: ``say`` receives :data:`COMPILE_NOTICE` before a compile (the
+    cache index shows whether one is needed; where it cannot tell, once loading
+    has taken ``after_s`` seconds), and a line with the time once the kernel is ready.
     """
     if numba.config.DISABLE_JIT or run_cases.signatures:
         return 0.0
@@ -145,21 +146,25 @@ def prepare_kernel(say: Callable[[str], None] | None = None, after_s: float = 1.
     sched = schedule(p, 1.0)
     n = sched["unit"]
     n_speed = n // sched["speed_div"]
-    timer = threading.Timer(after_s, say, args=(COMPILE_NOTICE,)) if say is not None else None
-    t0 = time.perf_counter()
-    if timer is not None:
+    x0 = initial_state(p)
+    args = (pack_params(p)[None, :], x0[None, :], initial_controller(p, x0)[None, :], np.zeros((1, n_speed)),
+            np.zeros((0, n_speed, 4)), np.zeros((0, n_speed)), n, np.empty((1, n // sched["save_div"], NS)),
+            np.zeros((1, 2), dtype=np.int64), 0, 1)
+    cached = is_cached(run_cases, args) if say is not None else True
+    timer = None
+    if cached is False:
+        say(COMPILE_NOTICE)
+    elif cached is None:
+        timer = threading.Timer(after_s, say, args=(COMPILE_NOTICE,))
         timer.start()
+    t0 = time.perf_counter()
     try:
-        P = pack_params(p)[None, :]
-        X = initial_state(p)[None, :]
-        C = initial_controller(p, X[0])[None, :]
-        run_cases(P, X, C, np.zeros((1, n_speed)), np.zeros((0, n_speed, 4)), np.zeros((0, n_speed)), n,
-                  np.empty((1, n // sched["save_div"], NS)), np.zeros((1, 2), dtype=np.int64), 0, 1)
+        run_cases(*args)
     finally:
         if timer is not None:
             timer.cancel()
     elapsed = time.perf_counter() - t0
-    if say is not None and elapsed > after_s:
+    if cached is False or (cached is None and elapsed > after_s):
         say(f"kernel ready after {elapsed:.0f} s; it is cached, so later runs start at once")
     return elapsed
 
