@@ -42,7 +42,7 @@ import numpy as np
 from numba.core import caching
 from numba.core.registry import cpu_target
 
-__all__ = ["law", "inline", "block", "batch_kernel", "vectorized", "FASTMATH", "TARGET", "target_info"]
+__all__ = ["law", "inline", "block", "batch_kernel", "vectorized", "is_cached", "FASTMATH", "TARGET", "target_info"]
 
 
 def _choose_target() -> dict:
@@ -52,10 +52,14 @@ def _choose_target() -> dict:
     for that CPU's model: on an AVX-512 Xeon that schedule was 2-4 times slower
     than on the machine the kernel was tuned on.  One explicit target gives the
     same code, the same speed class and the same floating-point results on
-    every modern x86 machine, Intel and AMD.  A user's ``NUMBA_CPU_NAME`` wins;
-    other architectures (arm64) keep the host target.
+    every modern x86 machine, Intel and AMD.  A user's ``NUMBA_CPU_NAME`` wins
+    (``host`` for LLVM's own choice); other architectures (arm64) keep the host target.
     """
     host = ll.get_host_cpu_name()
+    if numba.config.CPU_NAME == "host":  # LLVM's own choice for this CPU, name and features
+        numba.config.CPU_NAME = None
+        numba.config.CPU_FEATURES = None
+        return {"name": host, "features": "host", "host": host, "chosen_by": "NUMBA_CPU_NAME=host"}
     if numba.config.CPU_NAME is not None:
         return {"name": numba.config.CPU_NAME, "features": numba.config.CPU_FEATURES or "host",
                 "host": host, "chosen_by": "NUMBA_CPU_NAME"}
@@ -161,3 +165,18 @@ def vectorized(scalar_law):
     this on arrays; both run the same compiled code.
     """
     return np.vectorize(scalar_law, otypes=[float])
+
+
+def is_cached(kernel, args) -> bool | None:
+    """Whether the disk cache holds ``kernel`` compiled for the types of ``args``; None when it cannot tell.
+
+    Reads the cache index only (no load).  It relies on numba's cache internals
+    (``Cache._index_key``, the index file); where a release changes them the
+    answer is None and callers fall back to timing the load.
+    """
+    try:
+        sig = tuple(kernel.typeof_pyval(a) for a in args)
+        cache = kernel._cache
+        return cache._index_key(sig, kernel.targetctx.codegen()) in cache._cache_file._load_index()
+    except Exception:  # noqa: BLE001 - any change in numba's internals means "cannot tell"
+        return None
