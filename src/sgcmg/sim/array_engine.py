@@ -17,6 +17,7 @@ from collections.abc import Callable
 import numba
 import numpy as np
 
+from .._jit import is_cached
 from ..control.attitude import pd_gains
 from ..control.steering import singularity_measure_array
 from ..models.cmg_array import unit_momentum
@@ -144,25 +145,44 @@ def _inputs(man: Manoeuvre, sched: dict, p0: int, n: int, n_units: int):
     return ref, table, dist
 
 
+def _scratch(n_units: int) -> tuple:
+    """The kernel's scratch arrays: the units' saved signals, work columns, Jacobian, rates; and its status."""
+    return (np.zeros((n_units, NS)), np.zeros((n_units, N_WORK)), np.zeros((n_units, 3)), np.zeros(n_units),
+            np.zeros(3, dtype=np.int64))
+
+
 def prepare_array_kernel(say: Callable[[str], None] | None = None, after_s: float = 1.0) -> float:
     """Load the compiled array kernel, compiling it first where no cache has it; seconds it took.
 
-    ``say`` receives :data:`ARRAY_COMPILE_NOTICE` once loading has taken ``after_s`` seconds.
+    ``say`` receives :data:`ARRAY_COMPILE_NOTICE` before a compile (the cache index shows whether one is
+    needed; where it cannot tell, once loading has taken ``after_s`` seconds), and a line with the time once
+    the kernel is ready.
     """
     if numba.config.DISABLE_JIT or run_array.signatures:
         return 0.0
-    timer = threading.Timer(after_s, say, args=(ARRAY_COMPILE_NOTICE,)) if say is not None else None
-    t0 = time.perf_counter()
-    if timer is not None:
+    ap = array_from_document({"array": {}, "manoeuvre": {"duration": 0.2, "save_rate": 20.0}})
+    packed = pack_array(ap)
+    sched = packed["schedule"]
+    n = sched["unit"]
+    ref, table, dist = _inputs(Manoeuvre.from_params(ap), sched, 0, n, ap.n_units)
+    rows = np.empty((n // sched["save_div"], len(column_names(ap.n_units))))
+    args = (*(packed[k] for k in ("P", "X", "C", "G", "B", "S", "cmd")), ref, table, dist, n, rows,
+            *_scratch(ap.n_units))
+    cached = is_cached(run_array, args) if say is not None else True
+    timer = None
+    if cached is False:
+        say(ARRAY_COMPILE_NOTICE)
+    elif cached is None:
+        timer = threading.Timer(after_s, say, args=(ARRAY_COMPILE_NOTICE,))
         timer.start()
+    t0 = time.perf_counter()
     try:
-        ap = array_from_document({"array": {}, "manoeuvre": {"duration": 0.2, "save_rate": 20.0}})
-        _run(ap, Manoeuvre.from_params(ap), pack_array(ap), array_schedule(ap), 1.0, None)
+        run_array(*args)
     finally:
         if timer is not None:
             timer.cancel()
     elapsed = time.perf_counter() - t0
-    if say is not None and elapsed > after_s:
+    if cached is False or (cached is None and elapsed > after_s):
         say(f"array kernel ready after {elapsed:.0f} s; it is cached, so later runs start at once")
     return elapsed
 
@@ -174,11 +194,7 @@ def _run(ap, man, packed, sched, chunk_seconds, bar):
     unit = sched["unit"]
     chunk = max(1, round(chunk_seconds / sched["period"] / unit)) * unit
     out = np.empty((n_total // sched["save_div"], len(column_names(n_units))))
-    sig = np.zeros((n_units, NS))
-    work = np.zeros((n_units, N_WORK))
-    a_buf = np.zeros((n_units, 3))
-    rates = np.zeros(n_units)
-    status = np.zeros(3, dtype=np.int64)
+    sig, work, a_buf, rates, status = _scratch(n_units)
     n_saved = 0
     t_wall = time.perf_counter()
     for p0 in range(0, n_total, chunk):
