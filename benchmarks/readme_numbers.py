@@ -7,7 +7,9 @@ The README's number blocks sit between markers ``<!-- numbers:NAME -->`` and
 * ``study``: the seed study's four cases and its headline checks, from a full ``sgcmg paper``;
 * ``sweep``: the example sweep's wall time;
 * ``performance``: the figures of a ``sgcmg bench`` JSON (given, or the newest in benchmarks/results);
-* ``fmu``: the FMU's build time and examples/fmu_fmpy.py's FMPy run of the seed sine against ``sgcmg run``.
+* ``fmu``: the FMU's build time and examples/fmu_fmpy.py's FMPy run of the seed sine against ``sgcmg run``;
+* ``array``: momentum conservation of an array slew, the array benchmark's real-time factor and the
+  pointing section of the same full ``sgcmg paper``.
 
 It also redraws the README's figures in docs/figures from the same runs.
 
@@ -60,10 +62,21 @@ def main_job() -> str:
     return "\n".join(lines) + "\n\n" + _machine_line()
 
 
+_PAPER: dict = {}
+
+
+def _paper(paper_dir: Path | None) -> Path:
+    """The full study's folder: the one given, or one run here (once for every block that reads it)."""
+    if paper_dir is not None:
+        return paper_dir
+    if "dir" not in _PAPER:
+        _PAPER["dir"] = Path(tempfile.mkdtemp(prefix="sgcmg-readme-")) / "paper"
+        subprocess.run([sys.executable, "-m", "sgcmg", "paper", "--out", str(_PAPER["dir"])], check=True)
+    return _PAPER["dir"]
+
+
 def study(paper_dir: Path | None) -> str:
-    if paper_dir is None:
-        paper_dir = Path(tempfile.mkdtemp(prefix="sgcmg-readme-")) / "paper"
-        subprocess.run([sys.executable, "-m", "sgcmg", "paper", "--out", str(paper_dir)], check=True)
+    paper_dir = _paper(paper_dir)
     data = json.loads((paper_dir / "metrics.json").read_text())
     shutil.copyfile(paper_dir / "zero_crossing.png", FIGURES / "study-zero-crossing.png")
     shutil.copyfile(paper_dir / "spectrum.png", FIGURES / "study-spectrum.png")
@@ -169,6 +182,63 @@ def fmu() -> str:
     return "\n".join(lines) + "\n\n" + _machine_line()
 
 
+def _bench_with(figure: str, bench_file: Path | None) -> dict | None:
+    """The given benchmark JSON, or the newest in benchmarks/results that holds ``figure``."""
+    files = [bench_file] if bench_file is not None else sorted((REPO / "benchmarks" / "results").glob("bench-*.json"))
+    for f in reversed(files):
+        r = json.loads(Path(f).read_text())
+        if figure in r.get("figures", {}):
+            return {**r, "file": Path(f)}
+    return None
+
+
+def array(paper_dir: Path | None, bench_file: Path | None) -> str:
+    from sgcmg.params.array import array_from_document
+
+    # The test's 60 s slew from a state with momentum (tests/test_array_physics.py).
+    slew = {"array": {"initial_gimbal_deg": [40.0, -20.0, 10.0, 65.0]},
+            "spacecraft": {"initial_rate": [0.001, -0.002, 0.0005]},
+            "manoeuvre": {"kind": "slew", "duration": 60.0, "save_rate": 100.0, "angle_deg": 20.0, "time": 40.0,
+                          "axis": [1.0, 2.0, 0.5]}}
+    drift = {}
+    for mode in ("ideal", "full"):
+        doc = {k: dict(v) for k, v in slew.items()}
+        doc["array"]["servo_mode"] = mode
+        drift[mode] = sgcmg.simulate_array(array_from_document(doc)).metrics()["momentum"]["max_rel"]
+    paper_dir = _paper(paper_dir)
+    p = json.loads((paper_dir / "metrics.json").read_text())["pointing"]
+    shutil.copyfile(paper_dir / "pointing-slew.png", FIGURES / "pointing-slew.png")
+    arcsec = DEG * 3600.0
+    cols = [("ideal", "ideal servos"), ("harmonic", "geared"), ("direct", "direct"), ("harmonic+ff", "geared + ff")]
+
+    def cell(man, lab, key):
+        c = p["ideal"][man] if lab == "ideal" else p["cases"][man][lab]
+        return "—" if c.get(key) is None else f"{c[key] * arcsec:.3g}″"
+
+    lines = ["| arcsec | " + " | ".join(t for _, t in cols) + " |", "|---" * (len(cols) + 1) + "|"]
+    for man, key, what in (("slew", "slew_tracking_error_max", "slew: tracking error max"),
+                           ("slew", "ape_max", "after the slew: APE max"),
+                           ("slew", "rpe_max", "after the slew: RPE max (1 s)"),
+                           ("fine_pointing", "ape_max", "fine pointing: APE max"),
+                           ("fine_pointing", "rpe_max", "fine pointing: RPE max (1 s)")):
+        lines.append(f"| {what} | " + " | ".join(cell(man, lab, key) for lab, _ in cols) + " |")
+    r = p["cases"]["slew"]["harmonic"]["reasons"]
+    ratio = {m: 1.0 / p["summary"][m]["ape_max"]["direct_over_harmonic"] for m in ("slew", "fine_pointing")}
+    bench = _bench_with("array_rtf", bench_file)
+    rtf = (f"{bench['figures']['array_rtf']['median']:.0f}× real time (from `"
+           f"{bench['file'].relative_to(REPO)}`)" if bench else "— (no benchmark JSON with `array_rtf`)")
+    lines += ["", f"Momentum drift over the 60 s slew: {drift['ideal']:.2g}·n·h with ideal servos, "
+              f"{drift['full']:.2g}·n·h with full servos.  Four full servos and the body: {rtf}.  "
+              f"Direct over geared APE: {ratio['slew']:.2g}× better after the slew, {ratio['fine_pointing']:.2g}× "
+              f"in fine pointing.  The geared servo's torque error above 5 Hz in the slew, "
+              f"{r['torque_error_rms'][2]:.2g} N·m RMS, becomes {r['attitude_error_predicted_rms'][2] * arcsec:.2g}″; "
+              f"below 5 Hz {r['torque_error_rms'][0]:.2g} + {r['torque_error_rms'][1]:.2g} N·m become "
+              f"{r['attitude_error_predicted_rms'][0] * arcsec:.2g}″ + {r['attitude_error_predicted_rms'][1] * arcsec:.2g}″ "
+              f"(measured share {r['servo_attitude_error_rms'][0] * arcsec:.2g}″ + "
+              f"{r['servo_attitude_error_rms'][1] * arcsec:.2g}″).", "", _machine_line()]
+    return "\n".join(lines)
+
+
 def replace_block(text: str, name: str, content: str) -> str:
     pattern = re.compile(rf"(<!-- numbers:{name} -->\n).*?(\n<!-- /numbers:{name} -->)", re.S)
     if not pattern.search(text):
@@ -181,12 +251,13 @@ def main(argv=None) -> int:
     ap.add_argument("--paper", type=Path, help="a finished full `sgcmg paper` folder to read instead of running it")
     ap.add_argument("--bench", type=Path, help="a `sgcmg bench` JSON (default: the newest full one in "
                                                "benchmarks/results)")
-    ap.add_argument("--only", action="append", choices=("main-job", "study", "sweep", "performance", "fmu"))
+    ap.add_argument("--only", action="append", choices=("main-job", "study", "sweep", "performance", "fmu", "array"))
     args = ap.parse_args(argv)
     readme = REPO / "README.md"
     text = readme.read_text(encoding="utf-8")
     blocks = {"main-job": main_job, "study": lambda: study(args.paper), "sweep": sweep,
-              "performance": lambda: performance(args.bench), "fmu": fmu}
+              "performance": lambda: performance(args.bench), "fmu": fmu,
+              "array": lambda: array(args.paper, args.bench)}
     for name, make in blocks.items():
         if args.only and name not in args.only:
             continue
