@@ -22,6 +22,8 @@ from sgcmg.sim.pack import pack_params
 #: Fields that do not enter the packed row, and why.
 NOT_PACKED = {
     "gimbal.rotor_mass": "recorded only; no gravity or imbalance model uses it",
+    **{f"sensors.{k}": "the sensor model of bench records (sim.records.bench_record); the loop sees the true signals"
+       for k in ("current_noise", "current_offset", "torque_noise", "torque_offset", "noise_seed")},
 }
 #: Sections that never enter the packed row: they shape the command arrays or the post-processing.
 NOT_PACKED_SECTIONS = {"scenario", "metrics"}
@@ -37,6 +39,7 @@ CONTEXT = {
     "compensation": {"compensation.strategy": "dob"},
     "compensation.cogging_adaptation": {"compensation.cogging_feedforward": 0.9},
     "compensation.twist_model": {"compensation.twist_feedforward": 0.9},
+    "setup.mode": {"scenario.input_table": "inputs.csv"},   # torque mode reads i_q* from an input table
 }
 
 

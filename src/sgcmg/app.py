@@ -37,7 +37,7 @@ def check_run(p: Params) -> dict[str, str]:
     (:func:`sgcmg.params.sanity_warnings`) and the friction bands too stiff for the plant step.
     """
     try:
-        scenario = Scenario.from_params(p.scenario)
+        scenario = Scenario.from_params(p.scenario, p.setup.mode)
     except ParameterError as exc:
         src = p.source if p.source and not p.source.startswith("preset") else ""
         raise ParameterError(f"{src}: {exc}" if src and not str(exc).startswith(src) else str(exc)) from None

@@ -54,7 +54,7 @@ RATE_FLOOR_FRACTION = 1e-3
 
 def metric_floors(p: Params) -> dict[str, float]:
     """Smallest denominator of each checked metric's relative change (absolute, in its unit)."""
-    sc = Scenario.from_params(p.scenario)
+    sc = Scenario.from_params(p.scenario, p.setup.mode)
     t = np.linspace(0.0, p.scenario.duration, 2001)
     w = float(np.max(np.abs(sc.command(t)))) or 1e-3
     floor = RATE_FLOOR_FRACTION * w

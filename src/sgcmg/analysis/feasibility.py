@@ -14,8 +14,11 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from ..params import ParameterError, Params
 from ..sim.engine import schedule
+from ..sim.scenarios import Scenario
 from ..sim.layout import NS
 from .steady import scenario_demand
 
@@ -36,14 +39,18 @@ def check_feasible(p: Params, scenario=None) -> dict:
 
     Checks the steady torque against K_t·``motor.current_limit`` and the
     steady dq voltage against the inverter's linear range (``motor.dc_bus_voltage``/√3).
-    Returns the demand (see :func:`scenario_demand`) when it fits.
+    Returns the demand (see :func:`scenario_demand`) when it fits.  In torque mode
+    (``setup.mode = 'torque'``) it checks the input table's i_q_cmd against the current limit instead.
     """
     d = p.derived()
+    where = f"{p.source}: " if p.source and not p.source.startswith("preset") else ""
+    if p.setup.mode == "torque":
+        return _check_current_input(p, scenario, where)
     dem = scenario_demand(p, scenario)
     t_max = d.torque_constant * d.current_limit
-    where = f"{p.source}: " if p.source and not p.source.startswith("preset") else ""
     sp = p.scenario
-    src = (f"the command of scenario.table '{sp.table}'" if sp.name == "table"
+    src = (f"the command of scenario.input_table '{sp.input_table}'" if sp.input_table
+           else f"the command of scenario.table '{sp.table}'" if sp.name == "table"
            else f"scenario '{sp.name}', scenario.rate_deg_s = {math.degrees(sp.rate):g}")
     if sc_base := (sp.base_rate_table or (any(sp.base_rate) and "scenario.base_rate")):
         src += f", base motion {sc_base}"
@@ -65,6 +72,27 @@ def check_feasible(p: Params, scenario=None) -> dict:
     return dem
 
 
+def _check_current_input(p: Params, scenario, where: str) -> dict:
+    """Torque mode: the input table's i_q_cmd must stay inside the current limit (else the loop clips it).
+
+    Returns the demand of :func:`scenario_demand`'s form at the largest |i_q_cmd|: the flexspline
+    carries at most N·K_t·|i_q_cmd| (the whole motor torque, as against a locked gimbal).
+    """
+    d = p.derived()
+    sc = scenario if scenario is not None else Scenario.from_params(p.scenario, p.setup.mode)
+    tab = sc.input_table
+    i_cmd = np.abs(tab.columns["i_q_cmd"] + tab.columns.get("current_injection", 0.0))
+    k = int(np.argmax(i_cmd))
+    i_max = float(i_cmd[k])
+    if i_max > d.current_limit:
+        raise ParameterError(
+            f"{where}{tab.path}: i_q_cmd reaches {i_max:.4g} A (t = {tab.t[k]:.4g} s), beyond the current limit "
+            f"{d.current_limit:.4g} A (motor.current_limit), which would clip it; check the unit (A)")
+    torque = d.torque_constant * i_max
+    return {"torque": torque, "rate": 0.0, "time": float(tab.t[k]), "voltage": p.motor.resistance * i_max,
+            "voltage_rate": 0.0, "load_torque": torque * d.ratio}
+
+
 #: Gimbal rate (rad/s) beyond which a command is taken for a unit slip rather than a design question:
 #: about 170 deg/s, several times what large CMGs are built for (docs/parameters.md §1e).
 PLAUSIBLE_GIMBAL_RATE = 3.0
@@ -82,7 +110,10 @@ def _check_reachable_rate(p: Params, dem: dict, where: str) -> None:
     if w <= w_max or w <= PLAUSIBLE_GIMBAL_RATE:
         return
     sp = p.scenario
-    if sp.name == "table":
+    if sp.input_table:
+        key, shown = "scenario.input_table", f"'{sp.input_table}' reaches {w:.4g} rad/s"
+        hint = "its gimbal_rate_cmd column is in rad/s"
+    elif sp.name == "table":
         key, shown = "scenario.table", f"'{sp.table}' reaches {w:.4g} rad/s"
         hint = "its gimbal_rate_cmd column is in rad/s"
     else:

@@ -105,7 +105,7 @@ def scenario_demand(p: Params, scenario=None, n_points: int = 20001) -> dict:
         ``load_torque`` (N·m, the largest steady |T_fg + T_gw| the gimbal side needs:
         the flexspline torque of a harmonic drive).
     """
-    sc = scenario if scenario is not None else Scenario.from_params(p.scenario)
+    sc = scenario if scenario is not None else Scenario.from_params(p.scenario, p.setup.mode)
     duration = p.scenario.duration
     t = np.linspace(0.0, duration, n_points)
     extra = []
@@ -113,6 +113,8 @@ def scenario_demand(p: Params, scenario=None, n_points: int = 20001) -> dict:
         extra.append(sc.rate_table[:, 0])
     if sc.base_table is not None:
         extra.append(sc.base_table[:, 0])
+    if sc.input_table is not None:
+        extra.append(sc.input_table.t)
     if extra:
         e = np.concatenate(extra)
         t = np.union1d(t, e[(e >= 0.0) & (e <= duration)])

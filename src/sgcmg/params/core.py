@@ -231,6 +231,10 @@ def _check_consistency(p: Params) -> None:
                 f"which needs harmonic_drive.hysteresis_exp α ≤ 1 and α·hysteresis_coeff < stiffness; it has "
                 f"α = {hd.hysteresis_exp:g}, K_st = {hd.hysteresis_coeff:g}, K1 = {hd.stiffness:g}; "
                 "allowed: 'linear'")
+    if p.setup.mode == "torque" and not p.scenario.input_table:
+        raise ParameterError(
+            "key 'setup.mode' = 'torque': the speed loop is open and i_q* follows the 'i_q_cmd' column of "
+            "scenario.input_table, which is not set; allowed: 'speed', or a scenario.input_table")
     if p.scenario.name == "table" and not p.scenario.table:
         raise ParameterError("key 'scenario.table' is empty: scenario 'table' needs a CSV file 't,gimbal_rate_cmd'")
     if p.metrics.split_frequency >= s.save_rate / 2:

@@ -94,7 +94,7 @@ def load_file(path: str | Path, _seen: tuple = ()) -> Params:
         raise ParameterError(f"{where}: key 'base' = {base_name!r}: expected a preset name "
                              f"({', '.join(PRESETS)}) or a parameter-file path")
     flat = _flatten(doc, where)
-    for key in ("scenario.table", "scenario.base_rate_table"):
+    for key in ("scenario.table", "scenario.base_rate_table", "scenario.input_table"):
         if isinstance(flat.get(key), str) and flat[key]:
             if "\0" in flat[key]:
                 raise ParameterError(f"{where}: key '{key}' = {flat[key]!r}: a path cannot contain a NUL character")

@@ -253,6 +253,18 @@ class SensorParams(_Section):
     motor_encoder_bits: int = _p(17, "bit", "", E_1E, "motor encoder resolution, 2^bits counts per revolution; 0 = ideal", lo=0, hi=40)
     gimbal_encoder_bits: int = _p(23, "bit", "", E_1E, "gimbal encoder resolution, 2^bits counts per revolution; 0 = ideal", lo=0, hi=40)
     rate_filter_cutoff: float = _p(100.0, "Hz", "", "E", "first-order low-pass on the backward-difference rate estimate", lo=0.0, lo_open=True, hi=1e6)
+    current_noise: float = _p(0.0, "A", "", "E: off (an ideal current sensor)",
+                              "1-sigma Gaussian noise on the recorded i_d and i_q (bench records only; the "
+                              "current loop sees the true currents)", lo=0.0, hi=1e3)
+    current_offset: float = _p(0.0, "A", "", "E: off", "constant offset on the recorded i_d and i_q (bench records only)",
+                               lo=-1e3, hi=1e3)
+    torque_noise: float = _p(0.0, "N·m", "", "E: off (an ideal torque sensor)",
+                             "1-sigma Gaussian noise on the recorded flexspline_torque (the in-line torque sensor "
+                             "of a bench; records only)", lo=0.0, hi=1e5)
+    torque_offset: float = _p(0.0, "N·m", "", "E: off", "constant offset on the recorded flexspline_torque (records only)",
+                              lo=-1e5, hi=1e5)
+    noise_seed: int = _p(0, "-", "", "E", "seed of the recorded sensor noise (the same seed gives the same record)",
+                         lo=0, hi=2**63 - 1)
 
 
 @dataclass(frozen=True, slots=True)
@@ -377,6 +389,12 @@ class ScenarioParams(_Section):
     base_rate: tuple = _p((0.0, 0.0, 0.0), "rad/s", "ω", "E: zero by default",
                           "spacecraft angular velocity in {g0}; rotor spin on axis 1, gimbal axis 3", lo=-10.0, hi=10.0, length=3)
     base_rate_table: str = _p("", "-", "", "", "CSV 't,wx,wy,wz' (s, rad/s) of base angular velocity; overrides base_rate")
+    input_table: str = _p("", "-", "", "",
+                          "CSV with 't' (s) and any of 'gimbal_rate_cmd' (rad/s), 'i_q_cmd' (A, setup.mode = "
+                          "'torque'), 'current_injection' (A, added to i_q*), relative to the parameter file: each "
+                          "value holds from its row's time to the next row's (zero-order hold), the run starting at "
+                          "the first row; a command column overrides the scenario's command; recorded signal "
+                          "columns (a bench record) are ignored")
 
     @property
     def rate(self) -> float:

@@ -162,6 +162,16 @@ def prepare_kernel(say: Callable[[str], None] | None = None, after_s: float = 1.
     return elapsed
 
 
+def _injection(scenarios: list, row: int, func, t: np.ndarray) -> np.ndarray:
+    """Test current (A) at the speed samples t (s): the scenario's input-table column plus the callable's."""
+    out = np.zeros(t.shape)
+    if row >= 0:
+        out += scenarios[row].injection(t)
+    if func is not None:
+        out += np.broadcast_to(np.asarray(func(t), float), t.shape)
+    return out
+
+
 def simulate_batch(params: Sequence[Params], duration: float | None = None, *, signals: Sequence[str] | None = None,
                    chunk_seconds: float = 1.0, progress: bool = False,
                    threads: int | None = None, current_injection=None) -> list[SimulationResult]:
@@ -185,7 +195,8 @@ def simulate_batch(params: Sequence[Params], duration: float | None = None, *, s
         Test current added to the speed loop's i_q* after the notch, before
         the current limit: ``f(t) -> A`` evaluated at the speed samples
         (t in s, an array), one for every case or one per case (None: none).
-        For frequency-response tests; the default runs no injection.
+        For frequency-response tests; the default runs no injection.  A
+        ``current_injection`` column of ``scenario.input_table`` adds to it.
 
     Returns
     -------
@@ -220,20 +231,24 @@ def simulate_batch(params: Sequence[Params], duration: float | None = None, *, s
         injections = list(current_injection)
         if len(injections) != len(params):
             raise ValueError(f"current_injection: {len(injections)} entries for {len(params)} cases")
-    inj_funcs = [f for f in dict.fromkeys(injections) if f is not None]
+    # One injection row per (scenario with an injection column, callable) pair in use.
+    inj_sources: dict = {}
     for i, p in enumerate(params):
-        if p.scenario not in scen_rows:
-            scen_rows[p.scenario] = len(scenarios)
-            scenarios.append(Scenario.from_params(p.scenario))
-        sc = scenarios[scen_rows[p.scenario]]
+        key = (p.scenario, p.setup.mode)
+        if key not in scen_rows:
+            scen_rows[key] = len(scenarios)
+            scenarios.append(Scenario.from_params(p.scenario, p.setup.mode))
+        sc = scenarios[scen_rows[key]]
         base_row = -1
         if sc.moving_base:
             if p.scenario not in base_rows:
                 base_rows[p.scenario] = len(base_scenarios)
                 base_scenarios.append(sc)
             base_row = base_rows[p.scenario]
-        inj_row = -1 if injections[i] is None else inj_funcs.index(injections[i])
-        P[i] = pack_params(p, scen_rows[p.scenario], base_row, inj_row)
+        source = (scen_rows[key] if sc.input_table is not None and "current_injection" in sc.input_table.columns
+                  else -1, injections[i])
+        inj_row = -1 if source == (-1, None) else inj_sources.setdefault(source, len(inj_sources))
+        P[i] = pack_params(p, scen_rows[key], base_row, inj_row)
         X[i] = initial_state(p)
         C[i] = initial_controller(p, X[i])
 
@@ -260,8 +275,8 @@ def simulate_batch(params: Sequence[Params], duration: float | None = None, *, s
         cmd = np.stack([sc.command(t_spd) for sc in scenarios])
         base = (np.stack([sc.base(t_spd) for sc in base_scenarios]) if base_scenarios
                 else np.zeros((0, t_spd.size, 4)))
-        inj = (np.stack([np.broadcast_to(np.asarray(f(t_spd), float), t_spd.shape) for f in inj_funcs])
-               if inj_funcs else np.zeros((0, t_spd.size)))
+        inj = (np.stack([_injection(scenarios, row, f, t_spd) for row, f in inj_sources])
+               if inj_sources else np.zeros((0, t_spd.size)))
         out = buf if n == chunk else np.empty((len(params), n // save_div, NS))
         _run_threads(P, X, C, cmd, base, inj, n, out, status, threads)
         s0 = tick0 // save_div
@@ -284,6 +299,8 @@ def simulate_batch(params: Sequence[Params], duration: float | None = None, *, s
             success = False
             message = _failure_message(p, int(status[i, 0]), int(status[i, 1]), X[i], dt)
         sig = {name: saved[i, :n_ok, j] for j, name in enumerate(keep)}
+        if p.setup.mode == "torque" and "gimbal_rate_cmd" in sig:
+            sig["gimbal_rate_cmd"] = np.zeros(n_ok)  # the kernel's held input is i_q* here (the iq_ref signal)
         p_run = p if p.scenario.duration == duration else with_overrides(p, {"scenario.duration": duration})
         results.append(SimulationResult(sig["t"], sig, p_run, success, message,
                                         _stats(C[i], p, sched, wall / len(params))))

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..params.schema import ParameterError, ScenarioParams
+from .records import InputTable, read_input_table
 
 __all__ = ["Scenario", "read_table"]
 
@@ -86,17 +87,40 @@ class Scenario:
     params: ScenarioParams
     rate_table: np.ndarray | None = None
     base_table: np.ndarray | None = None
+    input_table: InputTable | None = None
 
     @classmethod
-    def from_params(cls, sp: ScenarioParams) -> "Scenario":
+    def from_params(cls, sp: ScenarioParams, mode: str = "speed") -> "Scenario":
+        """The scenario of ``sp``; ``mode`` is ``setup.mode``, which the input table's command must suit."""
         rate = read_table(sp.table, ("t", "gimbal_rate_cmd"), "scenario.table") if sp.name == "table" else None
         base = None
         if sp.base_rate_table:
             base = read_table(sp.base_rate_table, ("t", "wx", "wy", "wz"), "scenario.base_rate_table")
-        return cls(sp, rate, base)
+        inputs = None
+        if sp.input_table:
+            inputs = read_input_table(sp.input_table)
+            column = inputs.command_column
+            if mode == "torque" and column != "i_q_cmd":
+                raise ParameterError(f"{inputs.path}: setup.mode = 'torque' needs an 'i_q_cmd' column (A) in "
+                                     f"scenario.input_table" + (f", not '{column}'" if column else ""))
+            if mode == "speed" and column == "i_q_cmd":
+                raise ParameterError(f"{inputs.path}: column 'i_q_cmd' drives the current loop with the speed "
+                                     f"loop open; it needs setup.mode = 'torque' (it is 'speed')")
+        return cls(sp, rate, base, inputs)
+
+    def injection(self, t: np.ndarray) -> np.ndarray | None:
+        """The input table's test current added to i_q* (A) at times t (s), or None when it has none."""
+        if self.input_table is None or "current_injection" not in self.input_table.columns:
+            return None
+        return self.input_table.value("current_injection", t)
 
     def command(self, t: np.ndarray) -> np.ndarray:
-        """Gimbal-rate command δ̇_cmd(t), rad/s."""
+        """Gimbal-rate command δ̇_cmd(t), rad/s; in torque mode the q-current reference i_q*(t), A.
+
+        An input table's command column (held from row to row) overrides the named command.
+        """
+        if self.input_table is not None and self.input_table.command_column is not None:
+            return self.input_table.value(self.input_table.command_column, t)
         sp = self.params
         rate = sp.rate
         if sp.name == "constant":
