@@ -1,0 +1,129 @@
+"""Experiment design: what a planned campaign will identify, and how well, before the bench runs.
+
+Each planned experiment is simulated with the prior and logged with the
+planned sensor noise (:func:`~sgcmg.studies.identify.synthetic.synthesize`);
+the replay of that record weights each compared signal by what is left at
+the prior itself (the sensor noise and the encoder's quantisation as the
+loop reacts to it), or by ``model_error`` times the signal's RMS where that
+is more (the part of a real bench no model reproduces), and the Jacobian
+through the kernel at the prior gives the Fisher information F = JᵀJ of the
+campaign.  Keys are taken in the same
+order and by the same rule as an identification
+(:func:`~sgcmg.analysis.fitting.select_identifiable`); the expected standard
+errors are the square roots of the diagonal of F⁻¹ over the keys kept (the
+Cramér–Rao bound, reached by an unbiased fit of a model that good), widened
+by the keys held at their prior as in an identification.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from ...analysis.fitting import UNDETERMINED_SE, correlation, covariance, select_identifiable
+from ...params import with_overrides
+from .fit import (ANALYSIS_STEP, Z95, Problem, _candidate_keys, _reason, consider, priority_order,
+                  structural_confounding)
+from .model import ExperimentModel, bench_params
+from .records import load_record
+from .spec import IdentifySpec
+from .synthetic import synthesize
+
+__all__ = ["design_plan", "noise_overrides"]
+
+
+def noise_overrides(noise: dict) -> dict:
+    """The ``[sensors]`` keys that log a record with the stated 1-sigma noise (i_q or i_d, flexspline_torque)."""
+    out = {}
+    current = noise.get("i_q", noise.get("i_d"))
+    if current is not None:
+        out["sensors.current_noise"] = current
+    if "flexspline_torque" in noise:
+        out["sensors.torque_noise"] = noise["flexspline_torque"]
+    return out
+
+
+def design_plan(spec: IdentifySpec, *, say: Callable[[str], None] | None = None, threads: int | None = None) -> dict:
+    """Expected identifiability and standard errors of a plan (an :class:`IdentifySpec` read with ``plan=True``).
+
+    Returns
+    -------
+    dict
+        ``keys``: ``{key: {prior, unit, role, identifiable, std_error, relative_std_error, ci95, reason}}``;
+        ``correlation``: ``{keys, matrix}``; ``experiments``: each planned test with its duration and
+        signals; ``timing``.
+    """
+    say = say or (lambda text: None)
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="sgcmg-plan-") as tmp:
+        models = []
+        for exp in spec.experiments:
+            if exp.holdout:
+                continue
+            path = Path(tmp) / f"{exp.index}-{exp.kind.name}.csv"
+            p_bench = with_overrides(bench_params(spec.base, exp),
+                                     {**noise_overrides(exp.noise), "sensors.noise_seed": exp.index},
+                                     origin="planned noise")
+            say(f"simulating planned experiment {exp.index} ({exp.kind.name})")
+            synthesize(exp.kind.name, exp.options, p_bench, path, locked=exp.locked_gimbal)
+            planned = dataclasses.replace(exp, file=path)
+            models.append(ExperimentModel(planned, load_record(planned, p_bench, Path(tmp)), spec.base,
+                                          exact_quantisation=spec.options["exact_quantisation"]))
+        keys = _candidate_keys(spec, models)
+        names = [k.key for k in keys]
+        problem = Problem(models, keys, threads, step=spec.options["jacobian_step"])
+        z = np.zeros(len(keys))
+        problem.reweight(z)   # what the prior leaves of its own record: the sensor noise, the encoder's flips
+        model_error = spec.options["model_error"]
+        for m in models:
+            for c in m.channels:
+                rms = float(np.sqrt(np.mean(c.record[c.mask] ** 2)))
+                c.sigma = max(c.sigma, model_error * rms)
+        problem.residual_at(z)
+        order = priority_order(keys)
+        structural = structural_confounding(models, keys, order)
+        order = [i for i in order if names[i] not in structural]
+        J = problem.jacobian(z, list(range(len(keys))), ANALYSIS_STEP)
+    kept, dropped = select_identifiable(J[:, order], [names[i] for i in order])
+    dropped = {**structural, **dropped}
+    cols = [names.index(k) for k in kept]
+    held = [names.index(k) for k, v in dropped.items() if v["reason"] != "no effect"]
+    # The Cramér–Rao bound: each signal weighted by the residual it is expected to keep, so s² = 1.
+    cov_data, _ = covariance(J[:, cols], np.ones(J.shape[0] + len(cols))) if cols else (np.zeros((0, 0)), 1.0)
+    cov_z = consider(cov_data, J[:, cols], J[:, held], spec.options["prior_uncertainty"])
+    scales = np.array([keys[i].scale for i in cols])
+    se = np.sqrt(np.clip(np.diag(cov_z), 0.0, None)) * scales
+    se_data = np.sqrt(np.clip(np.diag(cov_data), 0.0, None)) * scales
+    out_keys = {}
+    for k in keys:
+        entry = {"prior": k.prior, "unit": k.unit, "role": k.role, "identifiable": k.key in kept,
+                 "std_error": None, "relative_std_error": None, "std_error_data": None, "ci95": None, "reason": None}
+        if k.key in kept:
+            j = kept.index(k.key)
+            s = float(se[j])
+            entry.update({"std_error": s, "relative_std_error": s / abs(k.prior) if k.prior else None,
+                          "std_error_data": float(se_data[j]), "ci95": [k.prior - Z95 * s, k.prior + Z95 * s]})
+            if s > UNDETERMINED_SE * k.scale:
+                entry["identifiable"] = False
+                entry["reason"] = (f"determined only to ±{100 * s / k.scale:.0f} % of its prior once the keys held at "
+                                   f"their prior are taken as uncertain (±{100 * spec.options['prior_uncertainty']:.0f} %)")
+        else:
+            entry["reason"] = _reason(dropped[k.key], k.key)
+        out_keys[k.key] = entry
+    cov = cov_z * np.outer(scales, scales)
+    return {
+        "plan": str(spec.path), "base": spec.base_name, "keys": out_keys,
+        "correlation": {"keys": kept, "matrix": correlation(cov).tolist()},
+        "model_error": model_error, "prior_uncertainty": spec.options["prior_uncertainty"],
+        "experiments": [{"label": m.label, "kind": m.kind.name, "duration_s": m.record.duration,
+                         "signals": [c.channel.name for c in m.channels],
+                         "weights": {c.channel.name: c.sigma for c in m.channels}, "options": m.exp.options}
+                        for m in models],
+        "timing": {"total_s": time.perf_counter() - t0, "cases": problem.cases,
+                   "jacobian_s": problem.jacobian_times[-1] if problem.jacobian_times else None},
+    }

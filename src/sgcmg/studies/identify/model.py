@@ -1,0 +1,276 @@
+"""One experiment as the fit sees it: the bench's servo for a candidate set, its replay, and the residuals.
+
+The replay runs the full nonlinear kernel on the recorded input (the record
+file is the run's ``scenario.input_table``) in the test's set-up, with the
+experiment's ``set`` (the bench's settings) applied to every candidate: gains
+that ``set`` gives stay as given, gains it leaves to the tuning rule follow
+the candidate's inertia.  Its speed loop reads the ideal angles and its angles
+are compared in the mean of the bench's encoder, θ − LSB/2 (the bench's
+count flips are noise no replay reproduces sample by sample, and floored
+angles would make the replay jump as a parameter moves them; the option
+``exact_quantisation`` floors both to counts instead), then record and
+simulation go through the same processing (rates from angles by central
+differences, a zero-phase low-pass at the experiment's ``cutoff_hz``,
+decimation to that band) and are compared sample by sample, each signal
+weighted by its noise after that processing.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...analysis.fitting import decimation_factor, lowpass_decimate, noise_gain, rate_from_angle
+from ...models.sensors import encoder_lsb
+from ...params import ParameterError, Params, with_overrides
+from ...sim.records import bench_record
+from .kinds import CHANNELS, Channel
+from .records import Record
+from .spec import ExperimentSpec
+
+__all__ = ["ChannelData", "ExperimentModel", "bench_params", "offset_key"]
+
+#: Noise floor of a compared signal, as a fraction of its processed record's RMS: the weight of a
+#: signal stated (or quantised) as noise-free stays finite.
+NOISE_FLOOR = 1e-6
+
+
+def offset_key(sensor: str, label: str) -> str:
+    """Name of the nuisance offset of a sensor ('current' or 'torque') in one experiment."""
+    return f"sensors.{sensor}_offset@{label}"
+
+
+def bench_params(base: Params, exp: ExperimentSpec) -> Params:
+    """The prior with the experiment's ``set``: the bench's settings during the test.
+
+    Every candidate set is this with its fitted keys replaced; what the set derives (the speed and
+    current PI gains from the inertias, a notch on the predicted resonance) is derived from the
+    candidate, and what ``set`` gives explicitly stays as given.
+    """
+    try:
+        return with_overrides(base, exp.set, origin=f"bench setting ({exp.label})") if exp.set else base
+    except ParameterError as exc:
+        raise ParameterError(f"{exp.where}: set: {exc}") from None
+
+
+@dataclass
+class ChannelData:
+    """A compared signal of one experiment.
+
+    Attributes
+    ----------
+    channel : Channel
+    record : float[m]
+        The processed record (decimated), SI.
+    mask : bool[m]
+        Samples compared (away from missing values).
+    noise : float
+        Standard deviation of the processed samples from the measurement noise alone, SI.
+    raw_noise : float
+        The per-sample noise it comes from (stated, quantisation or estimated), SI.
+    noise_source : str
+        'stated', 'quantisation' or 'estimated from the record'.
+    sigma : float
+        The weight in use (noise, or the residual where the model matches less well), SI.
+    offset : str or None
+        Key of the nuisance offset on this signal.
+    """
+
+    channel: Channel
+    record: np.ndarray
+    mask: np.ndarray
+    noise: float
+    raw_noise: float
+    noise_source: str
+    sigma: float
+    offset: str | None
+
+
+def _robust_noise(x: np.ndarray) -> float:
+    """Per-sample white-noise level of a smooth signal: the median absolute second difference / (0.6745·√6)."""
+    x = x[np.isfinite(x)]
+    if x.size < 8:
+        return 0.0
+    return float(np.median(np.abs(np.diff(x, 2))) / (0.6745 * math.sqrt(6.0)))
+
+
+class ExperimentModel:
+    """The replay of one record.
+
+    Parameters
+    ----------
+    exp : ExperimentSpec
+    record : Record
+    base : Params
+        The prior (the experiment's ``set`` is applied here).
+    """
+
+    def __init__(self, exp: ExperimentSpec, record: Record, base: Params, exact_quantisation: bool = False):
+        self.exp = exp
+        self.kind = exp.kind
+        self.record = record
+        self.label = exp.label
+        bench = bench_params(base, exp)
+        #: The bench's set: its encoders log the simulated angles as the record's were logged.
+        self.bench = bench
+        fs = record.fs
+        rate = bench.control.current_loop_rate
+        ratio = rate / fs
+        if abs(ratio - round(ratio)) <= 1e-6 * ratio and round(ratio) >= 1:
+            save_rate, self.interpolate = fs, False
+        else:
+            save_rate, self.interpolate = rate / max(1, math.floor(ratio)), True
+        self.n = record.t.size
+        # Whole schedule units covering the record (its last sample included), plus half a tick so that
+        # the schedule's floor cannot lose a unit to rounding.
+        speed_div = round(rate / bench.control.speed_loop_rate)
+        save_div = round(rate / save_rate)
+        unit = math.lcm(speed_div, save_div)
+        need = (self.n * save_div if not self.interpolate
+                else math.ceil(float(record.t[-1]) * rate) + 2 * save_div)
+        self.duration = (math.ceil(need / unit) * unit + 0.5) / rate
+        # The replay reads the ideal angles unless asked otherwise: an encoder floored to counts makes the
+        # replay jump whenever a parameter moves a count's flip, in the loop and in the compared angle,
+        # and the bench's flips are its own noise, which no replay reproduces sample by sample.
+        self.exact = exact_quantisation
+        loop = {} if self.exact else {"sensors.motor_encoder_bits": 0, "sensors.gimbal_encoder_bits": 0}
+        try:
+            self.fixed = with_overrides(bench, {
+                **loop, "setup.mode": self.kind.mode, "setup.locked_gimbal": exp.locked_gimbal,
+                "scenario.input_table": str(record.path), "scenario.duration": self.duration,
+                "solver.save_rate": save_rate,
+                "metrics.split_frequency": min(bench.metrics.split_frequency, 0.4 * save_rate)},
+                origin=f"replay of {exp.label}")
+        except ParameterError as exc:
+            raise ParameterError(f"{exp.where}: {exc}") from None
+        self.cutoff = min(exp.cutoff_hz, 0.45 * fs)
+        self.channels = self._channels()
+        #: Simulated signals the replay keeps: the compared ones, and the gimbal angle a holdout is judged on.
+        self.signals = sorted({c.channel.source for c in self.channels} | {"gimbal_angle"})
+        self.t = record.t[::decimation_factor(fs, self.cutoff)] if self.cutoff < 0.45 * fs else record.t.copy()
+
+    def _channels(self) -> list[ChannelData]:
+        rec, exp = self.record, self.exp
+        out, seen = [], set()
+        for col in self.kind.columns:
+            if not rec.has(col):
+                continue
+            if exp.locked_gimbal and col in ("gimbal_angle", "gimbal_rate"):
+                continue
+            ch = CHANNELS[col]
+            if self.kind.name == "torque_twist" and col == "motor_angle":
+                ch = Channel("motor_angle", "motor_angle", unit="rad")   # a locked gimbal: the angle is the twist·N
+            if ch.name in seen:
+                continue
+            seen.add(ch.name)
+            out.append(self._channel(ch))
+        return out
+
+    def _process(self, x: np.ndarray, ch: Channel) -> np.ndarray:
+        fs = self.record.fs
+        if ch.rate:
+            x = rate_from_angle(x, fs)
+        return lowpass_decimate(x, fs, self.cutoff)
+
+    def _channel(self, ch: Channel) -> ChannelData:
+        rec, exp, fs = self.record, self.exp, self.record.fs
+        raw = rec.columns[ch.source]
+        ok = np.isfinite(raw)
+        filled = raw if ok.all() else np.interp(rec.t, rec.t[ok], raw[ok])
+        processed = self._process(filled, ch)
+        q = decimation_factor(fs, self.cutoff) if self.cutoff < 0.45 * fs else 1
+        mask = np.ones(processed.size, dtype=bool)
+        if not ok.all():
+            # A compared sample within two filter time constants of a missing value would carry the filling.
+            reach = int(2 * fs / self.cutoff) + 1
+            bad = np.zeros(raw.size, dtype=bool)
+            for k in np.flatnonzero(~ok):
+                bad[max(0, k - reach):k + reach + 1] = True
+            mask = ~bad[::q][:processed.size]
+        if ch.source in exp.noise:
+            sigma, source = exp.noise[ch.source], "stated"
+        elif ch.source in ("motor_angle", "gimbal_angle"):
+            bits = (self.bench.sensors.motor_encoder_bits if ch.source == "motor_angle"
+                    else self.bench.sensors.gimbal_encoder_bits)
+            sigma, source = encoder_lsb(bits) / math.sqrt(12.0), "quantisation"
+        else:
+            sigma, source = _robust_noise(raw), "estimated from the record"
+        noise = sigma * noise_gain(fs, self.cutoff, differentiate=ch.rate)
+        floor = NOISE_FLOOR * float(np.sqrt(np.mean(processed[mask] ** 2))) if mask.any() else 0.0
+        noise = max(noise, floor, 1e-300)
+        offset = offset_key(ch.sensor, self.label) if ch.sensor else None
+        return ChannelData(ch, processed, mask, noise, sigma, source, noise, offset)
+
+    # -- candidates -----------------------------------------------------------------
+
+    def params(self, values: dict) -> Params:
+        """The replayed servo with the plant keys of ``values`` (nuisance offsets are not parameters)."""
+        plant = {k: float(v) for k, v in values.items() if "@" not in k}
+        return with_overrides(self.fixed, plant, origin="candidate") if plant else self.fixed
+
+    def process(self, result) -> dict | None:
+        """The compared signals of a simulated run (None when the run stopped early)."""
+        if not result.success:
+            return None
+        sig = result.signals
+        if self.interpolate:
+            sig = {k: np.interp(self.record.t, result.t, v) for k, v in sig.items() if k != "t"}
+        else:
+            if result.t.size < self.n:
+                return None
+            sig = {k: v[:self.n] for k, v in sig.items() if k != "t"}
+        logged = self.log(sig)
+        return {c.channel.name: self._process(logged[c.channel.source], c.channel) for c in self.channels}
+
+    def log(self, signals: dict) -> dict:
+        """Simulated signals as the bench's sensors log them, without noise.
+
+        The encoders floored to the bench's counts with ``exact_quantisation``; else in the mean of
+        that floor, θ − LSB/2 (a moving angle's reading lies uniformly in the count below it), which
+        leaves the record's own quantisation as the noise it is weighted by.
+        """
+        if self.exact:
+            return bench_record(signals, self.bench, noise=False)
+        s = self.bench.sensors
+        out = dict(signals)
+        for name, bits in (("motor_angle", s.motor_encoder_bits), ("gimbal_angle", s.gimbal_encoder_bits)):
+            if name in out:
+                out[name] = np.asarray(out[name], dtype=float) - 0.5 * encoder_lsb(bits)
+        return out
+
+    def residuals(self, processed: dict | None, offsets: dict) -> np.ndarray:
+        """Weighted residuals (record − simulation − offset)/σ of every channel, concatenated.
+
+        A failed simulation gives the record's own processed values three times over (a cost far above
+        any candidate that runs), so an optimiser steps back from it.
+        """
+        parts = []
+        for c in self.channels:
+            off = offsets.get(c.offset, 0.0) if c.offset else 0.0
+            if processed is None:
+                diff = 3.0 * (np.abs(c.record) + c.sigma)
+            else:
+                diff = c.record - processed[c.channel.name] - off
+            parts.append(diff[c.mask] / c.sigma)
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def channel_slices(self) -> list[tuple[ChannelData, slice]]:
+        """Where each channel's residuals lie in :meth:`residuals`."""
+        out, k = [], 0
+        for c in self.channels:
+            n = int(c.mask.sum())
+            out.append((c, slice(k, k + n)))
+            k += n
+        return out
+
+    @property
+    def size(self) -> int:
+        return int(sum(c.mask.sum() for c in self.channels))
+
+    @property
+    def group(self) -> tuple:
+        """Runs with equal keys share one kernel call (the same tick schedule)."""
+        c, s = self.fixed.control, self.fixed.solver
+        return (c.current_loop_rate, c.speed_loop_rate, s.save_rate)

@@ -1,0 +1,251 @@
+"""Reading a bench record for identification, with every check that makes a fit meaningful.
+
+A record is refused (one line naming the file, the row or the column) when
+its ``t`` is not strictly increasing or not uniform within 1 % (unless the
+experiment allows resampling), when it lacks the input columns of its kind
+or the signals its kind is compared on, when it is shorter than its kind
+needs, when a value is not a finite number, and when its values are
+implausible for their unit (a rate in deg/s where rad/s is expected, an
+angle in encoder counts, a current in mA, a torque in N·mm), judged against
+what the prior servo can do.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ...analysis.fitting import lowpass_decimate, rate_from_angle
+from ...params import ParameterError, Params
+from ...params.overrides import suggest
+from ...sim.layout import SIGNAL_NAMES
+from ...sim.records import INPUT_COLUMNS, INPUT_UNITS, hold, read_columns, write_columns
+from .kinds import Kind
+from .spec import ExperimentSpec
+
+__all__ = ["Record", "load_record", "UNIFORM_TOLERANCE"]
+
+#: Largest relative deviation of a sample step from the record's median step.
+UNIFORM_TOLERANCE = 0.01
+#: A value beyond this many times what the prior servo can reach is taken for a unit slip.
+PLAUSIBLE_FACTOR = 1.5
+#: Ratio of the commanded to the measured gimbal rate beyond which a unit slip is reported.
+RATIO_LIMIT = 5.0
+
+
+@dataclass
+class Record:
+    """A checked record: times from its first row, its sample rate and its columns (NaN = missing).
+
+    Attributes
+    ----------
+    path : Path
+        The file (or its uniform resampling, when the experiment allows it).
+    source : Path
+        The file as given.
+    t : float[n]
+        Times from the first row, s.
+    fs : float
+        Sample rate, Hz (1 / median step).
+    columns : dict of str to float[n]
+        Input and signal columns.
+    lines : int[n]
+        Line of each row in the file.
+    """
+
+    path: Path
+    source: Path
+    t: np.ndarray
+    fs: float
+    columns: dict
+    lines: np.ndarray
+
+    @property
+    def duration(self) -> float:
+        """Length of the record, s (its samples times the step)."""
+        return self.t.size / self.fs
+
+    def has(self, name: str) -> bool:
+        return name in self.columns and bool(np.any(np.isfinite(self.columns[name])))
+
+
+def _check_time(cols, path: Path, allow_resample: bool) -> tuple[np.ndarray, float, bool]:
+    if "t" not in cols.data:
+        raise ParameterError(f"{path}: no 't' column; a record needs 't' (s) and its input and signal columns")
+    t = cols.data["t"]
+    if t.size < 3:
+        raise ParameterError(f"{path}: {t.size} data row(s); a record needs many samples")
+    missing = np.flatnonzero(np.isnan(t))
+    if missing.size:
+        raise ParameterError(f"{path}: line {cols.lines[missing[0]]}: 't' is empty; every row needs its time")
+    step = np.diff(t)
+    bad = np.flatnonzero(~(step > 0))
+    if bad.size:
+        k = int(bad[0])
+        raise ParameterError(f"{path}: line {cols.lines[k + 1]}: t = {t[k + 1]:.9g} s is not after the previous "
+                             f"row's {t[k]:.9g} s; t must increase strictly")
+    dt = float(np.median(step))
+    off = np.flatnonzero(np.abs(step - dt) > UNIFORM_TOLERANCE * dt)
+    if off.size and not allow_resample:
+        k = int(off[0])
+        raise ParameterError(f"{path}: line {cols.lines[k + 1]}: t = {t[k + 1]:.9g} s is {step[k]:.6g} s after the "
+                             f"previous row; the record's step is {dt:.6g} s and must be uniform within 1 % "
+                             f"(set resample = true in the experiment to interpolate onto a uniform grid)")
+    return t, 1.0 / dt, bool(off.size)
+
+
+def _resampled(cols, t: np.ndarray, fs: float, folder: Path) -> tuple[Path, np.ndarray, dict]:
+    """The record on a uniform grid at its median step: inputs held (zero-order), signals interpolated."""
+    grid = t[0] + np.arange(int(math.floor((t[-1] - t[0]) * fs)) + 1) / fs
+    out = {}
+    for name in cols.names:
+        if name == "t":
+            continue
+        v = cols.data[name]
+        if name in INPUT_COLUMNS:
+            out[name] = hold(t - t[0], v, grid - t[0])
+        else:
+            ok = np.isfinite(v)
+            out[name] = np.interp(grid, t[ok], v[ok]) if ok.sum() >= 2 else np.full(grid.size, np.nan)
+    path = folder / f"{Path(cols.path).stem}.resampled.csv"
+    write_columns(path, grid, out)
+    return path, grid, out
+
+
+def _plausibility(rec: Record, kind: Kind, p: Params, locked: bool) -> None:
+    """Refuse values the prior servo cannot produce: a unit slip is likelier than a new servo."""
+    d = p.derived()
+    path = rec.source
+    w_motor = d.voltage_limit / (p.motor.pole_pairs * p.motor.flux_linkage)   # no-load motor speed, rad/s
+    w_gimbal = w_motor / d.ratio
+    cols = rec.columns
+    if "gimbal_rate_cmd" in cols:
+        c = cols["gimbal_rate_cmd"]
+        k = int(np.argmax(np.abs(c)))
+        if abs(c[k]) > PLAUSIBLE_FACTOR * w_gimbal:
+            raise ParameterError(
+                f"{path}: line {rec.lines[k]}: gimbal_rate_cmd = {c[k]:.6g} rad/s is beyond the servo's no-load "
+                f"rate {w_gimbal:.4g} rad/s ({math.degrees(w_gimbal):.4g} deg/s); is it in deg/s? expected rad/s")
+    for name, w_max, bits in (("motor_angle", w_motor, p.sensors.motor_encoder_bits),
+                              ("gimbal_angle", w_gimbal, p.sensors.gimbal_encoder_bits)):
+        if not rec.has(name) or (name == "gimbal_angle" and locked):
+            continue
+        a = cols[name]
+        ok = np.isfinite(a)
+        if ok.sum() < 8:
+            continue
+        rate = lowpass_decimate(rate_from_angle(np.interp(rec.t, rec.t[ok], a[ok]), rec.fs), rec.fs,
+                                min(20.0, 0.2 * rec.fs))
+        peak = float(np.max(np.abs(rate)))
+        if peak > PLAUSIBLE_FACTOR * w_max:
+            raise ParameterError(
+                f"{path}: column '{name}' changes at up to {peak:.4g} rad/s, beyond the servo's no-load "
+                f"{'motor speed' if name == 'motor_angle' else 'gimbal rate'} {w_max:.4g} rad/s; is it in encoder "
+                f"counts (2^{bits} per revolution) or degrees? expected rad")
+    if "gimbal_rate_cmd" in cols and not locked and kind.mode == "speed":
+        c = cols["gimbal_rate_cmd"]
+        for name in ("gimbal_angle", "motor_angle"):
+            if not rec.has(name):
+                continue
+            a = cols[name]
+            ok = np.isfinite(a)
+            rate = rate_from_angle(np.interp(rec.t, rec.t[ok], a[ok]), rec.fs) / (d.ratio if name == "motor_angle"
+                                                                                   else 1.0)
+            slow = lowpass_decimate(rate, rec.fs, min(2.0, 0.2 * rec.fs))
+            cmd = lowpass_decimate(c, rec.fs, min(2.0, 0.2 * rec.fs))
+            rms_cmd, rms_rate = float(np.sqrt(np.mean(cmd**2))), float(np.sqrt(np.mean(slow**2)))
+            if rms_cmd > 0 and rms_rate > 0:
+                ratio = rms_cmd / rms_rate
+                if ratio > RATIO_LIMIT or ratio < 1.0 / RATIO_LIMIT:
+                    hint = (" (57.3: one is in degrees, rad expected)" if 40 < max(ratio, 1 / ratio) < 80 else "")
+                    raise ParameterError(
+                        f"{path}: gimbal_rate_cmd is {ratio:.3g} times the gimbal rate that '{name}' shows{hint}; "
+                        f"check the units: rad/s for the command, rad for the angle")
+            break
+    i_lim = d.current_limit
+    for name in ("i_q", "i_d", "i_q_cmd", "current_injection"):
+        if not rec.has(name):
+            continue
+        v = cols[name]
+        k = int(np.nanargmax(np.abs(v)))
+        limit = i_lim if name in ("i_q_cmd",) else PLAUSIBLE_FACTOR * i_lim
+        if abs(v[k]) > limit:
+            raise ParameterError(
+                f"{path}: line {rec.lines[k]}: {name} = {v[k]:.6g} A is beyond "
+                f"{'the' if limit == i_lim else f'{PLAUSIBLE_FACTOR:g} times the'} current limit {i_lim:.4g} A "
+                f"(motor.current_limit); is it in mA? expected A")
+    if rec.has("flexspline_torque"):
+        v = cols["flexspline_torque"]
+        k = int(np.nanargmax(np.abs(v)))
+        t_max = d.torque_constant * i_lim * d.ratio
+        if abs(v[k]) > PLAUSIBLE_FACTOR * t_max:
+            raise ParameterError(
+                f"{path}: line {rec.lines[k]}: flexspline_torque = {v[k]:.6g} N·m is more than the motor can put "
+                f"through the gear (N·K_t·current limit = {t_max:.4g} N·m); is it in N·mm? expected N·m")
+
+
+def _check_length(rec: Record, kind: Kind) -> None:
+    path = rec.source
+    if rec.duration < kind.min_duration:
+        raise ParameterError(f"{path}: the record is {rec.duration:.4g} s long; a {kind.name} record needs at least "
+                             f"{kind.min_duration:g} s ({kind.test})")
+    if kind.name == "torque_twist":
+        c = rec.columns["i_q_cmd"]
+        rises, falls = bool(np.any(np.diff(c) > 0)), bool(np.any(np.diff(c) < 0))
+        if not (rises and falls):
+            raise ParameterError(f"{path}: i_q_cmd only {'rises' if rises else 'falls'}; a torque_twist record "
+                                 f"needs a loading and an unloading branch (i_q_cmd up and down)")
+    if kind.name == "frequency_response" and not np.any(rec.columns["current_injection"] != 0):
+        raise ParameterError(f"{path}: current_injection is 0 throughout; a frequency_response record needs "
+                             f"the injected test current")
+
+
+def load_record(exp: ExperimentSpec, p: Params, folder: Path | None = None) -> Record:
+    """Read and check the record of experiment ``exp`` against the prior ``p`` (with the experiment's set).
+
+    ``folder`` takes a uniform resampling when the experiment allows it (``resample = true``).
+    """
+    kind = exp.kind
+    source = Path(exp.file)
+    cols = read_columns(source)
+    known = set(SIGNAL_NAMES) | set(INPUT_COLUMNS)
+    for name in cols.names:
+        if name not in known:
+            raise ParameterError(f"{source}: unknown column '{name}'{suggest(name, known)}; a record has 't', "
+                                 f"its inputs ({', '.join(INPUT_COLUMNS)}) and signals named as in timeseries.csv")
+    t, fs, jitter = _check_time(cols, source, exp.resample)
+    data = {n: v for n, v in cols.data.items() if n != "t"}
+    path, lines = source, cols.lines
+    if jitter:
+        path, grid, data = _resampled(cols, t, fs, folder or source.parent)
+        t, lines = grid, np.arange(grid.size) + 2
+    for name in kind.inputs:
+        if name not in data or not np.any(np.isfinite(data[name])):
+            raise ParameterError(f"{source}: no '{name}' column; a {kind.name} record needs {', '.join(kind.inputs)} "
+                                 f"({INPUT_UNITS[name]}: {kind.test})")
+    other = {"gimbal_rate_cmd": "i_q_cmd", "i_q_cmd": "gimbal_rate_cmd"}[kind.inputs[0]]
+    if other in data:
+        raise ParameterError(f"{source}: column '{other}' does not drive a {kind.name} test ({kind.test}); "
+                             f"remove it or choose the kind it belongs to")
+    for name in INPUT_COLUMNS:
+        if name in data:
+            gap = np.flatnonzero(np.isnan(data[name]))
+            if gap.size:
+                raise ParameterError(f"{source}: line {lines[gap[0]]}: '{name}' is empty; the input must have a "
+                                     f"value in every row")
+    for group in kind.needs:
+        if not any(name in data and np.any(np.isfinite(data[name])) for name in group):
+            raise ParameterError(f"{source}: a {kind.name} record needs {' or '.join(repr(g) for g in group)} "
+                                 f"among its signals")
+    for name in exp.noise:
+        if name not in data:
+            raise ParameterError(f"{source}: noise is stated for '{name}', which the record does not have"
+                                 f"{suggest(name, [n for n in data if n not in INPUT_COLUMNS])}")
+    data = {n: v for n, v in data.items() if np.any(np.isfinite(v))}  # a column empty throughout is absent
+    rec = Record(path, source, t - t[0], fs, data, lines)
+    _check_length(rec, kind)
+    _plausibility(rec, kind, p, exp.locked_gimbal)
+    return rec

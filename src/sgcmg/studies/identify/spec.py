@@ -1,0 +1,363 @@
+"""Identification files and campaign plans (TOML): what to fit, from which records, within which bounds.
+
+An identification file names a prior (``base``), the keys to estimate
+(``fit``, optional), their ``[bounds]`` (optional) and one ``[[experiment]]``
+per record: its ``kind``, ``file``, the bench's settings during the test
+(``set``, parameter overrides), ``locked_gimbal``, the stated sensor
+``noise`` and whether it is a ``holdout``.  A plan has the same form with
+experiments that have no file yet: each carries the options of its test
+(:data:`sgcmg.studies.identify.synthetic.OPTIONS`), and a ``[truth]`` table
+may say which servo ``sgcmg experiment --plan`` simulates.
+
+Every error names the file, the experiment and the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ...params import PRESETS, ParameterError, Params, load_file, preset, with_overrides
+from ...params.overrides import dotted_keys, suggest
+from ...params.schema import SECTIONS, field_info
+from .kinds import KINDS, Kind
+from .synthetic import COMMON_OPTIONS, OPTIONS, check_options
+
+__all__ = ["ExperimentSpec", "IdentifySpec", "load_spec", "FITTABLE_SECTIONS", "fittable_keys", "check_fittable"]
+
+#: Sections whose numeric keys are plant parameters an identification may estimate.
+FITTABLE_SECTIONS = ("harmonic_drive", "motor", "gimbal", "bearing")
+
+_TOP_KEYS = ("base", "fit", "bounds", "experiment", "truth", "options")
+_EXPERIMENT_KEYS = ("kind", "file", "locked_gimbal", "set", "noise", "holdout", "cutoff_hz", "resample", "label")
+#: Settings of the fit itself: (type, default, meaning).
+FIT_OPTIONS = {
+    "max_evaluations": (int, 60, "most evaluations of the residuals per least-squares pass"),
+    "nuisance": (bool, True, "free the plant keys each kind's replay needs besides the requested ones (false: only "
+                             "the requested keys and the sensor offsets)"),
+    "reweight": (bool, True, "weight each compared signal by its own residual where the model matches it less "
+                             "well than its stated noise, and fit again"),
+    "exact_quantisation": (bool, False, "the replay's speed loop reads the bench's encoder counts and its angles are "
+                                        "floored to counts (else the loop reads the ideal angle and the angles are "
+                                        "compared as the mean of a floor to counts, θ − LSB/2)"),
+    "prior_uncertainty": (float, 0.3, "relative 1-sigma uncertainty of the keys left at their prior; it widens the "
+                                      "intervals of the keys they would move (0: the prior taken as exact)"),
+    "model_error": (float, 0.02, "plans only: the residual a real bench leaves, as a fraction of each compared "
+                                 "signal's RMS, below which no signal is trusted (0: the sensor noise alone)"),
+    "jacobian_step": (float, 0.01, "central-difference step of the Jacobian, as a fraction of each key's scale"),
+}
+
+
+def fittable_keys() -> list[str]:
+    """Every key an identification may estimate: the float keys of the plant's sections."""
+    out = []
+    for section in FITTABLE_SECTIONS:
+        for f in dataclasses.fields(SECTIONS[section]):
+            if f.type in ("float",) and field_info(SECTIONS[section], f.name).choices is None:
+                out.append(f"{section}.{f.name}")
+    return out
+
+
+def check_fittable(key: str, where: str) -> None:
+    """Raise a one-line error unless ``key`` can be estimated."""
+    if key in fittable_keys():
+        return
+    if key in dotted_keys():
+        section = key.split(".", 1)[0]
+        why = ("a setting of the bench or the controller (give it in an experiment's 'set')"
+               if section not in FITTABLE_SECTIONS else "not a continuous plant parameter")
+        raise ParameterError(f"{where}: key '{key}' in 'fit' cannot be estimated: {why}; allowed: "
+                             f"the number keys of [{'], ['.join(FITTABLE_SECTIONS)}]")
+    raise ParameterError(f"{where}: unknown key '{key}' in 'fit'{suggest(key, fittable_keys())}")
+
+
+@dataclass(frozen=True)
+class ExperimentSpec:
+    """One experiment of an identification file or a plan.
+
+    Attributes
+    ----------
+    index : int
+        1-based position in the file.
+    kind : Kind
+    label : str
+        How results name it: its ``file`` as written (a plan: ``kind-index``).
+    file : Path or None
+        The record (absolute); None in a plan.
+    locked_gimbal : bool
+    set : dict
+        Parameter overrides of the bench during the test.
+    noise : dict
+        Stated 1-sigma noise per recorded signal, in the signal's unit.
+    holdout : bool
+        Predicted with the identified set, not fitted.
+    cutoff_hz : float
+        Low-pass of the compared signals, Hz.
+    resample : bool
+        A record whose ``t`` is not uniform is interpolated onto a uniform grid (else refused).
+    options : dict
+        A planned experiment's test options (:func:`~sgcmg.studies.identify.synthetic.check_options`).
+    """
+
+    index: int
+    kind: Kind
+    label: str
+    file: Path | None
+    locked_gimbal: bool
+    set: dict
+    noise: dict
+    holdout: bool
+    cutoff_hz: float
+    resample: bool
+    options: dict = field(default_factory=dict)
+
+    @property
+    def where(self) -> str:
+        return f"[[experiment]] {self.index} ({self.label})"
+
+
+@dataclass(frozen=True)
+class IdentifySpec:
+    """A parsed identification file (or plan).
+
+    Attributes
+    ----------
+    path : Path
+    base : Params
+        The prior.
+    base_name : str
+        ``base`` as written (a preset name, or a file path resolved to absolute).
+    fit : list of str or None
+        The keys the user asked for (None: each kind's defaults).
+    bounds : dict of str to (float, float)
+    experiments : list of ExperimentSpec
+    truth : dict
+        ``[truth]`` overrides (plans only).
+    options : dict
+        Settings of the fit (:data:`FIT_OPTIONS`).
+    """
+
+    path: Path
+    base: Params
+    base_name: str
+    fit: list | None
+    bounds: dict
+    experiments: list
+    truth: dict
+    options: dict
+
+    @property
+    def fitted_experiments(self) -> list:
+        return [e for e in self.experiments if not e.holdout]
+
+    @property
+    def holdouts(self) -> list:
+        return [e for e in self.experiments if e.holdout]
+
+
+def _base(doc: dict, path: Path) -> tuple[Params, str]:
+    name = doc.get("base", "seed-harmonic")
+    if not isinstance(name, str) or not name:
+        raise ParameterError(f"{path}: key 'base' = {name!r}: expected a preset name ({', '.join(PRESETS)}) "
+                             f"or a parameter-file path")
+    if name in PRESETS:
+        return preset(name), name
+    if name.endswith(".toml") or "/" in name:
+        full = (path.parent / name).resolve()
+        try:
+            return load_file(full), str(full)
+        except ParameterError as exc:
+            raise ParameterError(f"{path}: key 'base': {exc}") from None
+    raise ParameterError(f"{path}: key 'base' = {name!r}: unknown preset{suggest(name, PRESETS)}; allowed: "
+                         f"{', '.join(PRESETS)} or a path to a .toml file")
+
+
+def _bounds(doc: dict, path: Path) -> dict:
+    table = doc.get("bounds", {})
+    if not isinstance(table, dict):
+        raise ParameterError(f"{path}: 'bounds' must be a table [bounds] of \"key\" = [low, high]")
+    out = {}
+    keys = fittable_keys()
+    for key, value in table.items():
+        if key not in keys:
+            if key in dotted_keys():
+                check_fittable(key, f"{path}: [bounds]")
+            raise ParameterError(f"{path}: [bounds]: unknown key '{key}'{suggest(key, keys)}")
+        if (not isinstance(value, list) or len(value) != 2
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
+            raise ParameterError(f"{path}: [bounds] '{key}' = {value!r}: expected [low, high] in the key's unit")
+        lo, hi = float(value[0]), float(value[1])
+        section, name = key.split(".", 1)
+        info = field_info(SECTIONS[section], name)
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise ParameterError(f"{path}: [bounds] '{key}' = {value!r}: expected finite low < high [{info.unit}]")
+        below = info.lo is not None and (lo <= info.lo if info.lo_open else lo < info.lo)
+        above = info.hi is not None and hi > info.hi
+        if below or above:
+            raise ParameterError(f"{path}: [bounds] '{key}' = [{lo:g}, {hi:g}]: outside the key's range; "
+                                 f"allowed {info.allowed()} [{info.unit}]")
+        out[key] = (lo, hi)
+    return out
+
+
+def _fit(doc: dict, path: Path) -> list | None:
+    if "fit" not in doc:
+        return None
+    fit = doc["fit"]
+    if not isinstance(fit, list) or not all(isinstance(k, str) for k in fit):
+        raise ParameterError(f"{path}: 'fit' = {fit!r}: expected a list of parameter keys, e.g. "
+                             f"[\"harmonic_drive.stiffness\"]")
+    if not fit:
+        raise ParameterError(f"{path}: 'fit' = []: name at least one key, or leave 'fit' out for each kind's "
+                             f"default keys")
+    for key in fit:
+        check_fittable(key, str(path))
+    dup = [k for k in fit if fit.count(k) > 1]
+    if dup:
+        raise ParameterError(f"{path}: 'fit' names '{dup[0]}' twice")
+    return list(fit)
+
+
+def _options(doc: dict, path: Path) -> dict:
+    table = doc.get("options", {})
+    if not isinstance(table, dict):
+        raise ParameterError(f"{path}: 'options' must be a table [options]")
+    out = {}
+    for name, value in table.items():
+        if name not in FIT_OPTIONS:
+            raise ParameterError(f"{path}: [options]: unknown key '{name}'{suggest(name, FIT_OPTIONS)}; "
+                                 f"allowed: {', '.join(FIT_OPTIONS)}")
+    for name, (typ, default, _) in FIT_OPTIONS.items():
+        value = table.get(name, default)
+        ok = (isinstance(value, bool) if typ is bool else
+              isinstance(value, (int, float)) and not isinstance(value, bool)
+              and (value >= 0 if name in ("prior_uncertainty", "model_error") else value > 0))
+        if not ok or (typ is int and float(value) != int(value)):
+            raise ParameterError(f"{path}: [options] '{name}' = {value!r}: expected "
+                                 f"{'true or false' if typ is bool else 'a number > 0'}")
+        out[name] = typ(value)
+    return out
+
+
+def _experiment(i: int, table, path: Path, base: Params, plan: bool) -> ExperimentSpec:
+    where = f"{path}: [[experiment]] {i}"
+    if not isinstance(table, dict):
+        raise ParameterError(f"{where}: expected a table [[experiment]] with kind = ..., file = ...")
+    kind_name = table.get("kind")
+    if kind_name is None:
+        raise ParameterError(f"{where}: no 'kind'; allowed: {', '.join(KINDS)}")
+    if kind_name not in KINDS:
+        raise ParameterError(f"{where}: kind = {kind_name!r}: unknown{suggest(str(kind_name), KINDS)}; "
+                             f"allowed: {', '.join(KINDS)}")
+    kind = KINDS[kind_name]
+    plan_keys = tuple(COMMON_OPTIONS) + tuple(OPTIONS[kind_name])
+    allowed = _EXPERIMENT_KEYS + (plan_keys if plan else ())
+    for key in table:
+        if key not in allowed:
+            hint = (" (a test option: it belongs in a plan, 'sgcmg identify --plan')" if key in plan_keys else
+                    suggest(key, allowed))
+            raise ParameterError(f"{where}: unknown key '{key}'{hint}; allowed: {', '.join(allowed)}")
+    file = table.get("file")
+    if plan:
+        if file is not None:
+            raise ParameterError(f"{where}: a plan's experiments have no 'file' (they are not recorded yet)")
+        record = None
+        label = table.get("label") or f"{kind_name}-{i}"
+    else:
+        if not isinstance(file, str) or not file:
+            raise ParameterError(f"{where}: no 'file'; expected the record's CSV, relative to {path.name}")
+        record = (path.parent / file).resolve()
+        if not record.is_file():
+            raise ParameterError(f"{where}: file = {file!r}: no such record ({record})")
+        label = table.get("label") or file
+    flags = {}
+    for key, default in (("locked_gimbal", kind.locked_gimbal), ("holdout", False), ("resample", False)):
+        value = table.get(key, default)
+        if not isinstance(value, bool):
+            raise ParameterError(f"{where}: '{key}' = {value!r}: expected true or false")
+        flags[key] = value
+    if kind_name == "torque_twist" and not flags["locked_gimbal"]:
+        raise ParameterError(f"{where}: a torque_twist test clamps the gimbal; 'locked_gimbal' = false is not "
+                             f"allowed (use kind = 'tracking' for a free gimbal)")
+    overrides = table.get("set", {})
+    if not isinstance(overrides, dict):
+        raise ParameterError(f"{where}: 'set' must be a table of parameter overrides, e.g. "
+                             f"set = {{ \"control.speed_bandwidth\" = 10.0 }}")
+    for key in overrides:
+        if key.startswith("setup.") or key.startswith("scenario."):
+            raise ParameterError(f"{where}: set '{key}': the test's set-up comes from its kind and the record "
+                                 f"(use 'locked_gimbal'); allowed: keys of the servo and the bench")
+    try:
+        with_overrides(base, overrides)
+    except ParameterError as exc:
+        raise ParameterError(f"{where}: set: {exc}") from None
+    noise = table.get("noise", {})
+    if not isinstance(noise, dict):
+        raise ParameterError(f"{where}: 'noise' must be a table {{ signal = sigma }}, e.g. {{ i_q = 0.002 }}")
+    for key, value in noise.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
+            raise ParameterError(f"{where}: noise '{key}' = {value!r}: expected a 1-sigma > 0 in the signal's unit")
+    cutoff = table.get("cutoff_hz", kind.cutoff_hz)
+    if isinstance(cutoff, bool) or not isinstance(cutoff, (int, float)) or not (math.isfinite(cutoff) and cutoff > 0):
+        raise ParameterError(f"{where}: 'cutoff_hz' = {cutoff!r}: expected a frequency > 0 (Hz)")
+    options = check_options(kind_name, {k: v for k, v in table.items() if k in plan_keys}, where) if plan else {}
+    return ExperimentSpec(i, kind, str(label), record, flags["locked_gimbal"], dict(overrides),
+                          {k: float(v) for k, v in noise.items()}, flags["holdout"], float(cutoff),
+                          flags["resample"], options)
+
+
+def load_spec(path: str | Path, *, plan: bool = False) -> IdentifySpec:
+    """Read and check an identification file (``plan``: a campaign plan, experiments without files).
+
+    Raises
+    ------
+    ParameterError
+        One line naming the file, the experiment and the key.
+    """
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8-sig")
+    except FileNotFoundError:
+        raise ParameterError(f"{path}: no such {'plan' if plan else 'identification'} file") from None
+    except IsADirectoryError:
+        raise ParameterError(f"{path}: is a directory, expected a TOML file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ParameterError(f"{path}: cannot read the file ({exc})") from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{path}: not valid TOML: {exc}") from None
+    for key in doc:
+        if key not in _TOP_KEYS:
+            raise ParameterError(f"{path}: unknown key '{key}'{suggest(key, _TOP_KEYS)}; allowed: "
+                                 f"{', '.join(_TOP_KEYS)}")
+    base, base_name = _base(doc, path)
+    fit = _fit(doc, path)
+    bounds = _bounds(doc, path)
+    options = _options(doc, path)
+    truth = doc.get("truth", {})
+    if truth and not plan:
+        raise ParameterError(f"{path}: [truth] belongs in a plan (sgcmg experiment --plan); an identification "
+                             f"file's truth is what it estimates")
+    if not isinstance(truth, dict):
+        raise ParameterError(f"{path}: 'truth' must be a table [truth] of parameter overrides")
+    try:
+        with_overrides(base, truth)
+    except ParameterError as exc:
+        raise ParameterError(f"{path}: [truth]: {exc}") from None
+    tables = doc.get("experiment")
+    if not tables:
+        raise ParameterError(f"{path}: no [[experiment]]; add one per record: kind = \"...\", file = \"...\"")
+    if not isinstance(tables, list):
+        raise ParameterError(f"{path}: 'experiment' must be an array of tables [[experiment]]")
+    experiments = [_experiment(i + 1, t, path, base, plan) for i, t in enumerate(tables)]
+    labels = [e.label for e in experiments]
+    dup = next((lab for lab in labels if labels.count(lab) > 1), None)
+    if dup is not None:
+        raise ParameterError(f"{path}: two experiments are named '{dup}'; give each its own file or 'label'")
+    if not any(not e.holdout for e in experiments):
+        raise ParameterError(f"{path}: every experiment is a holdout; at least one must be fitted")
+    return IdentifySpec(path, base, base_name, fit, bounds, experiments, dict(truth), options)

@@ -1,0 +1,181 @@
+"""Bad identification input: every case exits 2 with one line naming the file, row or key, writes nothing."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from sgcmg.cli import main
+from sgcmg.params import preset
+from sgcmg.sim.records import write_columns
+from sgcmg.studies.identify.records import load_record
+from sgcmg.studies.identify.spec import load_spec
+
+from identify_helpers import write_spec
+
+
+def _friction_columns(duration=12.0, fs=100.0, scale=1.0):
+    """A plausible staircase record without simulation: ±0.01 and ±0.03 rad/s plateaus of 3 s (times scale)."""
+    t = np.arange(0.0, duration, 1.0 / fs)
+    levels = scale * np.array([0.01, 0.03, -0.01, -0.03])
+    cmd = levels[np.minimum((t / 3.0).astype(int), 3)]
+    angle = np.concatenate([[0.0], np.cumsum(cmd[:-1]) / fs])
+    return t, {"gimbal_rate_cmd": cmd, "gimbal_angle": angle, "i_q": 0.2 * np.sign(cmd)}
+
+
+def _write_rows(path: Path, names, rows):
+    path.write_text(",".join(names) + "\n" + "\n".join(",".join(r) for r in rows) + "\n", encoding="utf-8")
+
+
+def _case(tmp_path, mutate=None, kind="friction", fit=None, bounds=None, columns=None):
+    t, cols = columns or _friction_columns()
+    if mutate is not None:
+        t, cols = mutate(t, cols)
+    write_columns(tmp_path / "rec.csv", t, cols)
+    return write_spec(tmp_path, [{"kind": kind, "file": "rec.csv"}], fit=fit, bounds=bounds)
+
+
+def _run_bad(spec, tmp_path, capsys):
+    out = tmp_path / "out"
+    rc = main(["identify", str(spec), "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("sgcmg: error:") and "Traceback" not in err, err
+    assert not out.exists() and not list(tmp_path.glob(".out.partial-*"))
+    return lines[0]
+
+
+def _edit_line(path: Path, line: int, new: str):
+    text = path.read_text().splitlines()
+    text[line - 1] = new
+    path.write_text("\n".join(text) + "\n")
+
+
+def test_non_monotonic_time_names_the_first_bad_row(tmp_path, capsys):
+    spec = _case(tmp_path)
+    lines = (tmp_path / "rec.csv").read_text().splitlines()
+    lines[10], lines[11] = lines[11], lines[10]     # rows of t = 0.09 and 0.10 swapped: line 12 goes back
+    (tmp_path / "rec.csv").write_text("\n".join(lines) + "\n")
+    msg = _run_bad(spec, tmp_path, capsys)
+    assert "rec.csv: line 12: t = 0.09 s is not after" in msg
+
+
+def test_non_uniform_time_names_the_first_bad_row_and_resampling_accepts_it(tmp_path, capsys):
+    def gap(t, cols):
+        keep = np.ones(t.size, dtype=bool)
+        keep[500] = False                           # one sample lost: a step of two
+        return t[keep], {k: v[keep] for k, v in cols.items()}
+    spec = _case(tmp_path, gap)
+    msg = _run_bad(spec, tmp_path, capsys)
+    assert "line 502: t = 5.01 s is 0.02 s after the previous row" in msg and "uniform within 1 %" in msg
+    assert "resample = true" in msg
+    spec = write_spec(tmp_path, [{"kind": "friction", "file": "rec.csv", "resample": True}], name="resampled.toml")
+    exp = load_spec(spec).experiments[0]
+    rec = load_record(exp, preset("seed-harmonic"), tmp_path)
+    assert np.allclose(np.diff(rec.t), 0.01) and rec.t.size == 1200
+
+
+def test_nan_value_is_refused(tmp_path, capsys):
+    spec = _case(tmp_path)
+    t, cols = _friction_columns()
+    row = [f"{v:.12g}" for v in (t[38], cols["gimbal_rate_cmd"][38], cols["gimbal_angle"][38])]
+    _edit_line(tmp_path / "rec.csv", 40, ",".join(row + ["nan"]))
+    msg = _run_bad(spec, tmp_path, capsys)
+    assert "line 40: 'i_q' = 'nan'" in msg
+
+
+def test_text_value_is_refused(tmp_path, capsys):
+    spec = _case(tmp_path)
+    _edit_line(tmp_path / "rec.csv", 7, "0.05,0.01,abc,0.2")
+    msg = _run_bad(spec, tmp_path, capsys)
+    assert "line 7: 'gimbal_angle' = 'abc' is not a number" in msg
+
+
+def test_missing_input_column_for_the_kind(tmp_path, capsys):
+    spec = _case(tmp_path, lambda t, c: (t, {k: v for k, v in c.items() if k != "gimbal_rate_cmd"}))
+    msg = _run_bad(spec, tmp_path, capsys)
+    assert "no 'gimbal_rate_cmd' column; a friction record needs gimbal_rate_cmd" in msg
+
+
+def test_rate_in_deg_per_s(tmp_path, capsys):
+    """Slow enough that the servo could run it: the gimbal's own encoder shows the command 57.3 times too big."""
+    spec = _case(tmp_path, lambda t, c: (t, {**c, "gimbal_rate_cmd": np.degrees(c["gimbal_rate_cmd"])}),
+                 columns=_friction_columns(scale=0.1))
+    msg = _run_bad(spec, tmp_path, capsys)
+    assert "57.3" in msg and "degrees" in msg
+
+
+def test_large_rate_in_deg_per_s_is_beyond_the_no_load_rate(tmp_path, capsys):
+    def fast(t, c):
+        return t, {**c, "gimbal_rate_cmd": 10.0 * c["gimbal_rate_cmd"] * 57.3, "gimbal_angle": 10 * c["gimbal_angle"]}
+    msg = _run_bad(_case(tmp_path, fast), tmp_path, capsys)
+    assert "gimbal_rate_cmd" in msg and "no-load rate" in msg and "deg/s" in msg
+
+
+def test_angle_in_encoder_counts(tmp_path, capsys):
+    counts = 2**23 / (2 * math.pi)
+    spec = _case(tmp_path, lambda t, c: (t, {**c, "gimbal_angle": np.floor(c["gimbal_angle"] * counts)}))
+    msg = _run_bad(spec, tmp_path, capsys)
+    assert "'gimbal_angle'" in msg and "encoder counts" in msg
+
+
+def test_current_in_milliampere(tmp_path, capsys):
+    spec = _case(tmp_path, lambda t, c: (t, {**c, "i_q": 1000.0 * c["i_q"]}))
+    msg = _run_bad(spec, tmp_path, capsys)
+    assert "i_q = 200 A" in msg and "mA" in msg
+
+
+def test_record_too_short_names_the_minimum(tmp_path, capsys):
+    spec = _case(tmp_path, columns=_friction_columns(duration=6.0))
+    msg = _run_bad(spec, tmp_path, capsys)
+    assert "6 s long; a friction record needs at least 10 s" in msg
+
+
+def test_torque_twist_record_needs_both_branches(tmp_path, capsys):
+    t = np.arange(0.0, 5.0, 0.01)
+    cols = {"i_q_cmd": 0.2 * t, "motor_angle": 0.01 * t, "flexspline_torque": 7.0 * t}
+    spec = _case(tmp_path, kind="torque_twist", columns=(t, cols))
+    msg = _run_bad(spec, tmp_path, capsys)
+    assert "i_q_cmd only rises" in msg and "unloading" in msg
+
+
+def test_unknown_key_in_fit(tmp_path, capsys):
+    msg = _run_bad(_case(tmp_path, fit=["harmonic_drive.stifness"]), tmp_path, capsys)
+    assert "unknown key 'harmonic_drive.stifness' in 'fit' (did you mean 'harmonic_drive.stiffness'?)" in msg
+
+
+def test_setting_not_a_plant_key_in_fit(tmp_path, capsys):
+    msg = _run_bad(_case(tmp_path, fit=["control.speed_bandwidth"]), tmp_path, capsys)
+    assert "'control.speed_bandwidth' in 'fit' cannot be estimated" in msg
+
+
+def test_bounds_outside_the_schema_range(tmp_path, capsys):
+    msg = _run_bad(_case(tmp_path, bounds={"harmonic_drive.stiffness": [-10.0, 1e4]}), tmp_path, capsys)
+    assert "[bounds] 'harmonic_drive.stiffness' = [-10, 10000]: outside the key's range; allowed a number > 0" in msg
+
+
+def test_unknown_kind_and_experiment_key(tmp_path, capsys):
+    write_columns(tmp_path / "rec.csv", *_friction_columns())
+    spec = write_spec(tmp_path, [{"kind": "frictoin", "file": "rec.csv"}])
+    assert "did you mean 'friction'" in _run_bad(spec, tmp_path, capsys)
+    spec = write_spec(tmp_path, [{"kind": "friction", "file": "rec.csv", "noize": {"i_q": 0.1}}])
+    assert "unknown key 'noize' (did you mean 'noise'?)" in _run_bad(spec, tmp_path, capsys)
+    spec = write_spec(tmp_path, [{"kind": "friction", "file": "missing.csv"}])
+    assert "file = 'missing.csv': no such record" in _run_bad(spec, tmp_path, capsys)
+
+
+def test_interrupt_leaves_nothing(tmp_path, capsys, monkeypatch):
+    """Ctrl-C during the fit: exit 130, no output folder and no staging folder left."""
+    from sgcmg import calibrate
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(calibrate, "identify_spec", interrupted)
+    spec = _case(tmp_path)
+    out = tmp_path / "out"
+    rc = main(["identify", str(spec), "--out", str(out)])
+    assert rc == 130
+    assert not out.exists() and not list(tmp_path.glob(".out.*"))
