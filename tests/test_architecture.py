@@ -27,7 +27,7 @@ LAYERS = [
     ("analysis", {"analysis"}),
     ("studies", {"studies"}),
     ("report", {"report"}),
-    ("application", {"api", "app", "bench", "fmu"}),
+    ("application", {"api", "app", "bench", "fmu", "calibrate"}),
     ("interface", {"cli", "__main__", "__init__"}),
 ]
 

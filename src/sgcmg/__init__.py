@@ -5,7 +5,7 @@
 >>> run.metrics()["rate_error_rms"]  # rad/s
 """
 
-from .api import Run, simulate, simulate_batch
+from .api import Run, identify, simulate, simulate_batch
 from .params import ParameterError, Params, load, preset, with_overrides
 from .sim.engine import SimulationError
 from .sim.result import SimulationResult
@@ -13,5 +13,5 @@ from ._version import __version__
 
 __all__ = [
     "Params", "ParameterError", "SimulationError", "SimulationResult", "Run",
-    "load", "preset", "with_overrides", "simulate", "simulate_batch", "__version__",
+    "load", "preset", "with_overrides", "simulate", "simulate_batch", "identify", "__version__",
 ]

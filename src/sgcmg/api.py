@@ -14,7 +14,7 @@ from .params import Params
 from .sim import engine
 from .sim.result import SimulationResult
 
-__all__ = ["Run", "simulate", "simulate_batch"]
+__all__ = ["Run", "simulate", "simulate_batch", "identify"]
 
 
 @dataclasses.dataclass
@@ -59,3 +59,28 @@ def simulate(params: Params | str | None = None, duration: float | None = None, 
 def simulate_batch(params: Sequence[Params], duration: float | None = None, **kwargs) -> list[Run]:
     """Simulate many parameter sets in one kernel call per chunk (:func:`sgcmg.sim.engine.simulate_batch`)."""
     return [as_run(r) for r in engine.simulate_batch(params, duration, **kwargs)]
+
+
+def identify(file, out=None, **kwargs):
+    """Identify the servo's parameters from bench records: :func:`sgcmg.calibrate.identify`.
+
+    Parameters
+    ----------
+    file : path
+        An identification file (TOML): the prior (``base``), the keys (``fit``), ``[bounds]`` and one
+        ``[[experiment]]`` per record (docs/identify.md).
+    out : path, optional
+        Folder for ``identified.toml``, ``fit.json`` and ``report.html``.
+    **kwargs
+        ``overwrite``, ``say``, ``threads``.
+
+    Returns
+    -------
+    sgcmg.studies.identify.IdentificationResult
+        ``.identified`` (the identified :class:`~sgcmg.params.Params`), ``.parameters`` (estimate,
+        standard error, 95 % interval of each key), ``.unidentifiable``, ``.validation``, ``.to_json()``.
+    """
+    # Deferred: the fit brings SciPy's optimiser, the report and matplotlib, which a simulation does not need.
+    from .calibrate import identify as run_identification
+
+    return run_identification(file, out, **kwargs)

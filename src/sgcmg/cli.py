@@ -45,6 +45,17 @@ def _parse_value(raw: str):
         return raw
 
 
+def _set_overrides(items) -> dict:
+    """``--set KEY=VALUE`` options as a dict (values parsed as TOML, else kept as strings)."""
+    overrides = {}
+    for item in items or []:
+        key, sep, raw = item.partition("=")
+        if not sep:
+            raise InputError(f"--set {item!r}: expected KEY=VALUE, e.g. --set harmonic_drive.ratio=80")
+        overrides[key.strip()] = _parse_value(raw.strip())
+    return overrides
+
+
 def _params_from_args(args):
     p = load(file=args.file, preset_name=args.preset)
     overrides = {}
@@ -56,11 +67,7 @@ def _params_from_args(args):
         overrides["scenario.rate_deg_s"] = args.rate_deg_s
     if getattr(args, "period", None) is not None:
         overrides["scenario.period"] = args.period
-    for item in getattr(args, "set", None) or []:
-        key, sep, raw = item.partition("=")
-        if not sep:
-            raise InputError(f"--set {item!r}: expected KEY=VALUE, e.g. --set harmonic_drive.ratio=80")
-        overrides[key.strip()] = _parse_value(raw.strip())
+    overrides.update(_set_overrides(getattr(args, "set", None)))
     return with_overrides(p, overrides, origin="command line") if overrides else p
 
 
@@ -177,6 +184,80 @@ def cmd_plot_sweep(args) -> int:
     return EXIT_OK
 
 
+def cmd_experiment(args) -> int:
+    from .calibrate import write_campaign, write_experiment  # deferred: see above
+
+    if args.plan:
+        if args.kind or args.file or args.preset or args.set or args.option:
+            raise InputError("experiment --plan: the plan names the kinds, the servo and the options; give only "
+                             "--plan FILE --out DIR")
+        paths = write_campaign(args.plan, Path(args.out), overwrite=args.overwrite, say=_say)
+        print(f"{len(paths['records'])} records and {paths['identification'].name} -> {args.out}/", file=sys.stderr)
+        return EXIT_OK
+    if not args.kind:
+        raise InputError("experiment: name a KIND (friction, torque_twist, frequency_response, tracking) or --plan FILE")
+    overrides = _set_overrides(args.set)
+    p = load(file=args.file, preset_name=args.preset)
+    p = with_overrides(p, overrides, origin="command line") if overrides else p
+    options = {}
+    for item in args.option or []:
+        name, sep, raw = item.partition("=")
+        if not sep:
+            raise InputError(f"--option {item!r}: expected NAME=VALUE, e.g. --option step_duration=4")
+        options[name.strip()] = _parse_value(raw.strip())
+    base = args.prior or (str(Path(args.file).resolve()) if args.file else (args.preset or "seed-harmonic"))
+    paths = write_experiment(args.kind, p, Path(args.out), base=base, overrides=overrides, options=options,
+                             holdout=args.holdout, overwrite=args.overwrite)
+    print(f"{paths['record'].name}, {paths['identification'].name}, {paths['truth'].name} -> {args.out}/",
+          file=sys.stderr)
+    return EXIT_OK
+
+
+def _print_identification(result) -> None:
+    print(f"{'key':<48} {'estimate':>12} {'std error':>10} {'prior':>12}  unit")
+    for key, v in result.parameters.items():
+        se = "kept" if v["std_error"] is None else f"{v['std_error']:.3g}"
+        tag = " (nuisance)" if v["nuisance"] else ""
+        print(f"{key:<48} {v['estimate']:>12.6g} {se:>10} {v['prior']:>12.6g}  {v['unit']}{tag}")
+    for key, why in result.unidentifiable.items():
+        print(f"# {key}: {why}")
+    for label, v in result.validation.items():
+        if v.get("recorded") is not None and v.get("identified") is not None:
+            print(f"# holdout {label}: rate-error RMS recorded {v['recorded']:.4g} rad/s, identified "
+                  f"{v['identified']:.4g}, prior {v['prior']:.4g}")
+
+
+def cmd_identify(args) -> int:
+    from .calibrate import NotConverged, identify, write_plan  # deferred: see above
+
+    say = None if args.quiet else _say
+    if args.plan:
+        if args.file:
+            raise InputError("identify: give a FILE to fit or --plan FILE to design, not both")
+        data = write_plan(args.plan, Path(args.out) if args.out else None, overwrite=args.overwrite, say=say)
+        print(f"{'key':<48} {'identifiable':>12} {'std error':>10} {'relative':>9}  unit")
+        for key, v in data["keys"].items():
+            se = "-" if v["std_error"] is None else f"{v['std_error']:.3g}"
+            rel = "-" if v["relative_std_error"] is None else f"{100 * v['relative_std_error']:.3g} %"
+            print(f"{key:<48} {'yes' if v['identifiable'] else 'no':>12} {se:>10} {rel:>9}  {v['unit']}")
+        for key, v in data["keys"].items():
+            if v["reason"]:
+                print(f"# {key}: {v['reason']}")
+        return EXIT_OK
+    if not args.file:
+        raise InputError("identify: name an identification FILE (TOML), or --plan FILE for a campaign plan")
+    out = Path(args.out) if args.out else Path("out") / f"identify-{Path(args.file).stem}"
+    try:
+        result = identify(args.file, out, overwrite=args.overwrite, say=say)
+    except NotConverged as exc:
+        print(f"sgcmg: not converged: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_FAILURE
+    if not args.quiet:
+        _print_identification(result)
+        print(f"identified set, fit.json and report.html -> {out}/", file=sys.stderr)
+    return EXIT_OK
+
+
 def cmd_bench(args) -> int:
     from .bench import run_bench  # deferred: see above
 
@@ -244,6 +325,33 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", help="figure folder (default DIR/plots)")
     sp.add_argument("--metrics", help="comma-separated metric names")
     sp.set_defaults(func=cmd_plot_sweep)
+
+    kinds = ("friction", "torque_twist", "frequency_response", "tracking")
+    sp = sub.add_parser("experiment", help="simulate a bench test and write its record, as 'identify' reads it")
+    sp.add_argument("kind", nargs="?", choices=kinds, metavar="KIND", help="the test: " + ", ".join(kinds))
+    _add_source(sp)
+    sp.add_argument("--plan", help="a campaign plan (TOML): every experiment it lists, with its [truth]")
+    sp.add_argument("--set", action="append", metavar="KEY=VALUE",
+                    help="override a parameter of the simulated servo or bench, e.g. harmonic_drive.stiffness=8000 "
+                         "or sensors.torque_noise=0.05")
+    sp.add_argument("--option", action="append", metavar="NAME=VALUE",
+                    help="an option of the test, e.g. rates_deg_s=[0.1,1,5], amplitude=1.5, band=[2,60], "
+                         "scenario='sine', duration=20 (see docs/identify.md)")
+    sp.add_argument("--prior", help="the base the identification file names (default: FILE or --preset)")
+    sp.add_argument("--holdout", action="store_true", help="mark the record as a holdout in the identification file")
+    sp.add_argument("--out", required=True, help="output folder: the record, identify.toml, truth.toml")
+    sp.add_argument("--overwrite", action="store_true", help="replace an existing output folder written by sgcmg")
+    sp.set_defaults(func=cmd_experiment)
+
+    sp = sub.add_parser("identify", help="identify the servo's parameters from bench records (or design a campaign)")
+    sp.add_argument("file", nargs="?", help="identification file (TOML): base, fit, bounds, [[experiment]]")
+    sp.add_argument("--plan", help="a campaign plan (TOML, experiments without files): which keys it will "
+                                   "identify and to what standard error")
+    sp.add_argument("--out", help="output folder (default out/identify-<file stem>; with --plan: plan.json there, "
+                                  "if given)")
+    sp.add_argument("--overwrite", action="store_true", help="replace an existing output folder written by sgcmg")
+    sp.add_argument("--quiet", action="store_true", help="no progress or summary on the console")
+    sp.set_defaults(func=cmd_identify)
 
     sp = sub.add_parser("bench", help="performance benchmark, JSON on stdout")
     sp.add_argument("--quick", action="store_true", help="fewer repetitions and shorter runs (about a minute)")

@@ -1,0 +1,229 @@
+"""Calibration to a test bench: the verbs ``sgcmg identify`` and ``sgcmg experiment``, and ``sgcmg.identify``.
+
+* :func:`identify` — identify the servo of an identification file; with
+  ``out`` it writes ``identified.toml``, ``fit.json`` and ``report.html`` into
+  a folder that appears only when complete (also when the fit does not
+  converge: then ``converged`` is false and :class:`NotConverged` follows);
+* :func:`write_plan` — the expected identifiability of a planned campaign (``plan.json``);
+* :func:`write_experiment` and :func:`write_campaign` — synthetic records of one test or of a whole plan,
+  in the format :func:`identify` reads, with the identification file that fits them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+
+from .output import InputError, commit_output, prepare_output, write_json
+from .params import Params, to_toml, with_overrides
+from .params.io import toml_value
+from .report.identify_html import build_identify_report
+from .report.identify_plots import identify_figures
+from .studies.identify import (KINDS, IdentificationResult, check_options, design_plan, identify_spec, load_spec,
+                               synthesize)
+from .studies.identify.design import noise_overrides
+from .studies.identify.kinds import default_keys
+from .studies.identify.synthetic import BENCH_SECTIONS
+
+__all__ = ["NotConverged", "identify", "write_plan", "write_experiment", "write_campaign"]
+
+
+class NotConverged(RuntimeError):
+    """The fit stopped without converging; the results were written with ``converged: false``."""
+
+
+def _write_identification(result: IdentificationResult, stage: Path) -> None:
+    (stage / "identified.toml").write_text(to_toml(result.identified), encoding="utf-8")
+    data = result.to_json()
+    write_json(stage / "fit.json", data)
+    figures = identify_figures(result, stage)
+    (stage / "report.html").write_text(build_identify_report(json.loads((stage / "fit.json").read_text()), figures,
+                                                             stage), encoding="utf-8")
+
+
+def identify(file: str | Path, out: str | Path | None = None, *, overwrite: bool = False,
+             say: Callable[[str], None] | None = None, threads: int | None = None) -> IdentificationResult:
+    """Identify the servo described by an identification file (TOML); see :mod:`sgcmg.studies.identify`.
+
+    Parameters
+    ----------
+    file : path
+        The identification file: prior, keys, bounds and one ``[[experiment]]`` per record.
+    out : path, optional
+        Folder for ``identified.toml`` (the complete identified set), ``fit.json`` and ``report.html``;
+        nothing is written without it.
+    overwrite : bool
+        Replace an existing output folder written by sgcmg.
+    say : callable, optional
+        Where progress lines go.
+
+    Returns
+    -------
+    IdentificationResult
+        ``.identified`` (a :class:`~sgcmg.params.Params`), ``.parameters`` (estimates, standard
+        errors, 95 % intervals), ``.unidentifiable``, ``.validation``, ``.to_json()``.
+
+    Raises
+    ------
+    sgcmg.ParameterError
+        A bad identification file or record (one line naming the file, row or key).
+    NotConverged
+        With ``out``: the fit did not converge (the folder is written, ``converged: false``).
+    """
+    spec = load_spec(file)
+    if out is None:
+        return identify_spec(spec, say=say, threads=threads)
+    out = Path(out)
+    stage = prepare_output(out, overwrite)
+    try:
+        result = identify_spec(spec, say=say, threads=threads)
+        _write_identification(result, stage)
+        commit_output(stage, out)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    if not result.converged:
+        raise NotConverged(f"the fit did not converge ({result.message}); results written to {out}/ with "
+                           f"converged: false")
+    return result
+
+
+
+def write_plan(file: str | Path, out: str | Path | None = None, *, overwrite: bool = False,
+               say: Callable[[str], None] | None = None) -> dict:
+    """The expected identifiability of a planned campaign (:func:`sgcmg.studies.identify.design_plan`);
+    with ``out`` also written as ``out/plan.json``."""
+    spec = load_spec(file, plan=True)
+    if out is None:
+        return design_plan(spec, say=say)
+    out = Path(out)
+    stage = prepare_output(out, overwrite)
+    try:
+        data = design_plan(spec, say=say)
+        write_json(stage / "plan.json", data)
+        commit_output(stage, out)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    return data
+
+
+def _bench_set(p: Params, overrides: dict) -> dict:
+    """What an identification file's ``set`` must carry for a synthetic record: the bench's settings among
+    the overrides, and the PI gains the bench ran (explicit, so a fitted inertia does not move them)."""
+    keep = {k: v for k, v in overrides.items() if k.split(".")[0] in BENCH_SECTIONS
+            and k not in ("sensors.current_noise", "sensors.current_offset", "sensors.torque_noise",
+                          "sensors.torque_offset", "sensors.noise_seed")}
+    d = p.derived()
+    for key, value in (("control.speed_kp", d.speed_kp), ("control.speed_ki", d.speed_ki),
+                       ("control.current_kp", d.current_kp), ("control.current_ki", d.current_ki)):
+        keep.setdefault(key, float(value))
+    return keep
+
+
+def _inline(table: dict) -> str:
+    return "{ " + ", ".join(f"{json.dumps(k)} = {toml_value(v)}" for k, v in table.items()) + " }"
+
+
+def _experiment_block(kind: str, file: str, p: Params, overrides: dict, locked: bool, holdout: bool) -> str:
+    s = p.sensors
+    noise = {}
+    if s.current_noise > 0:
+        noise.update({"i_q": s.current_noise, "i_d": s.current_noise})
+    if s.torque_noise > 0 and p.harmonic:
+        noise["flexspline_torque"] = s.torque_noise
+    lines = ["[[experiment]]", f"kind = {json.dumps(kind)}", f"file = {json.dumps(file)}"]
+    if locked != KINDS[kind].locked_gimbal:
+        lines.append(f"locked_gimbal = {toml_value(locked)}")
+    lines.append(f"set = {_inline(_bench_set(p, overrides))}   # the bench's settings during the test")
+    if noise:
+        lines.append(f"noise = {_inline(noise)}   # 1 sigma, the sensors' own")
+    if holdout:
+        lines.append("holdout = true   # predicted, not fitted")
+    return "\n".join(lines) + "\n"
+
+
+def _stub(base: str, blocks: list[str], kinds: list[str], p: Params, note: str, fit: list | None = None) -> str:
+    defaults = list(dict.fromkeys(k for kind in kinds for k in default_keys(kind, p)))
+    head = [f"# {note}", "# sgcmg identify this file --out DIR; edit 'fit' and [bounds] as needed.",
+            f"base = {json.dumps(base)}   # the prior: the starting values and every key not fitted"]
+    head.append(f"fit = {toml_value(fit)}" if fit is not None
+                else f"# fit = {toml_value(defaults)}   # left out: each kind's keys")
+    return "\n".join(head) + "\n\n" + "\n".join(blocks)
+
+
+def write_experiment(kind: str, p: Params, out: str | Path, *, base: str, overrides: dict | None = None,
+                     options: dict | None = None, holdout: bool = False, locked: bool | None = None,
+                     overwrite: bool = False) -> dict:
+    """Simulate one bench test of ``p`` and write ``out/KIND.csv``, ``out/identify.toml`` and ``out/truth.toml``.
+
+    Parameters
+    ----------
+    kind : str
+        friction, torque_twist, frequency_response or tracking.
+    p : Params
+        The servo that makes the record (with the bench's settings and the [sensors] noise keys).
+    base : str
+        The prior the identification file names (a preset or a parameter file).
+    overrides : dict
+        The overrides that made ``p`` from ``base``; those of the bench's sections go into ``set``.
+    options : dict
+        The test's options (:data:`sgcmg.studies.identify.OPTIONS`).
+
+    Returns
+    -------
+    dict
+        ``{"record", "identification", "truth"}``: the paths written.
+    """
+    if kind not in KINDS:
+        raise InputError(f"unknown kind '{kind}'; allowed: {', '.join(KINDS)}")
+    opts = check_options(kind, options or {}, f"experiment {kind}")
+    locked = KINDS[kind].locked_gimbal if locked is None else locked
+    out = Path(out)
+    stage = prepare_output(out, overwrite)
+    try:
+        synthesize(kind, opts, p, stage / f"{kind}.csv", locked=locked)
+        block = _experiment_block(kind, f"{kind}.csv", p, overrides or {}, locked, holdout)
+        (stage / "identify.toml").write_text(_stub(base, [block], [kind], p, f"record {kind}.csv, simulated by "
+                                                                             "sgcmg experiment"), encoding="utf-8")
+        (stage / "truth.toml").write_text(to_toml(dataclasses.replace(p, source="the servo that made the record")),
+                                          encoding="utf-8")
+        commit_output(stage, out)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    return {"record": out / f"{kind}.csv", "identification": out / "identify.toml", "truth": out / "truth.toml"}
+
+
+def write_campaign(plan: str | Path, out: str | Path, *, overwrite: bool = False,
+                   say: Callable[[str], None] | None = None) -> dict:
+    """Simulate every experiment of a plan with its ``[truth]`` and write the records, ``identify.toml`` (which
+    fits them, holdouts as planned) and ``truth.toml`` into ``out``; returns the paths written."""
+    spec = load_spec(plan, plan=True)
+    truth = with_overrides(spec.base, spec.truth, origin="truth of the plan") if spec.truth else spec.base
+    out = Path(out)
+    stage = prepare_output(out, overwrite)
+    records, blocks = [], []
+    try:
+        for exp in spec.experiments:
+            name = f"{exp.index:02d}-{exp.kind.name}.csv"
+            p = with_overrides(truth, {**exp.set, **noise_overrides(exp.noise), "sensors.noise_seed": exp.index},
+                               origin=f"experiment {exp.index}")
+            if say:
+                say(f"simulating experiment {exp.index} ({exp.kind.name}) -> {name}")
+            synthesize(exp.kind.name, exp.options, p, stage / name, locked=exp.locked_gimbal)
+            blocks.append(_experiment_block(exp.kind.name, name, p, exp.set, exp.locked_gimbal, exp.holdout))
+            records.append(out / name)
+        text = _stub(spec.base_name, blocks, [e.kind.name for e in spec.experiments], truth,
+                     f"records of the plan {spec.path.name}, simulated by sgcmg experiment --plan", spec.fit)
+        (stage / "identify.toml").write_text(text, encoding="utf-8")
+        (stage / "truth.toml").write_text(to_toml(dataclasses.replace(truth, source="the servo that made the records")),
+                                          encoding="utf-8")
+        commit_output(stage, out)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    return {"records": records, "identification": out / "identify.toml", "truth": out / "truth.toml"}

@@ -1,0 +1,214 @@
+"""The self-contained HTML report of an identification (figures embedded as base64 PNG).
+
+Every number from ``fit.json`` is written as
+``<span class="num" data-key="PATH" data-value="REPR">shown</span>``, PATH a slash path into
+``fit.json``, as in the seed study's report, so a test can read them back.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import math
+from pathlib import Path
+
+from .html import CHECK_SCRIPT, CSS
+
+__all__ = ["build_identify_report"]
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, (int, float)):
+        return "0" if v == 0 else f"{v:.4g}"
+    return html.escape(str(v))
+
+
+def _num(key: str, v, unit: str = "") -> str:
+    if v is None or isinstance(v, (bool, str)) or (isinstance(v, float) and not math.isfinite(v)):
+        return _fmt(v)
+    u = f" {html.escape(unit)}" if unit else ""
+    return f'<span class="num" data-key="{html.escape(key)}" data-value="{v!r}">{_fmt(v)}</span>{u}'
+
+
+def _key(k: str) -> str:
+    return k.replace("/", "%2F")
+
+
+def _img(folder: Path, fig: dict, i: int) -> str:
+    b64 = base64.b64encode((folder / fig["file"]).read_bytes()).decode("ascii")
+    return (f'<figure id="fig{i}"><img alt="{html.escape(fig["caption"])}" src="data:image/png;base64,{b64}">'
+            f'<figcaption>Figure {i}. {html.escape(fig["caption"])} ({html.escape(fig["file"])})</figcaption></figure>')
+
+
+def _parameters(data: dict) -> str:
+    rows = []
+    for k, v in data["parameters"].items():
+        p = f"parameters/{_key(k)}"
+        ci = v.get("ci95")
+        ci_txt = (f"[{_num(p + '/ci95/0', ci[0])}, {_num(p + '/ci95/1', ci[1])}]" if ci else "—")
+        rel = (abs(v["std_error"] / v["estimate"]) if v.get("std_error") is not None and v["estimate"] else None)
+        role = {"requested": "asked for" if data.get("fit_requested") else "default of the kind",
+                "offset": "sensor offset (nuisance)", "nuisance": "freed for the replay (nuisance)"}[v["role"]]
+        rows.append(
+            f"<tr><td><code>{html.escape(k)}</code></td><td>{html.escape(v['unit'])}</td>"
+            f"<td>{_num(p + '/prior', v['prior'])}</td><td>{_num(p + '/estimate', v['estimate'])}</td>"
+            f"<td>{_num(p + '/std_error', v.get('std_error'))}</td><td>{_fmt(rel)}</td><td>{ci_txt}</td>"
+            f"<td>{_num(p + '/std_error_data', v.get('std_error_data'))}</td>"
+            f"<td>{'yes' if v['identified'] else '<b>no</b> (prior kept)'}</td><td>{role}</td></tr>")
+    return ("<table><tr><th>key</th><th>unit</th><th>prior</th><th>estimate</th><th>standard error</th>"
+            "<th>relative</th><th>95 % interval</th><th>standard error from the data alone</th><th>estimated</th>"
+            "<th>role</th></tr>" + "".join(rows) + "</table>")
+
+
+def _unidentifiable(data: dict) -> str:
+    u = data["unidentifiable"]
+    if not u:
+        return "<p>Every candidate key was determined by these records.</p>"
+    return ("<table><tr><th>key</th><th>why it is kept at its prior</th></tr>"
+            + "".join(f"<tr><td><code>{html.escape(k)}</code></td><td>{html.escape(r)}</td></tr>" for k, r in u.items())
+            + "</table>")
+
+
+def _correlation(data: dict) -> str:
+    keys, m = data["correlation"]["keys"], data["correlation"]["matrix"]
+    if not keys:
+        return "<p>No key was estimated.</p>"
+    short = [k.split("@")[0].split(".", 1)[1] + ("@" + k.split("@")[1] if "@" in k else "") for k in keys]
+    head = "".join(f"<th><small>{html.escape(s)}</small></th>" for s in short)
+    rows = []
+    for i, k in enumerate(keys):
+        cells = "".join(f"<td class='c{min(9, int(abs(m[i][j]) * 10))}'>{_num(f'correlation/matrix/{i}/{j}', m[i][j])}"
+                        f"</td>" for j in range(len(keys)))
+        rows.append(f"<tr><th><small>{html.escape(k)}</small></th>{cells}</tr>")
+    return f"<div class='wide'><table><tr><th></th>{head}</tr>{''.join(rows)}</table></div>"
+
+
+def _residuals(data: dict) -> str:
+    rows = []
+    for label, chans in data["residuals"].items():
+        w = data["weights"].get(label, {})
+        for name, rms in chans.items():
+            ww = w.get(name, {})
+            p = f"residuals/{_key(label)}/{name}"
+            rows.append(f"<tr><td>{html.escape(label)}</td><td>{name}</td><td>{html.escape(ww.get('unit', ''))}</td>"
+                        f"<td>{_num(p, rms)}</td>"
+                        f"<td>{_num(f'weights/{_key(label)}/{name}/noise', ww.get('noise'))}</td>"
+                        f"<td>{_num(f'weights/{_key(label)}/{name}/sigma', ww.get('sigma'))}</td>"
+                        f"<td>{html.escape(ww.get('noise_source', ''))}</td></tr>")
+    return ("<table><tr><th>experiment</th><th>signal</th><th>unit</th><th>residual RMS</th>"
+            "<th>noise after processing</th><th>weight σ</th><th>noise from</th></tr>" + "".join(rows) + "</table>")
+
+
+def _validation(data: dict) -> str:
+    v = data.get("validation")
+    if not v:
+        return "<p>No holdout experiment: add one (<code>holdout = true</code>) to test the identified set on a record it was not fitted to.</p>"
+    rows = []
+    for label, e in v.items():
+        p = f"validation/{_key(label)}"
+        rec = e.get("recorded")
+
+        def rel(x):
+            return None if (x is None or not rec) else x / rec - 1.0
+        rows.append(f"<tr><td>{html.escape(label)}</td><td>{_num(p + '/recorded', rec, 'rad/s')}</td>"
+                    f"<td>{_num(p + '/prior', e.get('prior'), 'rad/s')} ({_fmt(rel(e.get('prior')))})</td>"
+                    f"<td>{_num(p + '/identified', e.get('identified'), 'rad/s')} ({_fmt(rel(e.get('identified')))})</td></tr>")
+    return ("<p>Each holdout's gimbal-rate error RMS: the rate from <code>gimbal_angle</code> by central differences at "
+            "the record's rate, minus <code>gimbal_rate_cmd</code>, after <code>metrics.start</code>; computed the same "
+            "way from the record and from each replay (relative difference to the record in brackets).</p>"
+            "<table><tr><th>holdout</th><th>recorded</th><th>prior predicts</th><th>identified predicts</th></tr>"
+            + "".join(rows) + "</table>")
+
+
+def _first_stage(data: dict) -> str:
+    rows = []
+    for label, e in data["first_stage"].items():
+        est = ", ".join(f"{html.escape(k)} = {_num(f'first_stage/{_key(label)}/estimates/{_key(k)}', v)}"
+                        for k, v in e["estimates"].items()) or "none (no closed form for this record)"
+        note = html.escape(str(e["detail"].get("note", "")))
+        rows.append(f"<tr><td>{html.escape(label)}</td><td>{est}</td><td>{'yes' if e['used'] else 'no'}</td>"
+                    f"<td>{note}</td></tr>")
+    return ("<table><tr><th>experiment</th><th>estimates without simulation</th><th>used as the start</th>"
+            "<th>note</th></tr>" + "".join(rows) + "</table>")
+
+
+def _experiments(data: dict) -> str:
+    rows = "".join(
+        f"<tr><td>{html.escape(e['label'])}</td><td>{e['kind']}</td><td>{'holdout' if e['holdout'] else 'fitted'}</td>"
+        f"<td>{'yes' if e['locked_gimbal'] else 'no'}</td><td>{_fmt(e['cutoff_hz'])} Hz</td>"
+        f"<td><code>{html.escape(', '.join(f'{k} = {v}' for k, v in e['set'].items())) or '—'}</code></td></tr>"
+        for e in data["experiments"])
+    return ("<table><tr><th>record</th><th>kind</th><th>use</th><th>gimbal locked</th><th>low-pass</th>"
+            "<th>bench settings (set)</th></tr>" + rows + "</table>")
+
+
+EXTRA_CSS = """
+.c9,.c8{background:#f4b4b4}.c7,.c6{background:#f8d8c8}.c5,.c4{background:#fbeee0}
+"""
+
+
+def build_identify_report(data: dict, figures: list[dict], folder: Path) -> str:
+    """The report as one HTML string: ``data`` is the content of fit.json, figures read from ``folder``."""
+    folder = Path(folder)
+    figs = "".join(_img(folder, f, i + 1) for i, f in enumerate(figures))
+    t = data["timing"]
+    verdict = ('<span class="ok">converged</span>' if data["converged"]
+               else '<span class="bad">did not converge</span>')
+    der = data.get("derived", {})
+
+    def dnum(lab, key, unit):
+        return _num(f"derived/{lab}/{key}", der.get(lab, {}).get(key), unit)
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8">
+<title>sgcmg identification: {html.escape(Path(data['file']).name)}</title>
+<style>{CSS}{EXTRA_CSS}</style></head>
+<body>
+<h1>Identification of the servo from bench records: {html.escape(Path(data['file']).name)}</h1>
+<p>Prior: <code>{html.escape(str(data['base']))}</code>. The fit {verdict}
+({html.escape(data['message'])}) after {_num('iterations', data['iterations'])} least-squares iterations;
+weighted cost {_num('cost', data['cost'])}; {_num('timing/cases', t.get('cases'))} simulated cases in
+{_num('timing/total_s', t.get('total_s'), 's')} (median Jacobian {_num('timing/jacobian_s_median', t.get('jacobian_s_median'), 's')}).
+All values SI.</p>
+
+<h2>1. Records</h2>
+{_experiments(data)}
+
+<h2>2. Estimates</h2>
+<p>Standard errors from the Jacobian at the optimum, s²·(JᵀJ)⁻¹ with s² the residual variance, widened by the
+uncertainty of the keys left at their prior (taken as known to ±{_num('prior_uncertainty', data.get('prior_uncertainty'))}
+of their value, 1 sigma; the column "from the data alone" leaves that out).  The 95 % interval is the estimate
+± 1.96 standard errors.</p>
+{_parameters(data)}
+<p>Two-inertia model of the identified set: resonance {dnum('identified', 'resonance_frequency_hz', 'Hz')}
+(prior {dnum('prior', 'resonance_frequency_hz', 'Hz')}), anti-resonance
+{dnum('identified', 'antiresonance_frequency_hz', 'Hz')} (prior {dnum('prior', 'antiresonance_frequency_hz', 'Hz')}),
+motor-side inertia {dnum('identified', 'motor_side_inertia', 'kg·m²')}.</p>
+
+<h2>3. Keys these records cannot determine</h2>
+{_unidentifiable(data)}
+
+<h2>4. Correlation of the estimates</h2>
+{_correlation(data)}
+
+<h2>5. Residuals and weights</h2>
+<p>Record and replay go through the same processing (rates from angles by central differences, a zero-phase
+low-pass at the experiment's cutoff, decimation to that band); each signal is weighted by its noise after that
+processing, or by its own residual where the model matches it less well than that.</p>
+{_residuals(data)}
+
+<h2>6. Prediction of records not fitted</h2>
+{_validation(data)}
+
+<h2>7. First stage (no simulation)</h2>
+{_first_stage(data)}
+
+<h2>8. Figures</h2>
+{figs}
+<div id="render-check" data-images="0" data-loaded="0">images not checked (scripts off)</div>
+<script>{CHECK_SCRIPT}</script>
+</body></html>
+"""
