@@ -29,10 +29,11 @@ from ..api import simulate, simulate_batch
 from ..params import preset, with_overrides
 from ..studies.sweep.worker import run_batch
 from .baseline_python import simulate_baseline
+from .identify import bench_identify
 
 __all__ = ["run_bench", "machine_info", "TARGETS"]
 
-#: Targets of issue 3 on the 2-core reference machine: (figure, comparison, value).
+#: Targets on the 2-core reference machine: (figure, comparison, value).
 TARGETS = {
     "single_rtf": (">=", 1000.0),
     "batch_case_steps_per_s_all_cores": (">=", 2e7),
@@ -40,16 +41,19 @@ TARGETS = {
     "cold_start_s": ("<=", 2.0),
     "peak_memory_mb": ("<=", 300.0),
     "accuracy_max_rel": ("<=", 0.01),
+    "identify_fit_s": ("<=", 60.0),
 }
 
 #: Settings of the full and the quick benchmark.
 SETTINGS = {
     "full": {"single_reps": 7, "single_processes": 3, "batch_cases": 256, "batch_duration": 1.0, "batch_reps": 5,
              "cold_reps": 5, "compile_reps": 2, "memory_duration": 3600.0, "baseline_window": 0.2,
-             "baseline_reps": 3, "sweep_cases": 32, "sweep_reps": 3},
+             "baseline_reps": 3, "sweep_cases": 32, "sweep_reps": 3, "identify_duration": 20.0, "identify_reps": 2,
+             "identify_baseline_window": 0.1},
     "quick": {"single_reps": 3, "single_processes": 2, "batch_cases": 256, "batch_duration": 0.25, "batch_reps": 2,
               "cold_reps": 2, "compile_reps": 1, "memory_duration": 360.0, "baseline_window": 0.05,
-              "baseline_reps": 1, "sweep_cases": 8, "sweep_reps": 1},
+              "baseline_reps": 1, "sweep_cases": 8, "sweep_reps": 1, "identify_duration": 5.0, "identify_reps": 1,
+              "identify_baseline_window": 0.02},
 }
 
 #: Metrics that are inputs or bookkeeping, not results of the run, left out of ``accuracy``.
@@ -358,6 +362,7 @@ def _check_targets(fig: dict) -> dict:
         "cold_start_s": fig.get("cold_start_s", {}).get("median"),
         "peak_memory_mb": fig.get("peak_memory_mb", {}).get("median"),
         "accuracy_max_rel": fig.get("accuracy", {}).get("max"),
+        "identify_fit_s": fig.get("identify_fit_s", {}).get("median"),
     }
     out = {}
     for name, (op, target) in TARGETS.items():
@@ -377,7 +382,8 @@ def run(quick: bool = False, only: list[str] | None = None) -> dict:
     steps = [("single", lambda: bench_single(s)), ("batch", lambda: bench_batch(s)),
              ("cold start / first compile", lambda: bench_cold(s)), ("peak memory", lambda: bench_memory(s)),
              ("baseline", lambda: bench_baseline(s, fig)), ("accuracy", lambda: bench_accuracy(s)),
-             ("sweep", lambda: bench_sweep(s))]
+             ("sweep", lambda: bench_sweep(s)),
+             ("identify", lambda: {k: figure(v, unit, **detail) for k, (v, unit, detail) in bench_identify(s).items()})]
     errors = {}
     for name, fn in steps:
         if only and not any(name.startswith(o) for o in only):
