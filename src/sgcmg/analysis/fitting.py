@@ -10,8 +10,9 @@ is :mod:`sgcmg.studies.identify`.
 * :func:`plateaus`: the segments where a held command stays constant;
 * :func:`select_identifiable`: which keys a Jacobian can determine, in a
   priority order (rank-revealing Gram–Schmidt);
-* :func:`covariance` and :func:`correlation`: the Gauss–Newton covariance at
-  an optimum, scaled by the residual variance.
+* :func:`covariance`, :func:`block_covariance` and :func:`correlation`: the
+  Gauss–Newton covariance at an optimum, scaled by the residual variance, and
+  its sandwich form robust to residuals correlated in time.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import numpy as np
 from scipy import signal
 
 __all__ = ["rate_from_angle", "lowpass_decimate", "decimation_factor", "noise_gain", "plateaus",
-           "select_identifiable", "covariance", "correlation", "LOWPASS_ORDER", "CONFOUNDED_SINE",
+           "select_identifiable", "covariance", "block_covariance", "correlation", "LOWPASS_ORDER", "CONFOUNDED_SINE",
            "UNDETERMINED_SE"]
 
 #: Order of the Butterworth low-pass run forwards and backwards (zero phase, |H|² = 1/(1 + (f/f_c)^8)).
@@ -51,7 +52,7 @@ def rate_from_angle(angle: np.ndarray, fs: float) -> np.ndarray:
 
 def decimation_factor(fs: float, cutoff: float) -> int:
     """Samples of fs (Hz) per kept sample after a low-pass at cutoff (Hz): about fs/(2.5·cutoff), at least 1."""
-    return max(1, int(fs / (SAMPLES_PER_CUTOFF * cutoff)))
+    return max(1, int(fs / (SAMPLES_PER_CUTOFF * cutoff) + 1e-6))   # a rate a rounding below a whole one counts
 
 
 def lowpass_decimate(x: np.ndarray, fs: float, cutoff: float) -> np.ndarray:
@@ -191,22 +192,46 @@ def select_identifiable(J: np.ndarray, names: list[str], *, confounded_sine: flo
     return kept, dropped
 
 
-def covariance(J: np.ndarray, residual: np.ndarray) -> tuple[np.ndarray, float]:
+def covariance(J: np.ndarray, residual: np.ndarray, at_least_weights: bool = False) -> tuple[np.ndarray, float]:
     """Gauss–Newton covariance s²·(JᵀJ)⁻¹ of the parameters at a least-squares optimum.
 
-    ``s² = ‖r‖²/(m − p)`` is the residual variance: a residual larger than the
-    stated noise (the model missing part of the record) widens the intervals
-    in proportion.  A singular JᵀJ gives the pseudo-inverse.  Returns
+    ``s² = ‖r‖²/(m − p)`` is the residual variance of the weighted residuals: a
+    residual larger than the weights (the model missing part of the record)
+    widens the intervals in proportion; with ``at_least_weights`` one smaller
+    than them does not narrow them (the weights are the noise the record is
+    known to carry).  A singular JᵀJ gives the pseudo-inverse.  Returns
     ``(covariance, s²)``.
     """
     J = np.asarray(J, dtype=float)
     r = np.asarray(residual, dtype=float)
     m, p = J.shape
     s2 = float(r @ r) / max(m - p, 1)
+    if at_least_weights:
+        s2 = max(s2, 1.0)
     _, sv, vt = np.linalg.svd(J, full_matrices=False)
     keep = sv > sv[0] * 1e-12 if sv.size else sv.astype(bool)
     inv = (vt[keep].T / sv[keep] ** 2) @ vt[keep]
     return s2 * inv, s2
+
+
+def block_covariance(J: np.ndarray, residual: np.ndarray, blocks: np.ndarray) -> np.ndarray:
+    """Cluster-robust (sandwich) covariance of the parameters, the residuals grouped in time blocks.
+
+    ``(JᵀJ)⁻¹·(G/(G−1))·Σ_b (J_bᵀr_b)(J_bᵀr_b)ᵀ·(JᵀJ)⁻¹`` over the G blocks b (Liang & Zeger,
+    Biometrika 73, 1986): residuals correlated within a block — a model that misses the record
+    for a while, the same way in every signal — count as one piece of evidence per block rather
+    than one per sample.  For independent residuals it estimates s²·(JᵀJ)⁻¹.
+    """
+    J = np.asarray(J, dtype=float)
+    r = np.asarray(residual, dtype=float)
+    blocks = np.asarray(blocks)
+    ids = np.unique(blocks)
+    g = np.array([J[blocks == b].T @ r[blocks == b] for b in ids])
+    meat = g.T @ g * (ids.size / max(ids.size - 1, 1))
+    _, sv, vt = np.linalg.svd(J, full_matrices=False)
+    keep = sv > sv[0] * 1e-12 if sv.size else sv.astype(bool)
+    inv = (vt[keep].T / sv[keep] ** 2) @ vt[keep]
+    return inv @ meat @ inv
 
 
 def correlation(cov: np.ndarray) -> np.ndarray:

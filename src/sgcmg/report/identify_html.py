@@ -106,17 +106,19 @@ def _residuals(data: dict) -> str:
 def _validation(data: dict) -> str:
     v = data.get("validation")
     if not v:
-        return "<p>No holdout experiment: add one (<code>holdout = true</code>) to test the identified set on a record it was not fitted to.</p>"
+        return ("<p>No holdout experiment: add one (<code>holdout = true</code>) to test the identified set on a "
+                "record it was not fitted to.</p>")
+
+    def rel(x, rec):
+        return None if (x is None or not rec) else x / rec - 1.0
     rows = []
     for label, e in v.items():
         p = f"validation/{_key(label)}"
         rec = e.get("recorded")
-
-        def rel(x):
-            return None if (x is None or not rec) else x / rec - 1.0
         rows.append(f"<tr><td>{html.escape(label)}</td><td>{_num(p + '/recorded', rec, 'rad/s')}</td>"
-                    f"<td>{_num(p + '/prior', e.get('prior'), 'rad/s')} ({_fmt(rel(e.get('prior')))})</td>"
-                    f"<td>{_num(p + '/identified', e.get('identified'), 'rad/s')} ({_fmt(rel(e.get('identified')))})</td></tr>")
+                    f"<td>{_num(p + '/prior', e.get('prior'), 'rad/s')} ({_fmt(rel(e.get('prior'), rec))})</td>"
+                    f"<td>{_num(p + '/identified', e.get('identified'), 'rad/s')} "
+                    f"({_fmt(rel(e.get('identified'), rec))})</td></tr>")
     return ("<p>Each holdout's gimbal-rate error RMS: the rate from <code>gimbal_angle</code> by central differences at "
             "the record's rate, minus <code>gimbal_rate_cmd</code>, after <code>metrics.start</code>; computed the same "
             "way from the record and from each replay (relative difference to the record in brackets).</p>"

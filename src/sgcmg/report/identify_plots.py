@@ -105,7 +105,8 @@ def _torque_twist(label: str, tt: dict, path: Path) -> dict:
 
 def _frf(label: str, fr: dict, path: Path) -> dict:
     f = fr["record"]["freq"]
-    keep = (f > 0) & (f <= 0.4 * 2 * f[-1])
+    lo, hi = fr.get("band_hz", (f[1], f[-1]))
+    keep = (f >= lo / 1.5) & (f <= hi * 1.5) & (f > 0)   # the chirp's band, with a margin
     fig, ax = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True, constrained_layout=True,
                            gridspec_kw={"height_ratios": [3, 1]})
     ax[0].loglog(f[keep], np.abs(fr["record"]["H"][keep]), "k", lw=1.0, label="record (indirect estimate)")

@@ -12,7 +12,7 @@ order and by the same rule as an identification
 (:func:`~sgcmg.analysis.fitting.select_identifiable`); the expected standard
 errors are the square roots of the diagonal of F⁻¹ over the keys kept (the
 Cramér–Rao bound, reached by an unbiased fit of a model that good), widened
-by the keys held at their prior as in an identification.
+by the keys held at their prior and by the implementation's sign bands, as in an identification.
 """
 
 from __future__ import annotations
@@ -73,22 +73,22 @@ def design_plan(spec: IdentifySpec, *, say: Callable[[str], None] | None = None,
             synthesize(exp.kind.name, exp.options, p_bench, path, locked=exp.locked_gimbal)
             planned = dataclasses.replace(exp, file=path)
             models.append(ExperimentModel(planned, load_record(planned, p_bench, Path(tmp)), spec.base,
-                                          exact_quantisation=spec.options["exact_quantisation"]))
+                                          exact_quantisation=spec.options["exact_quantisation"],
+                                          model_error=spec.options["model_error"]))
         keys = _candidate_keys(spec, models)
         names = [k.key for k in keys]
         problem = Problem(models, keys, threads, step=spec.options["jacobian_step"])
         z = np.zeros(len(keys))
-        problem.reweight(z)   # what the prior leaves of its own record: the sensor noise, the encoder's flips
+        # What the prior leaves of its own record: the sensor noise, the encoder's flips, and at least the
+        # model error's share of each signal.
+        problem.reweight(z)
         model_error = spec.options["model_error"]
-        for m in models:
-            for c in m.channels:
-                rms = float(np.sqrt(np.mean(c.record[c.mask] ** 2)))
-                c.sigma = max(c.sigma, model_error * rms)
-        problem.residual_at(z)
         order = priority_order(keys)
         structural = structural_confounding(models, keys, order)
         order = [i for i in order if names[i] not in structural]
         J = problem.jacobian(z, list(range(len(keys))), ANALYSIS_STEP)
+        factor = spec.options["numerics_uncertainty"]
+        numerics = problem.numerics_columns(z, factor) if factor > 1.0 else np.zeros((J.shape[0], 0))
     kept, dropped = select_identifiable(J[:, order], [names[i] for i in order])
     dropped = {**structural, **dropped}
     cols = [names.index(k) for k in kept]
@@ -96,6 +96,7 @@ def design_plan(spec: IdentifySpec, *, say: Callable[[str], None] | None = None,
     # The Cramér–Rao bound: each signal weighted by the residual it is expected to keep, so s² = 1.
     cov_data, _ = covariance(J[:, cols], np.ones(J.shape[0] + len(cols))) if cols else (np.zeros((0, 0)), 1.0)
     cov_z = consider(cov_data, J[:, cols], J[:, held], spec.options["prior_uncertainty"])
+    cov_z = consider(cov_z, J[:, cols], numerics, 1.0)
     scales = np.array([keys[i].scale for i in cols])
     se = np.sqrt(np.clip(np.diag(cov_z), 0.0, None)) * scales
     se_data = np.sqrt(np.clip(np.diag(cov_data), 0.0, None)) * scales

@@ -27,12 +27,12 @@ import math
 import numpy as np
 from scipy import signal
 
-from ...analysis.fitting import lowpass_decimate, plateaus, rate_from_angle
+from ...analysis.fitting import decimation_factor, lowpass_decimate, plateaus, rate_from_angle
 from ...analysis.frf import closed_loop_frf, fit_resonance
 from ...params import Params
 from .model import ExperimentModel, offset_key
 
-__all__ = ["first_stage", "plateau_table", "frf_of", "twist_of"]
+__all__ = ["first_stage", "plateau_table", "frf_of", "twist_of", "chirp_band"]
 
 
 def _angle_rate(rec, name: str, sl: slice) -> float | None:
@@ -166,8 +166,9 @@ def _torque_twist(model: ExperimentModel, p: Params, free: set) -> tuple[dict, d
     rec = model.record
     ok = np.isfinite(tw) & np.isfinite(T)
     fs = rec.fs
-    tw_s = lowpass_decimate(np.interp(rec.t, rec.t[ok], tw[ok]), fs, min(5.0, 0.2 * fs))[:]
-    q = max(1, tw.size // tw_s.size)
+    cut = min(5.0, 0.2 * fs)
+    tw_s = lowpass_decimate(np.interp(rec.t, rec.t[ok], tw[ok]), fs, cut)
+    q = decimation_factor(fs, cut)
     rate = rate_from_angle(tw_s, fs / q)
     tw_d, T_d = tw[::q][:tw_s.size], T[::q][:tw_s.size]
     band = p.solver.twist_rate_band
@@ -222,7 +223,7 @@ def frf_of(model: ExperimentModel, p: Params, columns=None) -> dict | None:
     return {"freq": f, "H": H / p.derived().torque_constant, "coherence": coh}
 
 
-def _chirp_band(model: ExperimentModel) -> tuple[float, float]:
+def chirp_band(model: ExperimentModel) -> tuple[float, float]:
     """The band the injected current covers, Hz: where its spectrum is within 20 dB of its peak."""
     r = model.record.columns["current_injection"]
     fs = model.record.fs
@@ -237,7 +238,7 @@ def _frequency_response(model: ExperimentModel, p: Params, free: set) -> tuple[d
     frf = frf_of(model, p)
     if frf is None:
         return {}, {"note": "needs motor_angle and i_q"}
-    lo, hi = _chirp_band(model)
+    lo, hi = chirp_band(model)
     lo, hi = max(lo, 2.0 * frf["freq"][1]), min(hi, 0.4 * model.record.fs)
     try:
         fit = fit_resonance(frf["freq"], frf["H"], frf["coherence"], lo, hi, coherence_min=0.5)
@@ -278,7 +279,7 @@ def _tracking(model: ExperimentModel, p: Params, free: set) -> tuple[dict, dict]
         v = np.interp(rec.t, rec.t[ok], v[ok])
         return lowpass_decimate(v, fs, cut) if cut < 0.45 * fs else v
 
-    q = max(1, rec.t.size // smooth("i_q").size)
+    q = decimation_factor(fs, cut) if cut < 0.45 * fs else 1
     theta = rec.columns["motor_angle"][::q]
     iq = smooth("i_q")
     m = min(theta.size, iq.size)
@@ -300,8 +301,15 @@ def _tracking(model: ExperimentModel, p: Params, free: set) -> tuple[dict, dict]
     use = (t > 0.5) & (np.abs(w) > 10 * p.solver.motor_speed_band)
     if use.sum() < 50 or np.ptp(theta[use]) < 4 * math.pi / n:
         return {}, {"note": "the motor turns through too few cogging periods"}
-    cols = {"const": np.ones(use.sum()), "sign": np.sign(w[use]), "speed": w[use],
-            "sin": np.sin(n * theta[use]), "cos": np.cos(n * theta[use])}
+    cols = {"const": np.ones(use.sum()), "sin": np.sin(n * theta[use]), "cos": np.cos(n * theta[use])}
+    # Friction's own terms only where the record tells them apart: both directions for the sign, a wide
+    # range of speed for the viscous term (the speed itself ripples with the cogging, which a speed
+    # column would take up at one speed).
+    if np.any(w[use] > 0) and np.any(w[use] < 0):
+        cols["sign"] = np.sign(w[use])
+    slow = np.abs(lowpass_decimate(w, fs_d, min(1.0, 0.2 * fs_d)))
+    if slow.max() > 1.5 * max(slow.min(), 1e-12):
+        cols["speed"] = w[use]
     sol = _lstsq(cols, y[use])
     amp = math.hypot(sol["sin"], sol["cos"])
     return {"motor.cogging_torque": amp}, {"sin": sol["sin"], "cos": sol["cos"], "amplitude": amp}

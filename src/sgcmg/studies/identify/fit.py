@@ -38,7 +38,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ..._jit import vectorized
-from ...analysis.fitting import covariance, correlation, rate_from_angle, select_identifiable
+from ...analysis.fitting import block_covariance, correlation, covariance, rate_from_angle, select_identifiable
 from ...analysis.steady import gimbal_load_torque, steady_motor_torque
 from ...models.harmonic_drive import flexspline_torque
 from ...models.two_inertia import state_matrices
@@ -46,7 +46,7 @@ from ...params import ParameterError, Params, with_overrides
 from ...params.schema import SECTIONS, field_info
 from ...sim.engine import simulate_batch
 from ...sim.pack import pack_params
-from .first_stage import first_stage, frf_of, plateau_table, twist_of
+from .first_stage import chirp_band, first_stage, frf_of, plateau_table, twist_of
 from .kinds import default_keys, nuisance_keys
 from .model import ExperimentModel, bench_params
 from .records import load_record
@@ -65,6 +65,13 @@ MAX_PASSES = 3
 #: key's scale: small enough that keys whose effects are one (two friction terms at the motor) give
 #: columns that are one, though friction makes the replay strongly nonlinear.
 ANALYSIS_STEP = 0.01
+#: Time blocks per record of the sandwich covariance: enough blocks for a variance estimate good to
+#: about ±25 % (√(2/(G−1)) for G = 40 over a joint fit of four records), each longer than the slowest
+#: filter's memory.
+BLOCKS_PER_RECORD = 10
+#: The implementation choices whose uncertainty widens the intervals (``numerics_uncertainty``): the
+#: zero-speed bands of the friction and hysteresis signs.
+NUMERICS_KEYS = ("solver.twist_rate_band", "solver.motor_speed_band", "solver.bearing_speed_band")
 #: 95 % two-sided quantile of the normal distribution.
 Z95 = 1.959963984540054
 
@@ -379,9 +386,39 @@ class Problem:
 
         sol = least_squares(lambda x: self.residual_at(full(x)), x0,
                             jac=lambda x: self.jacobian(full(x), free, central=False),
-                            bounds=(lo, hi), method="trf", x_scale=1.0, xtol=1e-4, ftol=1e-6, gtol=1e-8,
+                            bounds=(lo, hi), method="trf", x_scale=1.0, xtol=1e-3, ftol=1e-5, gtol=1e-8,
                             max_nfev=max_nfev)
         return full(sol.x), sol
+
+    def numerics_columns(self, z: np.ndarray, factor: float) -> np.ndarray:
+        """The change of the residuals when each sign band of the friction laws is ``factor`` times wider
+        rather than narrower (half the difference): one column per band, for the consider covariance.
+
+        How the sign of a friction law is taken at zero speed is a choice of each implementation of the
+        model (here ``sat(v/band)``); another choice moves the estimates by what these columns say.
+        """
+        here = self.values(z)
+        cands = []
+        for key in NUMERICS_KEYS:
+            band = self.models[0].fixed.get(key)
+            cands += [{**here, key: band * factor}, {**here, key: band / factor}]
+        sims = self.simulate(cands)
+        cols = []
+        for c in range(0, len(cands), 2):
+            if all(x is not None for x in sims[c]) and all(x is not None for x in sims[c + 1]):
+                cols.append(0.5 * (self.residual(sims[c], cands[c]) - self.residual(sims[c + 1], cands[c + 1])))
+        return np.column_stack(cols) if cols else np.zeros((self.residual_at(z).size, 0))
+
+    def blocks(self) -> np.ndarray:
+        """Block of each residual sample for :func:`~sgcmg.analysis.fitting.block_covariance`: each record
+        cut into :data:`BLOCKS_PER_RECORD` equal spans of time, all its signals together."""
+        out, first = [], 0
+        for m in self.models:
+            t = m.residual_times()
+            span = max(m.record.duration / BLOCKS_PER_RECORD, 1e-9)
+            out.append(first + np.minimum((t / span).astype(int), BLOCKS_PER_RECORD - 1))
+            first += BLOCKS_PER_RECORD
+        return np.concatenate(out) if out else np.zeros(0, dtype=int)
 
     def channel_rms(self, z: np.ndarray) -> list[list[float]]:
         """RMS of each channel's weighted residual at z, per model."""
@@ -389,7 +426,7 @@ class Problem:
         out, k = [], 0
         for m in self.models:
             row = []
-            for c, sl in m.channel_slices():
+            for _, sl in m.channel_slices():
                 seg = r[k + sl.start:k + sl.stop]
                 row.append(float(np.sqrt(np.mean(seg**2))) if seg.size else 0.0)
             k += m.size
@@ -532,7 +569,8 @@ def identify_spec(spec: IdentifySpec, *, say: Callable[[str], None] | None = Non
         for exp in spec.experiments:
             p_exp = bench_params(spec.base, exp)
             models.append(ExperimentModel(exp, load_record(exp, p_exp, Path(tmp)), spec.base,
-                                          exact_quantisation=spec.options["exact_quantisation"]))
+                                          exact_quantisation=spec.options["exact_quantisation"],
+                                          model_error=spec.options["model_error"]))
         return _identify(spec, models, say, threads, t_start)
 
 
@@ -648,10 +686,19 @@ def _identify(spec: IdentifySpec, models: list, say, threads, t_start) -> Identi
     values = problem.values(z)
     cols = [names.index(k) for k in kept]
     Jk = J[:, [all_idx.index(i) for i in cols]] if cols else np.zeros((r.size, 0))
-    cov_z, s2 = covariance(Jk, r) if cols else (np.zeros((0, 0)), 0.0)
+    cov_z, s2 = covariance(Jk, r, at_least_weights=True) if cols else (np.zeros((0, 0)), 0.0)
+    if cols:
+        # Where the residuals are correlated in time (the model missing the record for a while), the
+        # sandwich over time blocks gives the larger variance; the correlations stay the classic ones.
+        robust = block_covariance(Jk, r, problem.blocks())   # at the residual's own scale
+        scale_up = np.sqrt(np.maximum(1.0, np.diag(robust) / np.maximum(np.diag(cov_z), 1e-300)))
+        cov_z = cov_z * np.outer(scale_up, scale_up)
     cov_noise = cov_z.copy()
     held = [names.index(k) for k, v in dropped.items() if v["reason"] != "no effect"]
     cov_z = consider(cov_z, Jk, J[:, held], spec.options["prior_uncertainty"]) if cols else cov_z
+    factor = spec.options["numerics_uncertainty"]
+    if cols and factor > 1.0:
+        cov_z = consider(cov_z, Jk, problem.numerics_columns(z, factor), 1.0)
     scales = np.array([keys[i].scale for i in cols])
     cov = cov_z * np.outer(scales, scales)
     se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
@@ -771,7 +818,7 @@ def _arrays(m: ExperimentModel, prior_sim, ident_sim, prior: Params, identified:
         frf_sim = frf_of(m, p_rec, ident_sim[1]) if ident_sim[1] is not None else None
         if frf_rec is not None:
             f = frf_rec["freq"]
-            out["frf"] = {"record": frf_rec, "identified": frf_sim,
+            out["frf"] = {"record": frf_rec, "identified": frf_sim, "band_hz": list(chirp_band(m)),
                           "linear": {"prior": _linear_frf(prior, f), "identified": _linear_frf(identified, f)},
                           "resonance_hz": {"prior": prior.derived().resonance_frequency,
                                            "identified": identified.derived().resonance_frequency}}

@@ -32,8 +32,8 @@ from .spec import ExperimentSpec
 
 __all__ = ["ChannelData", "ExperimentModel", "bench_params", "offset_key"]
 
-#: Noise floor of a compared signal, as a fraction of its processed record's RMS: the weight of a
-#: signal stated (or quantised) as noise-free stays finite.
+#: Least weight floor of a compared signal, as a fraction of its processed record's RMS, whatever
+#: ``model_error`` says: the weight of a signal stated (or quantised) as noise-free stays finite.
 NOISE_FLOOR = 1e-6
 
 
@@ -67,7 +67,8 @@ class ChannelData:
     mask : bool[m]
         Samples compared (away from missing values).
     noise : float
-        Standard deviation of the processed samples from the measurement noise alone, SI.
+        Standard deviation of the processed samples from the measurement noise, and never below the
+        model error's share of the signal, SI.
     raw_noise : float
         The per-sample noise it comes from (stated, quantisation or estimated), SI.
     noise_source : str
@@ -107,8 +108,12 @@ class ExperimentModel:
         The prior (the experiment's ``set`` is applied here).
     """
 
-    def __init__(self, exp: ExperimentSpec, record: Record, base: Params, exact_quantisation: bool = False):
+    def __init__(self, exp: ExperimentSpec, record: Record, base: Params, exact_quantisation: bool = False,
+                 model_error: float = 0.0):
         self.exp = exp
+        #: Fraction of each compared signal's RMS below which its weight does not go (the part no replay
+        #: reproduces, however small the sensor noise).
+        self.model_error = model_error
         self.kind = exp.kind
         self.record = record
         self.label = exp.label
@@ -198,8 +203,8 @@ class ExperimentModel:
         else:
             sigma, source = _robust_noise(raw), "estimated from the record"
         noise = sigma * noise_gain(fs, self.cutoff, differentiate=ch.rate)
-        floor = NOISE_FLOOR * float(np.sqrt(np.mean(processed[mask] ** 2))) if mask.any() else 0.0
-        noise = max(noise, floor, 1e-300)
+        rms = float(np.sqrt(np.mean(processed[mask] ** 2))) if mask.any() else 0.0
+        noise = max(noise, max(self.model_error, NOISE_FLOOR) * rms, 1e-300)
         offset = offset_key(ch.sensor, self.label) if ch.sensor else None
         return ChannelData(ch, processed, mask, noise, sigma, source, noise, offset)
 
@@ -255,6 +260,10 @@ class ExperimentModel:
                 diff = c.record - processed[c.channel.name] - off
             parts.append(diff[c.mask] / c.sigma)
         return np.concatenate(parts) if parts else np.zeros(0)
+
+    def residual_times(self) -> np.ndarray:
+        """Time (s) of each of :meth:`residuals`' samples."""
+        return np.concatenate([self.t[:c.mask.size][c.mask] for c in self.channels]) if self.channels else np.zeros(0)
 
     def channel_slices(self) -> list[tuple[ChannelData, slice]]:
         """Where each channel's residuals lie in :meth:`residuals`."""

@@ -189,7 +189,7 @@ def _plausibility(rec: Record, kind: Kind, p: Params, locked: bool) -> None:
 
 def _check_length(rec: Record, kind: Kind) -> None:
     path = rec.source
-    if rec.duration < kind.min_duration:
+    if rec.duration < kind.min_duration * (1.0 - 1e-6):
         raise ParameterError(f"{path}: the record is {rec.duration:.4g} s long; a {kind.name} record needs at least "
                              f"{kind.min_duration:g} s ({kind.test})")
     if kind.name == "torque_twist":

@@ -35,7 +35,7 @@ _TOP_KEYS = ("base", "fit", "bounds", "experiment", "truth", "options")
 _EXPERIMENT_KEYS = ("kind", "file", "locked_gimbal", "set", "noise", "holdout", "cutoff_hz", "resample", "label")
 #: Settings of the fit itself: (type, default, meaning).
 FIT_OPTIONS = {
-    "max_evaluations": (int, 60, "most evaluations of the residuals per least-squares pass"),
+    "max_evaluations": (int, 100, "most evaluations of the residuals per least-squares pass"),
     "nuisance": (bool, True, "free the plant keys each kind's replay needs besides the requested ones (false: only "
                              "the requested keys and the sensor offsets)"),
     "reweight": (bool, True, "weight each compared signal by its own residual where the model matches it less "
@@ -45,8 +45,12 @@ FIT_OPTIONS = {
                                         "compared as the mean of a floor to counts, θ − LSB/2)"),
     "prior_uncertainty": (float, 0.3, "relative 1-sigma uncertainty of the keys left at their prior; it widens the "
                                       "intervals of the keys they would move (0: the prior taken as exact)"),
-    "model_error": (float, 0.02, "plans only: the residual a real bench leaves, as a fraction of each compared "
-                                 "signal's RMS, below which no signal is trusted (0: the sensor noise alone)"),
+    "model_error": (float, 0.01, "the part of each compared signal no replay reproduces (a real bench, an "
+                                 "implementation of the model other than sgcmg's), as a fraction of its RMS: no "
+                                 "signal is weighted as if known better (0: the sensor noise alone)"),
+    "numerics_uncertainty": (float, 3.0, "how far, as a factor (1 sigma), another implementation of the model may "
+                                         "take the zero-speed bands of the friction and hysteresis signs; it "
+                                         "widens the intervals by what that moves the estimates (1: off)"),
     "jacobian_step": (float, 0.01, "central-difference step of the Jacobian, as a fraction of each key's scale"),
 }
 
@@ -226,7 +230,7 @@ def _options(doc: dict, path: Path) -> dict:
     if not isinstance(table, dict):
         raise ParameterError(f"{path}: 'options' must be a table [options]")
     out = {}
-    for name, value in table.items():
+    for name in table:
         if name not in FIT_OPTIONS:
             raise ParameterError(f"{path}: [options]: unknown key '{name}'{suggest(name, FIT_OPTIONS)}; "
                                  f"allowed: {', '.join(FIT_OPTIONS)}")
@@ -234,10 +238,12 @@ def _options(doc: dict, path: Path) -> dict:
         value = table.get(name, default)
         ok = (isinstance(value, bool) if typ is bool else
               isinstance(value, (int, float)) and not isinstance(value, bool)
-              and (value >= 0 if name in ("prior_uncertainty", "model_error") else value > 0))
+              and (value >= 0 if name in ("prior_uncertainty", "model_error") else
+                   value >= 1 if name == "numerics_uncertainty" else value > 0))
         if not ok or (typ is int and float(value) != int(value)):
-            raise ParameterError(f"{path}: [options] '{name}' = {value!r}: expected "
-                                 f"{'true or false' if typ is bool else 'a number > 0'}")
+            need = ("true or false" if typ is bool else "a number >= 1" if name == "numerics_uncertainty" else
+                    "a number >= 0" if name in ("prior_uncertainty", "model_error") else "a number > 0")
+            raise ParameterError(f"{path}: [options] '{name}' = {value!r}: expected {need}")
         out[name] = typ(value)
     return out
 
