@@ -1,0 +1,259 @@
+"""Identification end to end: synthetic records of a servo moved 20-60 % from the prior, fitted back.
+
+The fast tests (default run) fit the kind's main keys on short records with sensor noise and offsets;
+the slow ones fit each kind's default keys with every one of six keys moved, on records integrated
+differently from any replay (Heun at half the step, wider sign bands: a stand-in for an independent
+implementation), jointly with a holdout, and the coverage of the 95 % intervals over repeated records.
+
+Tolerances are the acceptance thresholds of the identification (mesh and bearing Coulomb 10 %, K1 5 %,
+K_st 20 %, resonance 2 %, motor inertia 10 %, cogging 15 %, holdout 20 %); the fits typically land
+within a few tenths of a percent, so a wrong model, a wrong replay or a wrong sign fails them by far.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sgcmg.models.two_inertia import frequencies
+from sgcmg.params import preset, with_overrides
+from sgcmg.studies.identify import identify_file
+
+from identify_helpers import NOISE, TRUTH, gains, record, relative_error, truth_params, write_spec
+
+
+@pytest.fixture(autouse=True)
+def _long_fits_on_request(request):
+    """The slow fits (about three minutes) run when asked for, ``pytest -m slow tests/test_identify.py``;
+    the default run keeps one fast fit per kind."""
+    if request.node.get_closest_marker("slow") and "slow" not in (request.config.getoption("markexpr") or ""):
+        pytest.skip("a long fit: run with -m slow")
+
+
+def _resonance(p, values: dict) -> float:
+    q = with_overrides(p, {k: v for k, v in values.items() if "@" not in k})
+    d = q.derived()
+    return frequencies(d.motor_side_inertia, d.load_inertia, q.harmonic_drive.stiffness, d.ratio)[1]
+
+
+def _true_resonance(truth: dict) -> float:
+    return _resonance(preset("seed-harmonic"), truth)
+
+
+def _covered(result, key, truth) -> bool:
+    lo, hi = result.parameters[key]["ci95"]
+    return lo <= truth[key] <= hi
+
+
+# ------------------------------------------------------------------ fast: one kind, its main keys
+
+def test_friction_staircase_gives_mesh_and_bearing_coulomb(tmp_path):
+    truth = {"harmonic_drive.coulomb_torque": TRUTH["harmonic_drive.coulomb_torque"],
+             "bearing.coulomb_torque": TRUTH["bearing.coulomb_torque"]}
+    p = truth_params(truth)
+    record(tmp_path, "stairs.csv", "friction", p, rates_deg_s=[0.5, 5.0, 20.0], step_duration=2.0)
+    spec = write_spec(tmp_path, [{"kind": "friction", "file": "stairs.csv", "set": gains(p), "noise": NOISE}],
+                      fit=["harmonic_drive.coulomb_torque", "bearing.coulomb_torque", "motor.coulomb_torque"],
+                      options={"nuisance": False})
+    res = identify_file(spec)
+    assert res.converged
+    for key in truth:
+        assert abs(relative_error(res, key, truth)) < 0.10
+        assert _covered(res, key, truth)
+    # Motor and mesh friction both act at the motor: the one asked for last stays at its prior.
+    assert not res.parameters["motor.coulomb_torque"]["identified"]
+    assert "both act at the motor" in res.unidentifiable["motor.coulomb_torque"]
+    assert res.parameters["motor.coulomb_torque"]["estimate"] == preset("seed-harmonic").motor.coulomb_torque
+    # The sensor offsets are estimated as nuisance parameters.
+    off = res.parameters["sensors.torque_offset@stairs.csv"]
+    assert off["nuisance"] and abs(off["estimate"] - 0.2) < 0.02
+    # The first stage (plateau least squares, no simulation) is already close.
+    first = res.first_stage["stairs.csv"]["estimates"]
+    assert abs(first["bearing.coulomb_torque"] / truth["bearing.coulomb_torque"] - 1.0) < 0.1
+
+
+def test_torque_twist_cycle_gives_k1_and_k_st(tmp_path):
+    truth = {"harmonic_drive.stiffness": TRUTH["harmonic_drive.stiffness"],
+             "harmonic_drive.hysteresis_coeff": TRUTH["harmonic_drive.hysteresis_coeff"]}
+    p = truth_params(truth)
+    record(tmp_path, "twist.csv", "torque_twist", p, period=4.0, cycles=1)
+    spec = write_spec(tmp_path, [{"kind": "torque_twist", "file": "twist.csv", "noise": NOISE}],
+                      fit=list(truth), options={"nuisance": False})
+    res = identify_file(spec)
+    assert res.converged
+    assert abs(relative_error(res, "harmonic_drive.stiffness", truth)) < 0.05
+    assert abs(relative_error(res, "harmonic_drive.hysteresis_coeff", truth)) < 0.20
+    first = res.first_stage["twist.csv"]["estimates"]
+    assert abs(first["harmonic_drive.stiffness"] / truth["harmonic_drive.stiffness"] - 1.0) < 0.05
+
+
+def test_current_injection_chirp_gives_resonance_k1_and_motor_inertia(tmp_path):
+    truth = {"harmonic_drive.stiffness": TRUTH["harmonic_drive.stiffness"],
+             "motor.rotor_inertia": TRUTH["motor.rotor_inertia"]}
+    p = truth_params(truth)
+    record(tmp_path, "chirp.csv", "frequency_response", p, duration=10.0)
+    spec = write_spec(tmp_path, [{"kind": "frequency_response", "file": "chirp.csv", "set": gains(p),
+                                  "noise": NOISE}], fit=list(truth), options={"nuisance": False})
+    res = identify_file(spec)
+    assert res.converged
+    est = {k: res.parameters[k]["estimate"] for k in truth}
+    assert abs(_resonance(preset("seed-harmonic"), est) / _true_resonance(truth) - 1.0) < 0.02
+    assert abs(relative_error(res, "harmonic_drive.stiffness", truth)) < 0.05
+    assert abs(relative_error(res, "motor.rotor_inertia", truth)) < 0.10
+    assert res.derived["identified"]["resonance_frequency_hz"] == pytest.approx(_resonance(preset("seed-harmonic"), est))
+
+
+def test_constant_rate_tracking_gives_the_cogging_amplitude(tmp_path):
+    truth = {"motor.cogging_torque": TRUTH["motor.cogging_torque"]}
+    p = truth_params(truth)
+    record(tmp_path, "constant.csv", "tracking", p, duration=3.0)
+    spec = write_spec(tmp_path, [{"kind": "tracking", "file": "constant.csv", "set": gains(p), "noise": NOISE}],
+                      fit=list(truth), options={"nuisance": False})
+    res = identify_file(spec)
+    assert res.converged
+    assert abs(relative_error(res, "motor.cogging_torque", truth)) < 0.15
+    # The first stage reads the cogging from the motor-side torque balance: sine and cosine at 24/rev.
+    first = res.first_stage["constant.csv"]["estimates"]["motor.cogging_torque"]
+    assert abs(first / truth["motor.cogging_torque"] - 1.0) < 0.3
+
+
+def test_one_speed_cannot_tell_bearing_viscous_from_coulomb(tmp_path):
+    """Plateaus of one speed in both directions: a Coulomb and a viscous term act alike."""
+    p = truth_params({})
+    record(tmp_path, "one.csv", "friction", p, rates_deg_s=[2.0], step_duration=5.0)
+    spec = write_spec(tmp_path, [{"kind": "friction", "file": "one.csv", "set": gains(p), "noise": NOISE}],
+                      fit=["bearing.coulomb_torque", "bearing.viscous_coeff"], options={"nuisance": False})
+    res = identify_file(spec)
+    assert res.parameters["bearing.coulomb_torque"]["identified"]
+    assert not res.parameters["bearing.viscous_coeff"]["identified"]
+    why = res.unidentifiable["bearing.viscous_coeff"]
+    assert "bearing.coulomb_torque" in why and "several speeds" in why
+
+
+# ------------------------------------------------------------------ slow: default keys, everything moved
+
+KIND_RECORDS = {
+    "friction": {},
+    "torque_twist": {},
+    "frequency_response": {},
+    "tracking": {},
+}
+
+
+@pytest.fixture(scope="module")
+def other_numerics_records(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("records")
+    p = truth_params(other_numerics=True)
+    for i, kind in enumerate(KIND_RECORDS):
+        record(folder, f"{kind}.csv", kind, with_overrides(p, {"sensors.noise_seed": i}))
+    return folder, p
+
+
+@pytest.fixture(scope="module")
+def default_fits(other_numerics_records):
+    """Each record fitted alone with its kind's default keys (and nuisances), default options."""
+    folder, p = other_numerics_records
+    return {kind: identify_file(write_spec(folder, [{"kind": kind, "file": f"{kind}.csv", "set": gains(p),
+                                                     "noise": NOISE}], name=f"{kind}.toml"))
+            for kind in KIND_RECORDS}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", list(KIND_RECORDS))
+def test_each_kind_with_its_default_keys_on_records_of_other_numerics(kind, default_fits):
+    res = default_fits[kind]
+    assert res.converged
+    if kind == "friction":
+        assert abs(relative_error(res, "harmonic_drive.coulomb_torque")) < 0.10
+        assert abs(relative_error(res, "bearing.coulomb_torque")) < 0.10
+    elif kind == "torque_twist":
+        assert abs(relative_error(res, "harmonic_drive.stiffness")) < 0.05
+        assert abs(relative_error(res, "harmonic_drive.hysteresis_coeff")) < 0.20
+    elif kind == "frequency_response":
+        est = {k: v["estimate"] for k, v in res.parameters.items()}
+        assert abs(_resonance(preset("seed-harmonic"), est) / _true_resonance(TRUTH) - 1.0) < 0.02
+        assert abs(relative_error(res, "harmonic_drive.stiffness")) < 0.05
+        assert abs(relative_error(res, "motor.rotor_inertia")) < 0.10
+        assert "harmonic_drive.wave_generator_inertia" in res.unidentifiable
+    else:
+        assert abs(relative_error(res, "motor.cogging_torque")) < 0.15
+
+
+@pytest.mark.slow
+def test_intervals_of_default_fits_cover_the_truth_of_other_numerics(default_fits):
+    """On records of other numerics (the stand-in for an independent implementation) the intervals include
+    the model error, the keys held at their prior and the sign bands another implementation may choose:
+    of the estimated plant keys of the four fits (27), at least 85 % contain the truth (25 do)."""
+    prior = preset("seed-harmonic")
+    inside, total = 0, 0
+    for res in default_fits.values():
+        for key, v in res.parameters.items():
+            if "@" in key or not v["identified"]:
+                continue
+            truth = TRUTH.get(key, prior.get(key))
+            total += 1
+            inside += v["ci95"][0] <= truth <= v["ci95"][1]
+    assert total >= 20 and inside >= 0.85 * total, (inside, total)
+
+
+#: A servo for which the prior predicts the sine's error badly.
+HOLDOUT_TRUTH = {"harmonic_drive.stiffness": 6340 * 0.6, "harmonic_drive.hysteresis_coeff": 76 * 1.6,
+                 "harmonic_drive.coulomb_torque": 0.046 * 0.6, "bearing.coulomb_torque": 0.3 * 1.6,
+                 "motor.rotor_inertia": 5e-5 * 0.6, "motor.cogging_torque": 0.006 * 1.6}
+
+
+@pytest.mark.slow
+def test_joint_fit_of_four_kinds_predicts_a_holdout_sine(tmp_path):
+    p = truth_params(HOLDOUT_TRUTH, other_numerics=True)
+    # The bench tuned its loop on the prior: its gains are the prior's, given explicitly.
+    bench = gains(preset("seed-harmonic"))
+    p = with_overrides(p, bench)
+    exps = []
+    for i, (kind, opts) in enumerate([("friction", {}), ("torque_twist", {}), ("frequency_response", {}),
+                                      ("tracking", {}), ("tracking", {"scenario": "sine"})]):
+        name = f"{i}-{kind}.csv"
+        record(tmp_path, name, kind, with_overrides(p, {"sensors.noise_seed": i}), **opts)
+        exps.append({"kind": kind, "file": name, "set": bench, "noise": NOISE, **({"holdout": True} if i == 4 else {})})
+    res = identify_file(write_spec(tmp_path, exps))
+    assert res.converged
+    v = res.validation["4-tracking.csv"]
+    miss_identified = abs(v["identified"] / v["recorded"] - 1.0)
+    miss_prior = abs(v["prior"] / v["recorded"] - 1.0)
+    assert miss_identified < 0.20
+    assert miss_prior > 0.25 and miss_prior > 2.0 * miss_identified
+    for key, tol in (("harmonic_drive.coulomb_torque", 0.10), ("bearing.coulomb_torque", 0.10),
+                     ("harmonic_drive.stiffness", 0.05), ("motor.cogging_torque", 0.15)):
+        assert abs(relative_error(res, key, HOLDOUT_TRUTH)) < tol, key
+
+
+@pytest.mark.slow
+def test_intervals_cover_the_truth_at_their_confidence(tmp_path):
+    """20 records differing only in their sensor noise (torque 0.5 N·m, 1 sigma), made by the replay's own
+    model and numerics (so neither a model error nor another implementation's sign bands is assumed:
+    model_error = 0, numerics_uncertainty = 1): the 95 % intervals of K1 and K_st contain the truth in
+    about 95 % of them.  Of 40 intervals at least 33 must (if each covers
+    with 95 %, fewer than 33 happen with probability 0.2 %), and not all 40 at once if the intervals were
+    ten times too wide (each would then cover with probability > 0.999)."""
+    truth = {"harmonic_drive.stiffness": TRUTH["harmonic_drive.stiffness"],
+             "harmonic_drive.hysteresis_coeff": TRUTH["harmonic_drive.hysteresis_coeff"]}
+    inside, z = 0, []
+    for seed in range(20):
+        p = truth_params(truth, sensors=False, seed=seed)
+        p = with_overrides(p, {"sensors.torque_noise": 0.5})
+        record(tmp_path, f"twist{seed}.csv", "torque_twist", p, period=4.0, cycles=1)
+        spec = write_spec(tmp_path, [{"kind": "torque_twist", "file": f"twist{seed}.csv",
+                                      "noise": {"flexspline_torque": 0.5}}],
+                          fit=list(truth), options={"nuisance": False, "model_error": 0.0,
+                                                    "numerics_uncertainty": 1.0},
+                          name=f"twist{seed}.toml")
+        res = identify_file(spec)
+        for key in truth:
+            inside += _covered(res, key, truth)
+            z.append((res.parameters[key]["estimate"] - truth[key]) / res.parameters[key]["std_error"])
+    assert inside >= 33, (inside, z)
+    # The spread of the standardised errors is about 1 (0.6-1.6 for 40 samples of a unit normal,
+    # allowing for their correlation in pairs).
+    assert 0.6 < float(np.std(z)) < 1.6, z
+    assert math.isfinite(sum(z))
