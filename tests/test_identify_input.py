@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from sgcmg.cli import main
 from sgcmg.params import preset
@@ -179,3 +180,17 @@ def test_interrupt_leaves_nothing(tmp_path, capsys, monkeypatch):
     rc = main(["identify", str(spec), "--out", str(out)])
     assert rc == 130
     assert not out.exists() and not list(tmp_path.glob(".out.*"))
+
+
+def test_unknown_and_zero_columns_are_left_out(tmp_path):
+    """A bench logs more than the model knows: an unknown column is left out with a warning (naming the
+    nearest known name), and the other kind's command, zero throughout, is not an input."""
+    t, cols = _friction_columns()
+    write_columns(tmp_path / "rec.csv", t, {**cols, "temperature": np.full(t.size, 21.0), "i_q_cmd": np.zeros(t.size)})
+    spec = write_spec(tmp_path, [{"kind": "friction", "file": "rec.csv"}])
+    exp = load_spec(spec).experiments[0]
+    with pytest.warns(UserWarning, match="column 'temperature' is not a signal or input of the model"):
+        rec = load_record(exp, preset("seed-harmonic"), tmp_path / "replay")
+    assert "temperature" not in rec.columns and "i_q_cmd" not in rec.columns
+    assert rec.path.name == "rec.replay.csv" and rec.path.read_text().startswith("t,gimbal_rate_cmd")
+

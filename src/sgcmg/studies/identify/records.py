@@ -13,6 +13,7 @@ what the prior servo can do.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -97,20 +98,21 @@ def _check_time(cols, path: Path, allow_resample: bool) -> tuple[np.ndarray, flo
     return t, 1.0 / dt, bool(off.size)
 
 
-def _resampled(cols, t: np.ndarray, fs: float, folder: Path) -> tuple[Path, np.ndarray, dict]:
-    """The record on a uniform grid at its median step: inputs held (zero-order), signals interpolated."""
-    grid = t[0] + np.arange(int(math.floor((t[-1] - t[0]) * fs)) + 1) / fs
+def _copy(cols, data: dict, t: np.ndarray, fs: float, folder: Path, resample: bool) -> tuple[Path, np.ndarray, dict]:
+    """The record as the replay reads it: the columns the fit uses, on a uniform grid at the median step when
+    ``resample`` (inputs held, signals interpolated linearly)."""
+    grid = t[0] + np.arange(int(math.floor((t[-1] - t[0]) * fs)) + 1) / fs if resample else t
     out = {}
-    for name in cols.names:
-        if name == "t":
-            continue
-        v = cols.data[name]
-        if name in INPUT_COLUMNS:
+    for name, v in data.items():
+        if not resample:
+            out[name] = v
+        elif name in INPUT_COLUMNS:
             out[name] = hold(t - t[0], v, grid - t[0])
         else:
             ok = np.isfinite(v)
             out[name] = np.interp(grid, t[ok], v[ok]) if ok.sum() >= 2 else np.full(grid.size, np.nan)
-    path = folder / f"{Path(cols.path).stem}.resampled.csv"
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"{Path(cols.path).stem}.{'resampled' if resample else 'replay'}.csv"
     write_columns(path, grid, out)
     return path, grid, out
 
@@ -203,33 +205,39 @@ def _check_length(rec: Record, kind: Kind) -> None:
                              f"the injected test current")
 
 
-def load_record(exp: ExperimentSpec, p: Params, folder: Path | None = None) -> Record:
+def load_record(exp: ExperimentSpec, p: Params, folder: Path) -> Record:
     """Read and check the record of experiment ``exp`` against the prior ``p`` (with the experiment's set).
 
-    ``folder`` takes a uniform resampling when the experiment allows it (``resample = true``).
+    ``folder`` (a temporary one) takes the copy the replay reads where the file is not used as it is: a
+    uniform resampling (``resample = true``), or the record without the columns the model does not know.
     """
     kind = exp.kind
     source = Path(exp.file)
     cols = read_columns(source)
     known = set(SIGNAL_NAMES) | set(INPUT_COLUMNS)
     for name in cols.names:
-        if name not in known:
-            raise ParameterError(f"{source}: unknown column '{name}'{suggest(name, known)}; a record has 't', "
-                                 f"its inputs ({', '.join(INPUT_COLUMNS)}) and signals named as in timeseries.csv")
+        if name not in known and name != "t":
+            # A bench logs more than the model knows (temperatures, flags); left out, with a word in case of a typo.
+            warnings.warn(f"{source}: column '{name}' is not a signal or input of the model{suggest(name, known)}; "
+                          f"left out", stacklevel=2)
     t, fs, jitter = _check_time(cols, source, exp.resample)
-    data = {n: v for n, v in cols.data.items() if n != "t"}
+    data = {n: v for n, v in cols.data.items() if n in known and n != "t"}
+    other = {"gimbal_rate_cmd": "i_q_cmd", "i_q_cmd": "gimbal_rate_cmd"}[kind.inputs[0]]
+    if other in data:
+        if np.any(np.nan_to_num(data[other]) != 0.0):
+            raise ParameterError(f"{source}: column '{other}' does not drive a {kind.name} test ({kind.test}); "
+                                 f"remove it or choose the kind it belongs to")
+        del data[other]    # logged but zero throughout: not an input of this test
     path, lines = source, cols.lines
-    if jitter:
-        path, grid, data = _resampled(cols, t, fs, folder or source.parent)
-        t, lines = grid, np.arange(grid.size) + 2
+    if jitter or set(data) != set(cols.names) - {"t"}:
+        # The replay reads its input from the record: a uniform copy of what the fit uses.
+        path, grid, data = _copy(cols, data, t, fs, Path(folder), jitter)
+        if jitter:
+            t, lines = grid, np.arange(grid.size) + 2
     for name in kind.inputs:
         if name not in data or not np.any(np.isfinite(data[name])):
             raise ParameterError(f"{source}: no '{name}' column; a {kind.name} record needs {', '.join(kind.inputs)} "
                                  f"({INPUT_UNITS[name]}: {kind.test})")
-    other = {"gimbal_rate_cmd": "i_q_cmd", "i_q_cmd": "gimbal_rate_cmd"}[kind.inputs[0]]
-    if other in data:
-        raise ParameterError(f"{source}: column '{other}' does not drive a {kind.name} test ({kind.test}); "
-                             f"remove it or choose the kind it belongs to")
     for name in INPUT_COLUMNS:
         if name in data:
             gap = np.flatnonzero(np.isnan(data[name]))
@@ -241,9 +249,9 @@ def load_record(exp: ExperimentSpec, p: Params, folder: Path | None = None) -> R
             raise ParameterError(f"{source}: a {kind.name} record needs {' or '.join(repr(g) for g in group)} "
                                  f"among its signals")
     for name in exp.noise:
-        if name not in data:
-            raise ParameterError(f"{source}: noise is stated for '{name}', which the record does not have"
-                                 f"{suggest(name, [n for n in data if n not in INPUT_COLUMNS])}")
+        if name not in SIGNAL_NAMES:   # a signal the record lacks is fine: a template may state every sensor's
+            raise ParameterError(f"{exp.where}: noise is stated for '{name}', which is not a signal"
+                                 f"{suggest(name, SIGNAL_NAMES)}; signals are named as in timeseries.csv")
     data = {n: v for n, v in data.items() if np.any(np.isfinite(v))}  # a column empty throughout is absent
     rec = Record(path, source, t - t[0], fs, data, lines)
     _check_length(rec, kind)
