@@ -8,21 +8,26 @@
    keys each kind's replay cannot hold at a wrong prior (nuisance).
 3. A first stage that needs no simulation gives starting values where the
    physics has a closed form (:mod:`~sgcmg.studies.identify.first_stage`).
-4. The Jacobian of the weighted residuals at the start, by central
-   differences through the batch kernel (two cases per key, every experiment
-   and key in one :func:`~sgcmg.sim.engine.simulate_batch` call per tick
-   schedule, on all cores), decides which keys these records determine
+4. Keys the kernel sees only in combination (their effects on the packed
+   parameters are one) are held at their prior; then the Jacobian of the
+   weighted residuals at the start, by central differences through the
+   batch kernel (two cases per key, every experiment and key in one
+   :func:`~sgcmg.sim.engine.simulate_batch` call per tick schedule, on all
+   cores), decides which keys these records can tell apart
    (:func:`~sgcmg.analysis.fitting.select_identifiable`, requested keys
    first); the others stay at their prior, with the reason.
 5. ``scipy.optimize.least_squares`` (trust-region reflective, within the
-   bounds) minimises the weighted output error of all fitted experiments
-   jointly.  Each compared signal is weighted by its noise after the
-   processing; where the model matches a signal less well than that (a
-   residual above its noise), by that residual, and the fit is repeated
-   until the weights settle.
+   bounds, forward-difference Jacobians: one case per key) minimises the
+   weighted output error of all fitted experiments jointly.  Each compared
+   signal is weighted by its noise after the processing, never below the
+   model error's share of it; where the model matches a signal less well
+   (a residual above that), by the residual, and the fit is repeated until
+   the weights settle.
 6. At the optimum: standard errors, 95 % intervals and correlations from
-   s²·(JᵀJ)⁻¹, the identifiability checked again, and each holdout
-   experiment predicted by the prior and by the identified set.
+   s²·(JᵀJ)⁻¹ (raised where a time-block sandwich gives more, widened by the
+   keys held at their prior and by the friction sign bands), the
+   identifiability checked again, and each holdout experiment predicted by
+   the prior and by the identified set.
 """
 
 from __future__ import annotations
