@@ -5,7 +5,7 @@
 >>> run.metrics()["rate_error_rms"]  # rad/s
 """
 
-from .api import ArrayRun, Run, simulate, simulate_array, simulate_batch
+from .api import ArrayRun, Run, identify, simulate, simulate_array, simulate_batch
 from .params import ParameterError, Params, load, preset, with_overrides
 from .params.array import ArrayParams, load_array, with_array_overrides
 from .sim.engine import SimulationError
@@ -14,6 +14,6 @@ from ._version import __version__
 
 __all__ = [
     "Params", "ParameterError", "SimulationError", "SimulationResult", "Run",
-    "load", "preset", "with_overrides", "simulate", "simulate_batch", "__version__",
+    "load", "preset", "with_overrides", "simulate", "simulate_batch", "identify", "__version__",
     "ArrayParams", "ArrayRun", "load_array", "with_array_overrides", "simulate_array",
 ]

@@ -19,7 +19,7 @@ from .sim import array_engine, engine
 from .sim.array_result import ArraySimulationResult
 from .sim.result import SimulationResult
 
-__all__ = ["Run", "ArrayRun", "simulate", "simulate_batch", "simulate_array"]
+__all__ = ["Run", "ArrayRun", "simulate", "simulate_batch", "simulate_array", "identify"]
 
 
 @dataclasses.dataclass
@@ -103,3 +103,28 @@ def simulate_array(params: ArrayParams | str | Path, duration: float | None = No
         params = load_array(params)
     r = array_engine.simulate_array(params, duration, **kwargs)
     return ArrayRun(**{f.name: getattr(r, f.name) for f in dataclasses.fields(ArraySimulationResult)})
+
+
+def identify(file, out=None, **kwargs):
+    """Identify the servo's parameters from bench records: :func:`sgcmg.calibrate.identify`.
+
+    Parameters
+    ----------
+    file : path
+        An identification file (TOML): the prior (``base``), the keys (``fit``), ``[bounds]`` and one
+        ``[[experiment]]`` per record (docs/identify.md).
+    out : path, optional
+        Folder for ``identified.toml``, ``fit.json`` and ``report.html``.
+    **kwargs
+        ``overwrite``, ``say``, ``threads``.
+
+    Returns
+    -------
+    sgcmg.studies.identify.IdentificationResult
+        ``.identified`` (the identified :class:`~sgcmg.params.Params`), ``.parameters`` (estimate,
+        standard error, 95 % interval of each key), ``.unidentifiable``, ``.validation``, ``.to_json()``.
+    """
+    # Deferred: the fit brings SciPy's optimiser, the report and matplotlib, which a simulation does not need.
+    from .calibrate import identify as run_identification
+
+    return run_identification(file, out, **kwargs)

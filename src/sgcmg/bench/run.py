@@ -32,6 +32,7 @@ from ..studies.sweep.worker import run_batch
 from .array import bench_array
 from .baseline_numba import simulate_numba_baseline
 from .baseline_python import simulate_baseline
+from .identify import bench_identify
 
 __all__ = ["run_bench", "machine_info", "TARGETS"]
 
@@ -48,6 +49,7 @@ TARGETS = {
     "peak_memory_mb": ("<=", 300.0),
     "accuracy_max_rel": ("<=", 1e-5),
     "array_rtf": (">=", 100.0),
+    "identify_fit_s": ("<=", 60.0),
 }
 
 #: Compile targets compared side by side (``bench_targets``): label -> environment of the subprocess.
@@ -65,11 +67,13 @@ SETTINGS = {
     "full": {"single_reps": 7, "single_processes": 3, "batch_cases": 256, "batch_duration": 1.0, "batch_reps": 5,
              "cold_reps": 5, "compile_reps": 2, "memory_duration": 3600.0, "baseline_window": 0.2,
              "baseline_reps": 3, "sweep_cases": 32, "sweep_reps": 3, "numba_reps": 5,
-             "targets": list(COMPARED_TARGETS), "target_reps": 5, "array_duration": 30.0, "array_reps": 5},
+             "targets": list(COMPARED_TARGETS), "target_reps": 5, "array_duration": 30.0, "array_reps": 5,
+             "identify_duration": 20.0, "identify_reps": 2, "identify_baseline_window": 0.1},
     "quick": {"single_reps": 3, "single_processes": 2, "batch_cases": 256, "batch_duration": 0.25, "batch_reps": 2,
               "cold_reps": 2, "compile_reps": 1, "memory_duration": 360.0, "baseline_window": 0.05,
               "baseline_reps": 1, "sweep_cases": 8, "sweep_reps": 1, "numba_reps": 3,
-              "targets": ["sgcmg default", "host"], "target_reps": 3, "array_duration": 10.0, "array_reps": 2},
+              "targets": ["sgcmg default", "host"], "target_reps": 3, "array_duration": 10.0, "array_reps": 2,
+              "identify_duration": 5.0, "identify_reps": 1, "identify_baseline_window": 0.02},
 }
 
 #: Metrics that are inputs or bookkeeping, not results of the run, left out of ``accuracy``.
@@ -459,6 +463,7 @@ def _check_targets(fig: dict) -> dict:
         "peak_memory_mb": fig.get("peak_memory_mb", {}).get("median"),
         "accuracy_max_rel": fig.get("accuracy", {}).get("max"),
         "array_rtf": fig.get("array_rtf", {}).get("median"),
+        "identify_fit_s": fig.get("identify_fit_s", {}).get("median"),
     }
     out = {}
     for name, (op, target) in TARGETS.items():
@@ -479,7 +484,8 @@ def run(quick: bool = False, only: list[str] | None = None) -> dict:
              ("cold start / first compile", lambda: bench_cold(s)), ("peak memory", lambda: bench_memory(s)),
              ("baseline", lambda: bench_baseline(s, fig)), ("numba baseline", lambda: bench_numba_baseline(s)),
              ("accuracy", lambda: bench_accuracy(s)), ("sweep", lambda: bench_sweep(s)),
-             ("compile targets", lambda: bench_targets(s)), ("array", lambda: bench_array(s, figure, _subprocess))]
+             ("compile targets", lambda: bench_targets(s)), ("array", lambda: bench_array(s, figure, _subprocess)),
+             ("identify", lambda: {k: figure(v, unit, **detail) for k, (v, unit, detail) in bench_identify(s).items()})]
     errors = {}
     for name, fn in steps:
         if only and not any(name.startswith(o) for o in only):
