@@ -141,3 +141,12 @@ def test_run_bad_option_value_exits_2(tmp_path):
     r = sgcmg_cli("run", "--preset", "seed-harmonic", "--set", "harmonic_drive.ratio=0", "--out", tmp_path / "x")
     assert r.returncode == 2 and "harmonic_drive.ratio" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["sweep", "x.toml", "--overwrite"], "sgcmg: error: unrecognized arguments: --overwrite"),
+    (["run", "--scenario", "foo"], "sgcmg: error: run: argument --scenario: invalid choice: 'foo'"),
+])
+def test_usage_errors_name_sgcmg_once(args, expected):
+    r = sgcmg_cli(*args)
+    assert r.returncode == 2 and r.stderr.startswith(expected) and r.stderr.count("sgcmg") == 1, r.stderr

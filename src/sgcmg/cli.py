@@ -25,8 +25,9 @@ EXIT_OK, EXIT_FAILURE, EXIT_INPUT = 0, 1, 2
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, exit 2
-        raise InputError(f"{self.prog}: {message}")
+    def error(self, message):  # one line, exit 2; the subcommand named, "sgcmg" said once by main
+        command = self.prog.removeprefix("sgcmg").strip()
+        raise InputError(f"{command}: {message}" if command else message)
 
 
 def _say(text: str) -> None:
