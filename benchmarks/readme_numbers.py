@@ -8,6 +8,7 @@ The README's number blocks sit between markers ``<!-- numbers:NAME -->`` and
 * ``sweep``: the example sweep's wall time;
 * ``performance``: the figures of a ``sgcmg bench`` JSON (given, or the newest in benchmarks/results);
 * ``fmu``: the FMU's build time and examples/fmu_fmpy.py's FMPy run of the seed sine against ``sgcmg run``;
+* ``identify``: the identification figures of the same ``sgcmg bench`` JSON;
 * ``array``: momentum conservation of an array slew, the array benchmark's real-time factor and the
   pointing section of the same full ``sgcmg paper``.
 
@@ -123,12 +124,7 @@ def sweep() -> str:
 
 
 def performance(bench_file: Path | None) -> str:
-    if bench_file is None:
-        files = sorted((REPO / "benchmarks" / "results").glob("bench-*-full.json"))
-        if not files:
-            raise SystemExit("no full benchmark JSON in benchmarks/results; run benchmarks/run.sh first")
-        bench_file = files[-1]
-    r = json.loads(Path(bench_file).read_text())
+    bench_file, r = _bench(bench_file)
     f = r["figures"]
 
     def med(name, fmt="{:.3g}"):
@@ -146,6 +142,8 @@ def performance(bench_file: Path | None) -> str:
         ("`peak_memory_mb` (3600 s at 100 Hz)", f"{med('peak_memory_mb', '{:.0f}')} MB", "≤ 300 MB"),
         ("`accuracy` (against a quarter of the plant step)", f"{f['accuracy']['max']:.2g}" if "accuracy" in f else "—",
          "≤ 1e-5"),
+        ("`array_rtf` (four full servos and the body, one core)", med("array_rtf", "{:.0f}"), "≥ 100"),
+        ("`identify_fit_s` (8 keys, a 20 s record)", f"{med('identify_fit_s')} s", "≤ 60 s"),
     ]
     lines = ["| figure | measured | target |", "|---|---|---|"] + [f"| {a} | {b} | {c} |" for a, b, c in rows]
     targets = f.get("compile_targets", {})
@@ -153,6 +151,32 @@ def performance(bench_file: Path | None) -> str:
         lines += ["", "The same build for other compile targets (ns per tick): " + ", ".join(
             f"{k} {v['median']:.0f}" for k, v in targets.items() if "median" in v) + "."]
     lines += ["", _machine_line(r["machine"]) + f" From `{Path(bench_file).relative_to(REPO)}`."]
+    return "\n".join(lines)
+
+
+def _bench(bench_file: Path | None) -> tuple[Path, dict]:
+    if bench_file is None:
+        files = sorted((REPO / "benchmarks" / "results").glob("bench-*-full.json"))
+        if not files:
+            raise SystemExit("no full benchmark JSON in benchmarks/results; run benchmarks/run.sh first")
+        bench_file = files[-1]
+    return Path(bench_file), json.loads(Path(bench_file).read_text())
+
+
+def identify_block(bench_file: Path | None) -> str:
+    bench_file, r = _bench(bench_file)
+    f = r["figures"]
+    if "identify_fit_s" not in f:
+        raise SystemExit(f"{bench_file} has no identification figures; run benchmarks/run.sh (full)")
+    fit, jac, ratio = f["identify_fit_s"], f["identify_jacobian_s"], f["identify_baseline_ratio"]
+    rows = [
+        ("a fit of 8 keys to a 20 s record (`identify_fit_s`)", f"{fit['median']:.3g} s", "≤ 60 s"),
+        ("one Jacobian: a batch of kernel runs, one per key (`identify_jacobian_s`)", f"{jac['median']:.2g} s", ""),
+        ("against `least_squares` around a `solve_ivp` model (`identify_baseline_ratio`)",
+         f"{ratio['median']:.0f}× faster", ""),
+    ]
+    lines = ["| identification | measured | target |", "|---|---|---|"] + [f"| {a} | {b} | {c} |" for a, b, c in rows]
+    lines += ["", _machine_line(r["machine"]) + f" From `{bench_file.relative_to(REPO)}`."]
     return "\n".join(lines)
 
 
@@ -251,12 +275,12 @@ def main(argv=None) -> int:
     ap.add_argument("--paper", type=Path, help="a finished full `sgcmg paper` folder to read instead of running it")
     ap.add_argument("--bench", type=Path, help="a `sgcmg bench` JSON (default: the newest full one in "
                                                "benchmarks/results)")
-    ap.add_argument("--only", action="append", choices=("main-job", "study", "sweep", "performance", "fmu", "array"))
+    ap.add_argument("--only", action="append", choices=("main-job", "study", "sweep", "performance", "identify", "fmu", "array"))
     args = ap.parse_args(argv)
     readme = REPO / "README.md"
     text = readme.read_text(encoding="utf-8")
     blocks = {"main-job": main_job, "study": lambda: study(args.paper), "sweep": sweep,
-              "performance": lambda: performance(args.bench), "fmu": fmu,
+              "performance": lambda: performance(args.bench), "identify": lambda: identify_block(args.bench), "fmu": fmu,
               "array": lambda: array(args.paper, args.bench)}
     for name, make in blocks.items():
         if args.only and name not in args.only:

@@ -35,7 +35,7 @@ def _block(name: str) -> str:
     return m.group(1)
 
 
-@pytest.mark.parametrize("name", ["main-job", "study", "sweep", "performance", "fmu", "array"])
+@pytest.mark.parametrize("name", ["main-job", "study", "sweep", "performance", "identify", "fmu", "array"])
 def test_every_number_block_says_where_it_was_measured(name):
     assert re.search(r"\*Measured on .+ \(\d+ cores\), Python .+, compile target .+\*", _block(name)), _block(name)
 
