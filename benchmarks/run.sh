@@ -2,7 +2,7 @@
 # Run `sgcmg bench` and keep its JSON under benchmarks/results/, named by date, host and mode.
 #
 #   benchmarks/run.sh            # full benchmark (a few minutes)
-#   benchmarks/run.sh --quick    # short version (< 60 s)
+#   benchmarks/run.sh --quick    # short version (about 80 s)
 #
 # Run it on a quiet machine: every figure is a median over repetitions with its min and max,
 # but other load on the cores still lowers the medians.  Progress goes to stderr.

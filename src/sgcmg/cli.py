@@ -448,7 +448,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.set_defaults(func=cmd_identify)
 
     sp = sub.add_parser("bench", help="performance benchmark, JSON on stdout")
-    sp.add_argument("--quick", action="store_true", help="fewer repetitions and shorter runs (about a minute)")
+    sp.add_argument("--quick", action="store_true", help="fewer repetitions and shorter runs (about 80 s on 2 cores)")
     sp.add_argument("--only", action="append", metavar="FIGURE",
                     help="measure only the figures whose group starts with this name (repeatable)")
     sp.set_defaults(func=cmd_bench)
