@@ -33,7 +33,9 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
+import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import llvmlite.binding as ll
@@ -42,7 +44,7 @@ import numpy as np
 from numba.core import caching
 from numba.core.registry import cpu_target
 
-__all__ = ["law", "inline", "block", "batch_kernel", "vectorized", "is_cached", "FASTMATH", "TARGET", "target_info"]
+__all__ = ["law", "inline", "block", "batch_kernel", "vectorized", "is_cached", "load_announced", "FASTMATH", "TARGET", "target_info"]
 
 
 def _choose_target() -> dict:
@@ -180,3 +182,30 @@ def is_cached(kernel, args) -> bool | None:
         return cache._index_key(sig, kernel.targetctx.codegen()) in cache._cache_file._load_index()
     except Exception:  # noqa: BLE001 - any change in numba's internals means "cannot tell"
         return None
+
+
+def load_announced(kernel, args, say: Callable[[str], None] | None, notice: str, name: str,
+                   after_s: float = 1.0) -> float:
+    """Call ``kernel(*args)`` once, so that it is loaded or compiled; returns the seconds it took.
+
+    ``say`` receives ``notice`` before a compile (the cache index shows whether one is needed; where it
+    cannot tell, once loading has taken ``after_s`` seconds), and a line naming ``name`` with the time
+    once the kernel is ready.
+    """
+    cached = is_cached(kernel, args) if say is not None else True
+    timer = None
+    if cached is False:
+        say(notice)
+    elif cached is None:
+        timer = threading.Timer(after_s, say, args=(notice,))
+        timer.start()
+    t0 = time.perf_counter()
+    try:
+        kernel(*args)
+    finally:
+        if timer is not None:
+            timer.cancel()
+    elapsed = time.perf_counter() - t0
+    if cached is False or (cached is None and elapsed > after_s):
+        say(f"{name} ready after {elapsed:.0f} s; it is cached, so later runs start at once")
+    return elapsed

@@ -34,7 +34,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .core import Params
-from .io import load_file, toml_value, to_toml as servo_to_toml
+from .io import load_file, read_toml, toml_value, to_toml as servo_to_toml
 from .overrides import dotted_keys, suggest, with_overrides
 from .presets import PRESETS, preset
 from .schema import FieldInfo, ParameterError, _check_number
@@ -406,16 +406,7 @@ def load_array(path) -> ArrayParams:
     """
     path = Path(path)
     where = str(path)
-    try:
-        text = path.read_bytes().decode("utf-8-sig")
-    except FileNotFoundError:
-        raise ParameterError(f"{where}: no such array file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ParameterError(f"{where}: cannot read the file ({exc})") from None
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"{where}: not valid TOML: {exc}") from None
+    doc = read_toml(path, "array file")
     return array_from_document(_resolve_paths(doc, path.parent), where)
 
 

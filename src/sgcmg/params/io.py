@@ -14,7 +14,7 @@ from .overrides import suggest, with_overrides
 from .presets import PRESETS, preset
 from .schema import SECTIONS, ParameterError
 
-__all__ = ["load", "load_file", "to_toml", "toml_value"]
+__all__ = ["load", "load_file", "read_toml", "to_toml", "toml_value"]
 
 
 def _flatten(doc: Mapping[str, Any], where: str) -> dict[str, Any]:
@@ -58,6 +58,36 @@ def _recorded_provenance(doc: Mapping[str, Any], flat: Mapping[str, Any], where:
     return out
 
 
+def read_toml(path: str | Path, what: str) -> dict:
+    """The parsed TOML document at ``path``; ``what`` names the kind of file in the errors.
+
+    Raises
+    ------
+    ParameterError
+        Naming the file: missing, a folder, not UTF-8 (with the line), unreadable, or not TOML.
+    """
+    path = Path(path)
+    where = str(path)
+    try:
+        # utf-8-sig: a byte-order mark written by some editors is not part of the TOML.
+        data = path.read_bytes()
+        text = data.decode("utf-8-sig")
+    except FileNotFoundError:
+        raise ParameterError(f"{where}: no such {what}") from None
+    except IsADirectoryError:
+        raise ParameterError(f"{where}: is a directory, expected a TOML {what}") from None
+    except UnicodeDecodeError as exc:
+        line = data[:exc.start].count(b"\n") + 1
+        raise ParameterError(f"{where}: line {line}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x}); "
+                             f"expected a TOML {what}") from None
+    except (OSError, ValueError) as exc:
+        raise ParameterError(f"{where}: cannot read the file ({exc})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{where}: not valid TOML: {exc}") from None
+
+
 def load_file(path: str | Path, _seen: tuple = ()) -> Params:
     """Load a TOML parameter file (with ``base = PRESET | FILE``) and validate it.
 
@@ -68,23 +98,7 @@ def load_file(path: str | Path, _seen: tuple = ()) -> Params:
     """
     path = Path(path)
     where = str(path)
-    try:
-        # utf-8-sig: a byte-order mark written by some editors is not part of the TOML.
-        text = path.read_bytes().decode("utf-8-sig")
-    except FileNotFoundError:
-        raise ParameterError(f"{where}: no such parameter file") from None
-    except IsADirectoryError:
-        raise ParameterError(f"{where}: is a directory, expected a TOML parameter file") from None
-    except UnicodeDecodeError as exc:
-        line = path.read_bytes()[:exc.start].count(b"\n") + 1
-        raise ParameterError(f"{where}: line {line}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x}); "
-                             f"expected a TOML parameter file") from None
-    except (OSError, ValueError) as exc:
-        raise ParameterError(f"{where}: cannot read the file ({exc})") from None
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"{where}: not valid TOML: {exc}") from None
+    doc = read_toml(path, "parameter file")
     if not doc:
         # An empty file would silently mean "the seed preset"; a truncated or wrong file is likelier.
         raise ParameterError(f"{where}: no keys (empty file); expected at least 'base = \"seed-harmonic\"' "

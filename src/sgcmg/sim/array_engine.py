@@ -10,14 +10,13 @@ and disturbance evaluated here.
 from __future__ import annotations
 
 import math
-import threading
 import time
 from collections.abc import Callable
 
 import numba
 import numpy as np
 
-from .._jit import is_cached
+from .._jit import load_announced
 from ..control.attitude import pd_gains
 from ..control.steering import singularity_measure_array
 from ..models.cmg_array import unit_momentum
@@ -168,23 +167,7 @@ def prepare_array_kernel(say: Callable[[str], None] | None = None, after_s: floa
     rows = np.empty((n // sched["save_div"], len(column_names(ap.n_units))))
     args = (*(packed[k] for k in ("P", "X", "C", "G", "B", "S", "cmd")), ref, table, dist, n, rows,
             *_scratch(ap.n_units))
-    cached = is_cached(run_array, args) if say is not None else True
-    timer = None
-    if cached is False:
-        say(ARRAY_COMPILE_NOTICE)
-    elif cached is None:
-        timer = threading.Timer(after_s, say, args=(ARRAY_COMPILE_NOTICE,))
-        timer.start()
-    t0 = time.perf_counter()
-    try:
-        run_array(*args)
-    finally:
-        if timer is not None:
-            timer.cancel()
-    elapsed = time.perf_counter() - t0
-    if cached is False or (cached is None and elapsed > after_s):
-        say(f"array kernel ready after {elapsed:.0f} s; it is cached, so later runs start at once")
-    return elapsed
+    return load_announced(run_array, args, say, ARRAY_COMPILE_NOTICE, "array kernel", after_s)
 
 
 def _run(ap, man, packed, sched, chunk_seconds, bar):

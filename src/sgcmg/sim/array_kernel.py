@@ -44,7 +44,7 @@ from .controllers import current_loop, speed_loop
 from .integrators import advance_tick
 from .kernel import ANCHOR_SPEED_SAMPLES, save_sample
 from .layout import CTRL, NP, PARAM, SIG, STATE, STATUS_BOUND, STATUS_NONFINITE, Packed, State
-from .plant import cogging_reference
+from .plant import cogging_reference, state_is_finite
 
 __all__ = ["unit_period", "gimbal_accelerations", "run_array", "packed_row"]
 
@@ -75,13 +75,6 @@ else:
             return builder.load(builder.bitcast(row, context.get_value_type(sig.return_type).as_pointer()))
 
         return _PACKED(P, types.intp), codegen
-
-
-@inline
-def _finite(x):
-    return (math.isfinite(x.i_d) and math.isfinite(x.i_q) and math.isfinite(x.motor_angle)
-            and math.isfinite(x.motor_speed) and math.isfinite(x.gimbal_angle) and math.isfinite(x.gimbal_rate)
-            and math.isfinite(x.dahl_torque))
 
 
 @block
@@ -119,7 +112,7 @@ def unit_period(P, X, C, i, cmd, w_x, w_y, w_z, dw_z, save, sig, status):
     c[CTRL.cmd] = cmd
     c[CTRL.t_gw] = base_coupling_torque(x.gimbal_angle, w_x, w_y, dw_z, q.j_g, q.js_minus_jt, q.h)
     c[CTRL.w_z] = w_z
-    finite = _finite(x)
+    finite = state_is_finite(x)
     if not finite or abs(x.i_d) > q.i_bound or abs(x.i_q) > q.i_bound:
         status[0] = STATUS_BOUND if finite else STATUS_NONFINITE
         status[1] = tick0

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import os
-import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -12,7 +11,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numba
 import numpy as np
 
-from .._jit import is_cached
+from .._jit import load_announced
 from ..params import ParameterError, Params, load, with_overrides
 from .kernel import run_cases
 from .layout import CTRL, NC, NP, NS, NX, SIGNAL_NAMES, STATE_NAMES, STATUS_NONFINITE
@@ -150,23 +149,7 @@ def prepare_kernel(say: Callable[[str], None] | None = None, after_s: float = 1.
     args = (pack_params(p)[None, :], x0[None, :], initial_controller(p, x0)[None, :], np.zeros((1, n_speed)),
             np.zeros((0, n_speed, 4)), np.zeros((0, n_speed)), n, np.empty((1, n // sched["save_div"], NS)),
             np.zeros((1, 2), dtype=np.int64), 0, 1)
-    cached = is_cached(run_cases, args) if say is not None else True
-    timer = None
-    if cached is False:
-        say(COMPILE_NOTICE)
-    elif cached is None:
-        timer = threading.Timer(after_s, say, args=(COMPILE_NOTICE,))
-        timer.start()
-    t0 = time.perf_counter()
-    try:
-        run_cases(*args)
-    finally:
-        if timer is not None:
-            timer.cancel()
-    elapsed = time.perf_counter() - t0
-    if cached is False or (cached is None and elapsed > after_s):
-        say(f"kernel ready after {elapsed:.0f} s; it is cached, so later runs start at once")
-    return elapsed
+    return load_announced(run_cases, args, say, COMPILE_NOTICE, "kernel", after_s)
 
 
 def _injection(scenarios: list, row: int, func, t: np.ndarray) -> np.ndarray:

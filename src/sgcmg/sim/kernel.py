@@ -34,7 +34,7 @@ from ..models.gimbal import base_coupling_torque, output_torque
 from .controllers import current_loop, speed_loop
 from .integrators import advance_tick
 from .layout import CTRL, NP, SIG, STATUS_BOUND, STATUS_NONFINITE, Packed, State
-from .plant import cogging_reference, load_torques, motor_torque
+from .plant import cogging_reference, load_torques, motor_torque, state_is_finite
 
 __all__ = ["packed", "run_case", "run_cases", "save_sample", "ANCHOR_SPEED_SAMPLES"]
 
@@ -84,13 +84,6 @@ def save_sample(o, x, c, q, t, ref):
     o[SIG.load_torque_estimate] = c[CTRL.load_est]
     o[SIG.notch_frequency] = c[CTRL.notch_f0]
     o[SIG.cogging_estimate] = math.hypot(c[CTRL.cog_a_s], c[CTRL.cog_a_c])
-
-
-@inline
-def _finite(x):
-    return (math.isfinite(x.i_d) and math.isfinite(x.i_q) and math.isfinite(x.motor_angle)
-            and math.isfinite(x.motor_speed) and math.isfinite(x.gimbal_angle) and math.isfinite(x.gimbal_rate)
-            and math.isfinite(x.dahl_torque))
 
 
 @block
@@ -150,7 +143,7 @@ def run_case(p, xs, c, cmd, base, inj, n_ticks, out, status):
                 c[CTRL.t_gw] = base_coupling_torque(x.gimbal_angle, base[j, 0], base[j, 1], base[j, 3],
                                                     q.j_g, q.js_minus_jt, q.h)
                 c[CTRL.w_z] = base[j, 2]
-            finite = _finite(x)
+            finite = state_is_finite(x)
             if not finite or abs(x.i_d) > i_bound or abs(x.i_q) > i_bound:
                 status[0] = STATUS_BOUND if finite else STATUS_NONFINITE
                 status[1] = tick0 + k

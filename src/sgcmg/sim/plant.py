@@ -24,7 +24,7 @@ from ..models.harmonic_drive import flexspline_torque
 from ..models.pmsm import cogging_phase, current_rates, electromagnetic_torque, ripple_torque
 from .layout import State
 
-__all__ = ["load_torques", "motor_torque", "cogging_reference", "advance_reference", "plant_rhs"]
+__all__ = ["load_torques", "motor_torque", "cogging_reference", "advance_reference", "plant_rhs", "state_is_finite"]
 
 
 @inline
@@ -110,3 +110,11 @@ def plant_rhs(x, u_d, u_q, t_gw, q, ref):
         return State(di_d, di_q, 0.0, 0.0, 0.0, 0.0, dt_dahl)
     dw_g = (t_e - t_fp - t_fg - t_gw) * q.inv_j_m
     return State(di_d, di_q, x.gimbal_rate, dw_g, x.gimbal_rate, dw_g, dt_dahl)
+
+
+@inline
+def state_is_finite(x):
+    """Whether every plant state is finite (the divergence check after each tick)."""
+    return (math.isfinite(x.i_d) and math.isfinite(x.i_q) and math.isfinite(x.motor_angle)
+            and math.isfinite(x.motor_speed) and math.isfinite(x.gimbal_angle) and math.isfinite(x.gimbal_rate)
+            and math.isfinite(x.dahl_torque))

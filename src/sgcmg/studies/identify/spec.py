@@ -16,11 +16,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ...params import PRESETS, ParameterError, Params, load_file, preset, with_overrides
+from ...params.io import read_toml
 from ...params.overrides import dotted_keys, suggest
 from ...params.schema import SECTIONS, field_info
 from .kinds import KINDS, Kind
@@ -324,18 +324,7 @@ def load_spec(path: str | Path, *, plan: bool = False) -> IdentifySpec:
         One line naming the file, the experiment and the key.
     """
     path = Path(path)
-    try:
-        text = path.read_bytes().decode("utf-8-sig")
-    except FileNotFoundError:
-        raise ParameterError(f"{path}: no such {'plan' if plan else 'identification'} file") from None
-    except IsADirectoryError:
-        raise ParameterError(f"{path}: is a directory, expected a TOML file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ParameterError(f"{path}: cannot read the file ({exc})") from None
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"{path}: not valid TOML: {exc}") from None
+    doc = read_toml(path, "plan file" if plan else "identification file")
     for key in doc:
         if key not in _TOP_KEYS:
             raise ParameterError(f"{path}: unknown key '{key}'{suggest(key, _TOP_KEYS)}; allowed: "
