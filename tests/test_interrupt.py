@@ -20,11 +20,11 @@ import sys
 import time
 from pathlib import Path
 
-import pandas as pd
 import pytest
 
 from sgcmg.cli import main
 from sgcmg.sim.engine import prepare_kernel
+from sgcmg.studies.sweep.store import read_parquet
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -171,10 +171,10 @@ def _parts(out: Path):
 
 
 def _check_complete(out: Path, n: int):
-    df = pd.read_parquet(out / "results.parquet")
+    df = read_parquet(out / "results.parquet")
     assert sorted(df["case_id"]) == list(range(n))
     assert (df["status"] == "ok").all(), df[df["status"] != "ok"]["error"].tolist()
-    ids = [i for p in _parts(out) for i in pd.read_parquet(p)["case_id"]]
+    ids = [i for p in _parts(out) for i in read_parquet(p)["case_id"]]
     assert sorted(ids) == list(range(n)), "every case in exactly one part"
 
 

@@ -12,6 +12,7 @@ import subprocess
 import sys
 import textwrap
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +35,7 @@ from sgcmg.studies.sweep import (  # noqa: E402
     run_sweep,
     sweep_to_toml,
 )
+from sgcmg.studies.sweep.store import combine_parts, read_parquet  # noqa: E402
 
 FAKE = "sweep_fake:run_batch"
 
@@ -293,7 +295,7 @@ def test_in_process_sweep_gives_the_fake_rows_case_by_case(tmp_path):
                                     "bearing.coulomb_torque", "status", "error"]
     check_rows(spec, df)
     assert (df["status"] == "failed").sum() == 8  # ratio 13: 4 stiffnesses x 2 draws
-    pd.testing.assert_frame_equal(df, pd.read_parquet(out / "results.parquet"))
+    pd.testing.assert_frame_equal(df, read_parquet(out / "results.parquet"))
     assert len(list((out / "parts").glob("part-*.parquet"))) == 5  # ceil(24 / 5)
     assert load_sweep(out / "sweep.toml") == spec
 
@@ -342,7 +344,7 @@ def test_resume_after_sigkill_runs_only_the_missing_cases(tmp_path, monkeypatch)
         proc.wait()
     assert proc.returncode == -signal.SIGKILL
     assert not (out / "results.parquet").exists()
-    stored = set(pd.concat([pd.read_parquet(p) for p in (out / "parts").glob("part-*.parquet")])["case_id"])
+    stored = set(pd.concat([read_parquet(p) for p in (out / "parts").glob("part-*.parquet")])["case_id"])
     assert 8 <= len(stored) < 30
     first_run = ran(log)
 
@@ -391,6 +393,45 @@ def test_load_results_reads_parts_of_an_unfinished_sweep(tmp_path):
     partial = load_results(out)
     assert list(partial["case_id"]) == list(range(5, 12))
     pd.testing.assert_frame_equal(comparable(partial), comparable(full.iloc[5:]))
+
+
+def test_a_metric_some_parts_lack_keeps_the_dtype_of_the_parts_that_have_it(tmp_path):
+    # settling_time is None where a scenario does not define it: such parts must not turn the column to object
+    spec = spec_of(tmp_path, BASIC)
+    frames = [pd.DataFrame({"case_id": [0, 1], "status": ["ok"] * 2, "error": [None] * 2, "settling_time": [None] * 2}),
+              pd.DataFrame({"case_id": [2, 3], "status": ["ok"] * 2, "error": [None] * 2, "settling_time": [0.5, 0.7]})]
+    for f, ids in zip(frames, ([0, 1], [2, 3])):
+        for k in spec.varied_keys:
+            f[k] = [expand_cases(spec)[i][1][k] for i in ids]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # pandas' FutureWarning on concatenating all-NA columns included
+        df = combine_parts(spec, frames)
+    assert df["settling_time"].dtype == np.float64
+    assert np.isnan(df["settling_time"].iloc[:2]).all() and list(df["settling_time"].iloc[2:]) == [0.5, 0.7]
+    assert df["error"].isna().all() and list(df["case_id"]) == [0, 1, 2, 3]
+
+
+def test_reading_results_starts_no_arrow_threads(tmp_path):
+    # Arrow's pool threads can abort the interpreter at exit (seen with pyarrow 14): sweeps read in one thread
+    spec = spec_of(tmp_path, BASIC)
+    out = tmp_path / "out"
+    run_sweep(spec, out, run_batch=FAKE, workers=1, chunk_size=5, progress=False)
+    code = textwrap.dedent(f"""
+        import os, sys
+        from sgcmg.studies.sweep import load_results
+        from sgcmg.studies.sweep.store import read_parts
+        from pathlib import Path
+        before = len(os.listdir("/proc/self/task"))
+        load_results({str(out)!r}); read_parts(Path({str(out)!r}))
+        (Path({str(out)!r}) / "results.parquet").unlink(); load_results({str(out)!r})
+        print(len(os.listdir("/proc/self/task")) - before)
+    """)
+    if not Path("/proc/self/task").is_dir():
+        pytest.skip("counts threads through /proc")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False,
+                         env={**os.environ, "PYTHONPATH": str(SRC)})
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.split()[-1] == "0"
 
 
 # --------------------------------------------------------------------------

@@ -22,7 +22,7 @@ import pandas as pd
 
 from .cases import validate_cases, iter_cases
 from .spec import DEFAULT_CHUNK_SIZE, DEFAULT_RUN_BATCH, Case, SweepError, SweepSpec, sweep_to_toml
-from .store import atomic_write, check_parts, check_same_sweep, combine_parts, directory_lock, part_name, read_parts, write_parquet
+from .store import atomic_write, check_parts, check_same_sweep, combine_parts, directory_lock, part_name, read_parquet, read_parts, write_parquet
 
 __all__ = ["run_sweep"]
 
@@ -257,4 +257,4 @@ def run_sweep(
         if len(df) != spec.n_cases or not np.array_equal(df["case_id"].to_numpy(), np.arange(spec.n_cases)):
             raise RuntimeError(f"{out_dir}: the sweep ended with {len(df)} rows for {spec.n_cases} cases")
         write_parquet(results_path, df)
-        return pd.read_parquet(results_path)
+        return read_parquet(results_path)

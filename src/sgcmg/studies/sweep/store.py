@@ -19,7 +19,7 @@ import pyarrow.parquet as pq
 
 from .spec import SweepError, SweepSpec, SweepWarning, load_sweep
 
-__all__ = ["load_results"]
+__all__ = ["load_results", "read_parquet"]
 
 # --------------------------------------------------------------------------
 # Output directory
@@ -59,9 +59,20 @@ def _arrow_safe(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def write_parquet(path: Path, df: pd.DataFrame) -> None:
-
-    table = pa.Table.from_pandas(_arrow_safe(df), preserve_index=False)
+    table = pa.Table.from_pandas(_arrow_safe(df), preserve_index=False, nthreads=1)
     atomic_write(path, lambda f: pq.write_table(table, f))
+
+
+def read_parquet(path: str | os.PathLike) -> pd.DataFrame:
+    """One Parquet file as a DataFrame, read in this thread.
+
+    Arrow's readers (``pq.read_table``, ``pd.read_parquet``, pre-buffering)
+    start pool threads that can abort the interpreter at exit ("terminate
+    called without an active exception", apache/arrow#34314; 4 sweep reruns
+    in 20 with pyarrow 14).  Sweep tables are small: one thread costs nothing.
+    """
+    with pq.ParquetFile(path, pre_buffer=False) as f:
+        return f.read(use_threads=False).to_pandas(use_threads=False)
 
 
 def part_name(fingerprint: str, case_ids: Sequence[int]) -> str:
@@ -109,7 +120,7 @@ def read_parts(out_dir: Path) -> list[pd.DataFrame]:
     frames = []
     for path in sorted(parts_dir.glob("part-*.parquet")):
         try:
-            frame = pq.read_table(path).to_pandas()
+            frame = read_parquet(path)
             if "case_id" not in frame.columns or "status" not in frame.columns:
                 raise ValueError("no case_id/status column")
         except Exception as exc:  # pyarrow raises several types for a damaged file
@@ -140,7 +151,14 @@ def combine_parts(spec: SweepSpec, frames: list[pd.DataFrame]) -> pd.DataFrame:
     frames = sorted((f for f in frames if len(f)), key=lambda f: int(f["case_id"].iloc[0]))
     if not frames:
         return pd.DataFrame(columns=["case_id", *spec.varied_keys, "status", "error"])
-    df = pd.concat(frames, ignore_index=True, sort=False).sort_values("case_id", kind="stable")
+    columns = list(dict.fromkeys(c for f in frames for c in f.columns))
+    # A column with no value in a part (a metric a scenario does not define) takes no part in the
+    # result's dtype: pandas stops doing that for us, so the empty columns are dropped here and put back.
+    df = pd.concat([f.dropna(axis=1, how="all") for f in frames], ignore_index=True, sort=False)
+    for col in columns:
+        if col not in df.columns:
+            df[col] = None
+    df = df[columns].sort_values("case_id", kind="stable")
     n_dup = int(df["case_id"].duplicated().sum())
     if n_dup:
         warnings.warn(f"{n_dup} case ids appear in more than one part; keeping the first", SweepWarning,
@@ -160,8 +178,8 @@ def load_results(out_dir: str | os.PathLike) -> pd.DataFrame:
     out_dir = Path(out_dir)
     results = out_dir / "results.parquet"
     if results.exists():
-        return pd.read_parquet(results)
+        return read_parquet(results)
 
     spec = load_sweep(out_dir / "sweep.toml")
     df = combine_parts(spec, read_parts(out_dir))
-    return pa.Table.from_pandas(_arrow_safe(df), preserve_index=False).to_pandas()  # the dtypes of the file
+    return pa.Table.from_pandas(_arrow_safe(df), preserve_index=False, nthreads=1).to_pandas(use_threads=False)
