@@ -1,6 +1,6 @@
 """Array files from the command line: what ``sgcmg run ARRAY.toml`` writes, and what bad input does.
 
-The files are checked against the format of docs/array.md (the spec's columns
+The files are checked against the format of docs/array.md (its columns
 in order, metrics, a params.toml that loads back to the run's array set), the
 momentum in them is conserved, and every refused input exits 2 with one line
 naming the key.
@@ -253,3 +253,17 @@ def test_overrides_and_the_writer_round_trip(tmp_path):
                       ("orbit.altitude", "unknown key 'orbit.altitude'")):
         with pytest.raises(ParameterError, match=what):
             with_array_overrides(ap, {key: 1.0})
+
+
+def test_a_diverging_servo_exits_1_with_the_time_and_unit_and_writes_nothing(tmp_path, capsys):
+    text = SLEW.format(mode="full").replace(
+        'servo_mode = "full"', 'servo_mode = "full"\nset = { "control.current_kp" = 200.0, '
+                               '"motor.dc_bus_voltage" = 1e4 }')
+    out = tmp_path / "out"
+    code, err = _run(capsys, "run", _write(tmp_path, text), "--out", out, "--no-plots", "--quiet")
+    assert code == 1
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err
+    assert lines[0].startswith("sgcmg: failed: array run stopped at t = ") and "unit 1's servo" in lines[0]
+    assert "likely cause: control.current_kp = 200" in lines[0]
+    assert not out.exists() and not list(tmp_path.glob(".out.partial-*"))

@@ -409,7 +409,8 @@ def test_set_overrides_validate_or_exit_2(key, value, capsys):
 def plausible_files(draw):
     """Files with in-range values: each chosen key at its default times 10^U(-1, 1), or another choice."""
     sections: dict = {}
-    skip = {"scenario.duration", "scenario.table", "scenario.base_rate_table", "solver.substeps", "scenario.name"}
+    skip = {"scenario.duration", "scenario.table", "scenario.base_rate_table", "scenario.input_table", "solver.substeps",
+            "scenario.name"}  # the tables are paths, not numbers
     for key in draw(st.lists(st.sampled_from([k for k in KEYS if k not in skip]), min_size=1, max_size=4,
                              unique=True)):
         sec, name = key.split(".")

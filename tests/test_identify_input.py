@@ -194,3 +194,31 @@ def test_unknown_and_zero_columns_are_left_out(tmp_path):
     assert "temperature" not in rec.columns and "i_q_cmd" not in rec.columns
     assert rec.path.name == "rec.replay.csv" and rec.path.read_text().startswith("t,gimbal_rate_cmd")
 
+
+
+@pytest.mark.parametrize("option, value, need", [("max_evaluations", "inf", "a whole number > 0"),
+                                                 ("max_evaluations", "2.5", "a whole number > 0"),
+                                                 ("model_error", "inf", "a finite number >= 0"),
+                                                 ("jacobian_step", "nan", "a finite number > 0")])
+def test_options_must_be_finite(tmp_path, capsys, option, value, need):
+    spec = _case(tmp_path)
+    lines = spec.read_text().splitlines()
+    spec.write_text("\n".join([lines[0], "[options]", f"{option} = {value}", *lines[1:]]) + "\n")
+    msg = _run_bad(spec, tmp_path, capsys)
+    assert f"[options] '{option}' = {value}: expected {need}" in msg
+
+
+def test_a_resampled_record_names_the_file_line_of_an_empty_input(tmp_path, capsys):
+    def gap_and_hole(t, cols):
+        keep = np.ones(t.size, dtype=bool)
+        keep[300:350] = False                       # half a second not logged
+        cmd = cols["gimbal_rate_cmd"].copy()
+        cmd[800] = np.nan                           # an empty input at t = 8.00 s
+        return t[keep], {k: (cmd if k == "gimbal_rate_cmd" else v)[keep] for k, v in cols.items()}
+    t, cols = gap_and_hole(*_friction_columns())
+    write_columns(tmp_path / "rec.csv", t, cols)
+    line = 2 + int(np.flatnonzero(np.isclose(t, 8.0))[0])   # the header is line 1
+    assert (tmp_path / "rec.csv").read_text().splitlines()[line - 1].split(",")[0].startswith("8")
+    spec = write_spec(tmp_path, [{"kind": "friction", "file": "rec.csv", "resample": True}])
+    msg = _run_bad(spec, tmp_path, capsys)
+    assert f"rec.csv: line {line}: 'gimbal_rate_cmd' is empty" in msg

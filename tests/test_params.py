@@ -315,3 +315,13 @@ def test_file_keys_override_their_base_and_nothing_else(tmp_path):
     assert q == with_overrides(d, {"motor.resistance": 0.75, "scenario.name": "sine"})
     assert q.provenance["motor.resistance"] == "file p.toml"
     assert q.provenance["motor.pole_pairs"] == d.provenance["motor.pole_pairs"]
+
+
+def test_recorded_provenance_is_kept_only_while_the_value_is_unchanged(tmp_path):
+    f = tmp_path / "p.toml"
+    head = '[motor]\ninductance_d = 0.001\n[provenance]\n'
+    f.write_text(head + '"motor.inductance_d" = { value = 0.001, source = "bench 3" }\n', encoding="utf-8")
+    assert load_file(f).provenance["motor.inductance_d"] == "bench 3"
+    # a list recorded for a scalar key is an edited value, not a crash
+    f.write_text(head + '"motor.inductance_d" = { value = [0.001], source = "bench 3" }\n', encoding="utf-8")
+    assert load_file(f).provenance["motor.inductance_d"] == "file p.toml"

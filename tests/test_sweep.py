@@ -248,6 +248,26 @@ def test_scenario_table_and_its_command_file_path(tmp_path):
         spec_of(tmp_path, 'base = "seed-direct"\nduration = 3.0\n[scenario]\nname = "sine"\nduration = 4\n')
 
 
+def test_every_scenario_table_is_relative_to_the_sweep_file(tmp_path):
+    text = ('base = "seed-direct"\n[scenario]\nname = "constant"\nbase_rate_table = "base.csv"\n'
+            'input_table = "in.csv"\n')
+    (tmp_path / "sub").mkdir()
+    spec = load_sweep(write(tmp_path / "sub", text))
+    assert spec.scenario["base_rate_table"] == str((tmp_path / "sub" / "base.csv").resolve())
+    assert spec.scenario["input_table"] == str((tmp_path / "sub" / "in.csv").resolve())
+
+
+@pytest.mark.parametrize("raw, hint", [(b"base = \"seed-h\xe9\"\n", "line 1: not UTF-8"),
+                                       (b"\xef\xbb\xbfbase = 3\n", "base")])
+def test_a_sweep_file_is_read_as_a_parameter_file_is(tmp_path, raw, hint):
+    # not UTF-8: a SweepError naming the line; a byte-order mark is not part of the TOML
+    path = tmp_path / "sweep.toml"
+    path.write_bytes(raw)
+    with pytest.raises(SweepError, match=hint) as info:
+        load_sweep(path)
+    assert str(path) in str(info.value)
+
+
 def test_validate_case_reports_every_bad_case_before_any_work(tmp_path):
     spec = spec_of(tmp_path, BASIC)
 

@@ -51,8 +51,9 @@ def _choose_target() -> dict:
     """The compile target: x86-64-v3 (AVX2 + FMA, generic tuning) on every x86 machine that has it.
 
     LLVM's own choice, the host CPU, gives each machine its own code, scheduled
-    for that CPU's model: on an AVX-512 Xeon that schedule was 2-4 times slower
-    than on the machine the kernel was tuned on.  One explicit target gives the
+    for that CPU's model, and its speed then varies from model to model (a
+    Skylake-SP Xeon has been measured 2-4 times slower than an AMD EPYC with
+    the host target; benchmarks/README.md).  One explicit target gives the
     same code, the same speed class and the same floating-point results on
     every modern x86 machine, Intel and AMD.  A user's ``NUMBA_CPU_NAME`` wins
     (``host`` for LLVM's own choice); other architectures (arm64) keep the host target.

@@ -53,9 +53,9 @@ def write_run(p: Params, out: Path, *, overwrite: bool = False, plots: bool = Tr
               progress: bool = False, say: Callable[[str], None] | None = None) -> tuple[Run, dict]:
     """Simulate ``p`` and write ``out/``: timeseries.csv, metrics.json, params.toml and signals.png.
 
-    The folder appears only when complete.  A run that stops early (divergence)
-    still writes its time series and parameters, then raises
-    :class:`~sgcmg.sim.engine.SimulationError`.
+    The folder appears only when complete: a run that stops early (divergence)
+    writes nothing and raises :class:`~sgcmg.sim.engine.SimulationError`,
+    whose message gives the time, the state and the likely cause.
 
     Parameters
     ----------
@@ -71,10 +71,10 @@ def write_run(p: Params, out: Path, *, overwrite: bool = False, plots: bool = Tr
     try:
         engine.prepare_kernel(say)
         result = simulate(p, progress=progress, check=False)
-        (stage / "params.toml").write_text(to_toml(result.params), encoding="utf-8")
-        result.to_dataframe().to_csv(stage / "timeseries.csv", index=False, float_format="%.10g")
         if not result.success:
             raise engine.SimulationError(result.message)
+        (stage / "params.toml").write_text(to_toml(result.params), encoding="utf-8")
+        result.to_dataframe().to_csv(stage / "timeseries.csv", index=False, float_format="%.10g")
         metrics = result.metrics()
         if check_convergence:
             if say is not None:
@@ -100,13 +100,15 @@ def write_array_run(ap: ArrayParams, out: Path, *, overwrite: bool = False, plot
                     progress: bool = False, say: Callable[[str], None] | None = None) -> tuple[ArrayRun, dict]:
     """Simulate the array ``ap`` and write ``out/``: timeseries.csv, metrics.json, params.toml (with
     servo.toml and gimbal_table.csv when the file names them, so the folder runs again on its own) and
-    array.png.  The folder appears only when complete; a run that stops early still writes its time series
-    and parameters, then raises :class:`~sgcmg.sim.engine.SimulationError`.
+    array.png.  The folder appears only when complete: a run that stops early writes nothing and raises
+    :class:`~sgcmg.sim.engine.SimulationError`, whose message gives the time, the unit and the likely cause.
     """
     stage = prepare_output(out, overwrite)
     try:
         array_engine.prepare_array_kernel(say)
         result = simulate_array(ap, progress=progress, check=False)
+        if not result.success:
+            raise engine.SimulationError(result.message)
         servo_text = servo_file_text(result.params)
         if servo_text is not None:
             (stage / "servo.toml").write_text(servo_text, encoding="utf-8")
@@ -117,8 +119,6 @@ def write_array_run(ap: ArrayParams, out: Path, *, overwrite: bool = False, plot
             array_to_toml(result.params, servo_ref="servo.toml" if servo_text is not None else None,
                           table_ref="gimbal_table.csv"), encoding="utf-8")
         result.to_dataframe().to_csv(stage / "timeseries.csv", index=False, float_format="%.10g")
-        if not result.success:
-            raise engine.SimulationError(result.message)
         metrics = result.metrics()
         write_json(stage / "metrics.json", metrics)
         if plots:

@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 from ..models.rotation import quat_rotate_array
+from ..sim.manoeuvres import DEFAULT_SLEW
 from . import pointing
 from .spectrum import amplitude_spectrum
 
@@ -45,9 +46,10 @@ def metrics_start(ap) -> float:
         return ap.pointing.start
     m = ap.manoeuvre
     if m.kind == "slew":
-        return (m.start or 0.0) + (m.time if m.time is not None else 60.0)
+        return ((m.start if m.start is not None else DEFAULT_SLEW["start"])
+                + (m.time if m.time is not None else DEFAULT_SLEW["time"]))
     if m.kind == "scan":
-        return m.ramp_time if m.ramp_time is not None else 10.0
+        return m.ramp_time if m.ramp_time is not None else DEFAULT_SLEW["ramp_time"]
     return 0.0
 
 

@@ -16,7 +16,7 @@ from .._jit import law
 
 __all__ = [
     "dot", "cross", "norm", "quat_mul", "quat_conj", "quat_normalize", "quat_rotate", "quat_rotate_inv",
-    "quat_rate", "axis_angle_quat", "rotation_vector", "sym_solve", "sym_mul",
+    "quat_rate", "sym_solve", "sym_mul",
     "quat_mul_array", "quat_conj_array", "quat_rotate_array", "quat_rotate_inv_array", "rotation_vector_array",
 ]
 
@@ -87,28 +87,6 @@ def quat_rate(q, w):
             0.5 * (q[0] * w[0] + q[2] * w[2] - q[3] * w[1]),
             0.5 * (q[0] * w[1] - q[1] * w[2] + q[3] * w[0]),
             0.5 * (q[0] * w[2] + q[1] * w[1] - q[2] * w[0]))
-
-
-@law
-def axis_angle_quat(e, angle):
-    """The quaternion of a rotation by ``angle`` (rad) about the unit axis e: (cos ½θ, e·sin ½θ)."""
-    s = math.sin(0.5 * angle)
-    return (math.cos(0.5 * angle), e[0] * s, e[1] * s, e[2] * s)
-
-
-@law
-def rotation_vector(q):
-    """The rotation vector θ·ê (rad) of q, the shorter way round (|θ| ≤ π)."""
-    v = (q[1], q[2], q[3])
-    s = norm(v)
-    if s == 0.0:
-        return (0.0, 0.0, 0.0)
-    c = q[0]
-    if c < 0.0:  # q and −q are the same rotation; −q turns the other way round
-        c = -c
-        v = (-v[0], -v[1], -v[2])
-    f = 2.0 * math.atan2(s, c) / s
-    return (f * v[0], f * v[1], f * v[2])
 
 
 @law

@@ -53,7 +53,8 @@ def _recorded_provenance(doc: Mapping[str, Any], flat: Mapping[str, Any], where:
         if key not in flat:
             raise ParameterError(f"{where}: [provenance] '{key}': not a key set in this file{suggest(key, flat)}")
         value = entry["value"]
-        if flat[key] == value or (isinstance(value, list) and list(flat[key]) == value):
+        if flat[key] == value or (isinstance(value, list) and isinstance(flat[key], (list, tuple))
+                                  and list(flat[key]) == value):
             out[key] = entry["source"]
     return out
 

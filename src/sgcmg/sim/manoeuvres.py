@@ -83,15 +83,6 @@ class Manoeuvre:
         return self.kind != "gimbal_table"
 
     @property
-    def motion_end(self) -> float:
-        """When the reference's motion ends (slew) or reaches its rate (scan), s; 0 otherwise."""
-        if self.kind == "slew":
-            return self.start + self.time
-        if self.kind == "scan":
-            return self.time
-        return 0.0
-
-    @property
     def peak_rate(self) -> float:
         """Largest reference body rate, rad/s."""
         if self.kind == "slew":

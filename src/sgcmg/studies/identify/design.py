@@ -62,9 +62,7 @@ def design_plan(spec: IdentifySpec, *, say: Callable[[str], None] | None = None,
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="sgcmg-plan-") as tmp:
         models = []
-        for exp in spec.experiments:
-            if exp.holdout:
-                continue
+        for exp in spec.fitted_experiments:
             path = Path(tmp) / f"{exp.index}-{exp.kind.name}.csv"
             p_bench = with_overrides(bench_params(spec.base, exp),
                                      {**noise_overrides(exp.noise), "sensors.noise_seed": exp.index},

@@ -233,7 +233,8 @@ def load_record(exp: ExperimentSpec, p: Params, folder: Path) -> Record:
         # The replay reads its input from the record: a uniform copy of what the fit uses.
         path, grid, data = _copy(cols, data, t, fs, Path(folder), jitter)
         if jitter:
-            t, lines = grid, np.arange(grid.size) + 2
+            # a resampled row is named by the file line of the recorded row whose inputs it holds
+            t, lines = grid, hold(t - t[0], np.asarray(cols.lines), grid - t[0]).astype(int)
     for name in kind.inputs:
         if name not in data or not np.any(np.isfinite(data[name])):
             raise ParameterError(f"{source}: no '{name}' column; a {kind.name} record needs {', '.join(kind.inputs)} "

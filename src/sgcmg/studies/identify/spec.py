@@ -51,7 +51,8 @@ FIT_OPTIONS = {
     "numerics_uncertainty": (float, 3.0, "how far, as a factor (1 sigma), another implementation of the model may "
                                          "take the zero-speed bands of the friction and hysteresis signs; it "
                                          "widens the intervals by what that moves the estimates (1: off)"),
-    "jacobian_step": (float, 0.01, "central-difference step of the Jacobian, as a fraction of each key's scale"),
+    "jacobian_step": (float, 0.01, "step of the optimiser's forward-difference Jacobians, as a fraction of each "
+                                   "key's scale (the intervals use central differences of 0.01)"),
 }
 
 
@@ -155,11 +156,8 @@ class IdentifySpec:
 
     @property
     def fitted_experiments(self) -> list:
+        """The experiments the fit uses: all but the holdouts."""
         return [e for e in self.experiments if not e.holdout]
-
-    @property
-    def holdouts(self) -> list:
-        return [e for e in self.experiments if e.holdout]
 
 
 def _base(doc: dict, path: Path) -> tuple[Params, str]:
@@ -237,12 +235,13 @@ def _options(doc: dict, path: Path) -> dict:
     for name, (typ, default, _) in FIT_OPTIONS.items():
         value = table.get(name, default)
         ok = (isinstance(value, bool) if typ is bool else
-              isinstance(value, (int, float)) and not isinstance(value, bool)
+              isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
               and (value >= 0 if name in ("prior_uncertainty", "model_error") else
                    value >= 1 if name == "numerics_uncertainty" else value > 0))
         if not ok or (typ is int and float(value) != int(value)):
-            need = ("true or false" if typ is bool else "a number >= 1" if name == "numerics_uncertainty" else
-                    "a number >= 0" if name in ("prior_uncertainty", "model_error") else "a number > 0")
+            need = ("true or false" if typ is bool else "a finite number >= 1" if name == "numerics_uncertainty" else
+                    "a finite number >= 0" if name in ("prior_uncertainty", "model_error") else
+                    "a whole number > 0" if typ is int else "a finite number > 0")
             raise ParameterError(f"{path}: [options] '{name}' = {value!r}: expected {need}")
         out[name] = typ(value)
     return out

@@ -7,12 +7,14 @@ import json
 import math
 import os
 import re
-import tomllib
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from ...params import ParameterError
+from ...params.io import read_toml
 
 __all__ = ["Axis", "Draw", "RandomSpec", "SweepError", "SweepSpec", "SweepWarning", "load_sweep", "parse_sweep", "sweep_to_toml", "DEFAULT_RUN_BATCH", "DEFAULT_CHUNK_SIZE", "DEFAULT_MAX_CASES"]
 
@@ -204,12 +206,9 @@ def load_sweep(path: str | os.PathLike, *, known_keys: Iterable[str] | None = No
     """
     path = Path(path)
     try:
-        with path.open("rb") as f:
-            data = tomllib.load(f)
-    except OSError as exc:
-        raise SweepError(f"{path}: cannot read sweep file: {exc.strerror or exc}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{path}: not valid TOML: {exc}") from exc
+        data = read_toml(path, "sweep file")
+    except ParameterError as exc:
+        raise SweepError(str(exc)) from None
     return parse_sweep(data, source=str(path), base_dir=path.parent, known_keys=known_keys)
 
 
@@ -251,9 +250,10 @@ def parse_sweep(
             raise fail("scenario.name", "must be a string such as 'constant' or 'sine'")
     else:
         raise fail("scenario", "must be a scenario name or a table like [scenario]")
-    if isinstance(scenario.get("table"), str) and not Path(scenario["table"]).is_absolute():
-        # like a parameter file's [scenario], a command table is relative to the file that names it
-        scenario["table"] = str((Path(base_dir or ".") / scenario["table"]).resolve())
+    for key in ("table", "base_rate_table", "input_table"):
+        if isinstance(scenario.get(key), str) and scenario[key] and not Path(scenario[key]).is_absolute():
+            # like a parameter file's [scenario], a table is relative to the file that names it
+            scenario[key] = str((Path(base_dir or ".") / scenario[key]).resolve())
     if "duration" in data:
         if "duration" in scenario:
             raise fail("duration", "given both at top level and in [scenario]; give it once")
