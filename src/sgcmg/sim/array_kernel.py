@@ -38,7 +38,7 @@ from ..control.attitude import tracking_torque
 from ..control.steering import limit_rates, steering_rates
 from ..models.cmg_array import add_outer, unit_axes, unit_relative_momentum, unit_torque
 from ..models.gimbal import base_coupling_torque
-from ..models.rotation import cross, dot, quat_normalize, quat_rate, quat_rotate, sym_solve
+from ..models.rotation import cross, dot, quat_normalize, quat_rate, quat_rotate, sym_mul, sym_solve
 from .array_layout import AST, BODY, GEO, N_BODY_COLS, N_UNIT_COLS, STATUS_BODY
 from .controllers import current_loop, speed_loop
 from .integrators import advance_tick
@@ -49,9 +49,9 @@ from .plant import cogging_reference, state_is_finite
 __all__ = ["unit_period", "gimbal_accelerations", "run_array", "packed_row"]
 
 #: Work columns per unit (work[i, :]): s and t at the period start, s at its end, L at both ends, δ and δ̇
-#: at the start.
-_S0, _T0, _S1, _L0, _L1, _D0, _R0 = 0, 3, 6, 9, 10, 11, 12
-N_WORK = 13
+#: at the start, L̇ at a saved row.
+_S0, _T0, _S1, _L0, _L1, _D0, _R0, _LD = 0, 3, 6, 9, 10, 11, 12, 13
+N_WORK = 14
 
 
 if numba.config.DISABLE_JIT:
@@ -257,10 +257,11 @@ def _save_row(o, P, G, B, S, sig, work, cmd, t, t_ext):
         gi = G[i]
         s, tt, g = _v(work[i], _S0), _v(work[i], _T0), _v(gi, GEO.g_x)
         dd = work[i, _R0]
-        ldot = 0.0
+        ldot = 0.0  # L̇ = J_g·δ̈ + J_m·θ̈_m (0 for an ideal servo), kept for the unit torques below
         if not ideal:
             a_g, a_m = gimbal_accelerations(sig[i], P[i])
             ldot = gi[GEO.j_g] * a_g + gi[GEO.j_m] * a_m
+        work[i, _LD] = ldot
         k = gi[GEO.js_minus_jt] * dd
         ws, wt = dot(w, s), dot(w, tt)
         hd = gi[GEO.h] * dd
@@ -278,12 +279,8 @@ def _save_row(o, P, G, B, S, sig, work, cmd, t, t_ext):
         gi = G[i]
         s, tt, g = _v(work[i], _S0), _v(work[i], _T0), _v(gi, GEO.g_x)
         dd = work[i, _R0]
-        ldot = 0.0
-        if not ideal:
-            a_g, a_m = gimbal_accelerations(sig[i], P[i])
-            ldot = gi[GEO.j_g] * a_g + gi[GEO.j_m] * a_m
         ti = unit_torque(w, dw, s, tt, g, gi[GEO.h], gi[GEO.js_minus_jt], gi[GEO.j_t], gi[GEO.j_g] + gi[GEO.j_m],
-                         work[i, _L0], ldot, dd)
+                         work[i, _L0], work[i, _LD], dd)
         j = N_BODY_COLS + N_UNIT_COLS * i
         o[j] = work[i, _D0]
         o[j + 1] = dd
@@ -295,9 +292,7 @@ def _save_row(o, P, G, B, S, sig, work, cmd, t, t_ext):
         h_rotor = (h_rotor[0] + gi[GEO.h] * s[0], h_rotor[1] + gi[GEO.h] * s[1], h_rotor[2] + gi[GEO.h] * s[2])
     gr = cross(w, h_rotor)
     tau_cmd = (tau_cmd[0] - gr[0], tau_cmd[1] - gr[1], tau_cmd[2] - gr[2])
-    jw = (B[BODY.jb_xx] * w[0] + B[BODY.jb_xy] * w[1] + B[BODY.jb_xz] * w[2],
-          B[BODY.jb_xy] * w[0] + B[BODY.jb_yy] * w[1] + B[BODY.jb_yz] * w[2],
-          B[BODY.jb_xz] * w[0] + B[BODY.jb_yz] * w[1] + B[BODY.jb_zz] * w[2])
+    jw = sym_mul(_m(B, BODY.jb_xx), w)
     j = N_BODY_COLS + N_UNIT_COLS * n
     o[j], o[j + 1], o[j + 2] = tau
     o[j + 3], o[j + 4], o[j + 5] = h_b[0] - jw[0], h_b[1] - jw[1], h_b[2] - jw[2]
