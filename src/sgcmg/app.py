@@ -14,7 +14,7 @@ from pathlib import Path
 from .analysis.array_checks import check_array
 from .analysis.feasibility import band_step_warnings, check_case_limits
 from .api import ArrayRun, Run, simulate, simulate_array
-from .output import commit_output, prepare_output, write_json
+from .output import staged_output, write_json
 from .params import ParameterError, Params, dotted_keys, sanity_warnings, to_toml
 from .params.array import ArrayParams, array_dotted_keys, array_to_toml, is_array_file, load_array, servo_file_text
 from .report.html import build_report
@@ -67,8 +67,7 @@ def write_run(p: Params, out: Path, *, overwrite: bool = False, plots: bool = Tr
     (Run, dict)
         The run and its metrics (with ``convergence`` when checked).
     """
-    stage = prepare_output(out, overwrite)
-    try:
+    with staged_output(out, overwrite) as stage:
         engine.prepare_kernel(say)
         result = simulate(p, progress=progress, check=False)
         if not result.success:
@@ -83,10 +82,6 @@ def write_run(p: Params, out: Path, *, overwrite: bool = False, plots: bool = Tr
         write_json(stage / "metrics.json", metrics)
         if plots:
             result.plot(stage / "signals.png")
-        commit_output(stage, out)
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
     return result, metrics
 
 
@@ -103,8 +98,7 @@ def write_array_run(ap: ArrayParams, out: Path, *, overwrite: bool = False, plot
     array.png.  The folder appears only when complete: a run that stops early writes nothing and raises
     :class:`~sgcmg.sim.engine.SimulationError`, whose message gives the time, the unit and the likely cause.
     """
-    stage = prepare_output(out, overwrite)
-    try:
+    with staged_output(out, overwrite) as stage:
         array_engine.prepare_array_kernel(say)
         result = simulate_array(ap, progress=progress, check=False)
         if not result.success:
@@ -123,10 +117,6 @@ def write_array_run(ap: ArrayParams, out: Path, *, overwrite: bool = False, plot
         write_json(stage / "metrics.json", metrics)
         if plots:
             result.plot(stage / "array.png")
-        commit_output(stage, out)
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
     return result, metrics
 
 
@@ -136,9 +126,8 @@ def write_paper(out: Path, *, quick: bool = False, overwrite: bool = False, stre
     Progress goes to ``stream`` (default stderr), one line per step.  Returns
     the study's data (the content of ``metrics.json``).
     """
-    stage = prepare_output(out, overwrite)
-    prog = Progress(11, stream=stream)
-    try:
+    with staged_output(out, overwrite) as stage:
+        prog = Progress(11, stream=stream)
         data, runs = run_study(quick, prog)
         prog.step("figures and report")
         figures = (make_figures(data, runs, stage) + resonance_figures(runs["resonance"], stage)
@@ -147,10 +136,6 @@ def write_paper(out: Path, *, quick: bool = False, overwrite: bool = False, stre
         data["total_time"] = prog.elapsed
         write_json(stage / "metrics.json", data)
         (stage / "report.html").write_text(build_report(data, figures, stage), encoding="utf-8")
-        commit_output(stage, out)
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
     return data
 
 

@@ -13,11 +13,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import shutil
 from collections.abc import Callable
 from pathlib import Path
 
-from .output import InputError, commit_output, prepare_output, write_json
+from .output import InputError, staged_output, write_json
 from .params import Params, to_toml, with_overrides
 from .params.io import toml_value
 from .report.identify_html import build_identify_report
@@ -77,14 +76,9 @@ def identify(file: str | Path, out: str | Path | None = None, *, overwrite: bool
     if out is None:
         return identify_spec(spec, say=say, threads=threads)
     out = Path(out)
-    stage = prepare_output(out, overwrite)
-    try:
+    with staged_output(out, overwrite) as stage:
         result = identify_spec(spec, say=say, threads=threads)
         _write_identification(result, stage)
-        commit_output(stage, out)
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
     if not result.converged:
         raise NotConverged(f"the fit did not converge ({result.message}); results written to {out}/ with "
                            f"converged: false")
@@ -100,14 +94,9 @@ def write_plan(file: str | Path, out: str | Path | None = None, *, overwrite: bo
     if out is None:
         return design_plan(spec, say=say)
     out = Path(out)
-    stage = prepare_output(out, overwrite)
-    try:
+    with staged_output(out, overwrite) as stage:
         data = design_plan(spec, say=say)
         write_json(stage / "plan.json", data)
-        commit_output(stage, out)
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
     return data
 
 
@@ -183,18 +172,13 @@ def write_experiment(kind: str, p: Params, out: str | Path, *, base: str, overri
     opts = check_options(kind, options or {}, f"experiment {kind}")
     locked = KINDS[kind].locked_gimbal if locked is None else locked
     out = Path(out)
-    stage = prepare_output(out, overwrite)
-    try:
+    with staged_output(out, overwrite) as stage:
         synthesize(kind, opts, p, stage / f"{kind}.csv", locked=locked)
         block = _experiment_block(kind, f"{kind}.csv", p, overrides or {}, locked, holdout)
         (stage / "identify.toml").write_text(_stub(base, [block], [kind], p, f"record {kind}.csv, simulated by "
                                                                              "sgcmg experiment"), encoding="utf-8")
         (stage / "truth.toml").write_text(to_toml(dataclasses.replace(p, source="the servo that made the record")),
                                           encoding="utf-8")
-        commit_output(stage, out)
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
     return {"record": out / f"{kind}.csv", "identification": out / "identify.toml", "truth": out / "truth.toml"}
 
 
@@ -205,9 +189,8 @@ def write_campaign(plan: str | Path, out: str | Path, *, overwrite: bool = False
     spec = load_spec(plan, plan=True)
     truth = with_overrides(spec.base, spec.truth, origin="truth of the plan") if spec.truth else spec.base
     out = Path(out)
-    stage = prepare_output(out, overwrite)
     records, blocks = [], []
-    try:
+    with staged_output(out, overwrite) as stage:
         for exp in spec.experiments:
             name = f"{exp.index:02d}-{exp.kind.name}.csv"
             p = with_overrides(truth, {**exp.set, **noise_overrides(exp.noise), "sensors.noise_seed": exp.index},
@@ -222,8 +205,4 @@ def write_campaign(plan: str | Path, out: str | Path, *, overwrite: bool = False
         (stage / "identify.toml").write_text(text, encoding="utf-8")
         (stage / "truth.toml").write_text(to_toml(dataclasses.replace(truth, source="the servo that made the records")),
                                           encoding="utf-8")
-        commit_output(stage, out)
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
     return {"records": records, "identification": out / "identify.toml", "truth": out / "truth.toml"}

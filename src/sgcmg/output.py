@@ -2,19 +2,21 @@
 
 A command writes into ``.<out>.partial-<pid>`` beside its output folder and
 renames it into place at the end, so an interrupted run leaves nothing that
-looks finished.  Used by ``sgcmg run`` and ``sgcmg paper``.
+looks finished (:func:`staged_output`): run, paper, identify and experiment write their folders so.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import shutil
 import signal
+from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["InputError", "prepare_output", "commit_output", "write_json"]
+__all__ = ["InputError", "prepare_output", "commit_output", "staged_output", "write_json"]
 
 
 class InputError(Exception):
@@ -104,6 +106,19 @@ def commit_output(stage: Path, out: Path) -> None:
     finally:
         if old_mask is not None:
             signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+
+
+@contextlib.contextmanager
+def staged_output(out: Path, overwrite: bool) -> Iterator[Path]:
+    """The staging folder of ``out`` (:func:`prepare_output`) for the block to write into: renamed to
+    ``out`` when the block completes (:func:`commit_output`), removed when it raises or is interrupted."""
+    stage = prepare_output(out, overwrite)
+    try:
+        yield stage
+        commit_output(stage, out)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
 
 
 def _finite_json(value):
