@@ -16,6 +16,7 @@ import html
 import math
 from pathlib import Path
 
+from .labels import SHOWN_UNITS, number_span, table_value
 from .pointing_html import pointing_section
 
 __all__ = ["build_report"]
@@ -53,30 +54,9 @@ METRIC_DEFS = [
 ]
 
 
-def _fmt(v) -> str:
-    if v is None:
-        return "—"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, (int, float)):
-        if v == 0:
-            return "0"
-        return f"{v:.4g}"
-    return html.escape(str(v))
-
-
-#: Units shown instead of the file's SI unit, and their factor: rates in deg/s.
-SHOWN_UNITS = {"rad/s": ("deg/s", DEG), "rad/s²": ("deg/s²", DEG)}
-
-
 def _num(key: str, v, unit: str = "", show_unit: bool = True) -> str:
     """A number bound to its ``metrics.json`` path, shown in the unit users read (rates in deg/s)."""
-    if v is None or isinstance(v, (bool, str)):
-        return _fmt(v)
-    shown_unit, scale = SHOWN_UNITS.get(unit, (unit, 1.0))
-    u = f" {shown_unit}" if shown_unit and show_unit else ""
-    return (f'<span class="num" data-key="{html.escape(key)}" data-value="{v!r}" data-scale="{scale!r}">'
-            f'{_fmt(v * scale)}</span>{u}')
+    return number_span(key, v, unit, convert=True, show_unit=show_unit)
 
 
 def _case(data, label, sc, key="cases"):
@@ -187,14 +167,14 @@ def _hf_change(key: str, ratio) -> str:
         return "HF —"
     if ratio >= 1.0 or ratio == 0.0:
         return f"HF {_num(f'{key}/highfreq_ratio', ratio)}× lower"
-    return f"HF {_fmt(1.0 / ratio)}× higher (ratio {_num(f'{key}/highfreq_ratio', ratio)})"
+    return f"HF {table_value(1.0 / ratio)}× higher (ratio {_num(f'{key}/highfreq_ratio', ratio)})"
 
 
 def _lf_change(key: str, change) -> str:
     """The low-frequency change as a signed percentage (the number bound to the fraction)."""
     if change is None:
         return "LF —"
-    return (f"LF {'+' if change >= 0 else '−'}{_fmt(abs(100.0 * change))} % "
+    return (f"LF {'+' if change >= 0 else '−'}{table_value(abs(100.0 * change))} % "
             f"(fraction {_num(f'{key}/lowfreq_change', change)})")
 
 
@@ -204,7 +184,7 @@ def _convergence_banner(data) -> str:
     if not doubtful:
         return ""
     names = ", ".join(f"{html.escape(c['label'])} ({c['scenario']}: {html.escape(str(c.get('convergence_worst_metric')))} "
-                      f"moves {_fmt(100 * (c.get('convergence_max_change') or 0.0))} %)" for c in doubtful)
+                      f"moves {table_value(100 * (c.get('convergence_max_change') or 0.0))} %)" for c in doubtful)
     return (f"<p class='warn'><b>Numerical check:</b> {len(doubtful)} of {len(data['cases'])} main runs change by "
             f"more than 1 % when rerun at half the plant step: {names}. Those metrics rest on the step size "
             "(typically encoder-count flips in a near-zero error), not on the model.</p>")

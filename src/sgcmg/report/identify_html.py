@@ -9,29 +9,12 @@ from __future__ import annotations
 
 import base64
 import html
-import math
 from pathlib import Path
 
 from .html import CHECK_SCRIPT, CSS
+from .labels import number_span, table_value
 
 __all__ = ["build_identify_report"]
-
-
-def _fmt(v) -> str:
-    if v is None:
-        return "—"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, (int, float)):
-        return "0" if v == 0 else f"{v:.4g}"
-    return html.escape(str(v))
-
-
-def _num(key: str, v, unit: str = "") -> str:
-    if v is None or isinstance(v, (bool, str)) or (isinstance(v, float) and not math.isfinite(v)):
-        return _fmt(v)
-    u = f" {html.escape(unit)}" if unit else ""
-    return f'<span class="num" data-key="{html.escape(key)}" data-value="{v!r}">{_fmt(v)}</span>{u}'
 
 
 def _key(k: str) -> str:
@@ -49,15 +32,15 @@ def _parameters(data: dict) -> str:
     for k, v in data["parameters"].items():
         p = f"parameters/{_key(k)}"
         ci = v.get("ci95")
-        ci_txt = (f"[{_num(p + '/ci95/0', ci[0])}, {_num(p + '/ci95/1', ci[1])}]" if ci else "—")
+        ci_txt = (f"[{number_span(p + '/ci95/0', ci[0])}, {number_span(p + '/ci95/1', ci[1])}]" if ci else "—")
         rel = (abs(v["std_error"] / v["estimate"]) if v.get("std_error") is not None and v["estimate"] else None)
         role = {"requested": "asked for" if data.get("fit_requested") else "default of the kind",
                 "offset": "sensor offset (nuisance)", "nuisance": "freed for the replay (nuisance)"}[v["role"]]
         rows.append(
             f"<tr><td><code>{html.escape(k)}</code></td><td>{html.escape(v['unit'])}</td>"
-            f"<td>{_num(p + '/prior', v['prior'])}</td><td>{_num(p + '/estimate', v['estimate'])}</td>"
-            f"<td>{_num(p + '/std_error', v.get('std_error'))}</td><td>{_fmt(rel)}</td><td>{ci_txt}</td>"
-            f"<td>{_num(p + '/std_error_data', v.get('std_error_data'))}</td>"
+            f"<td>{number_span(p + '/prior', v['prior'])}</td><td>{number_span(p + '/estimate', v['estimate'])}</td>"
+            f"<td>{number_span(p + '/std_error', v.get('std_error'))}</td><td>{table_value(rel)}</td><td>{ci_txt}</td>"
+            f"<td>{number_span(p + '/std_error_data', v.get('std_error_data'))}</td>"
             f"<td>{'yes' if v['identified'] else '<b>no</b> (prior kept)'}</td><td>{role}</td></tr>")
     return ("<table><tr><th>key</th><th>unit</th><th>prior</th><th>estimate</th><th>standard error</th>"
             "<th>relative</th><th>95 % interval</th><th>standard error from the data alone</th><th>estimated</th>"
@@ -81,7 +64,7 @@ def _correlation(data: dict) -> str:
     head = "".join(f"<th><small>{html.escape(s)}</small></th>" for s in short)
     rows = []
     for i, k in enumerate(keys):
-        cells = "".join(f"<td class='c{min(9, int(abs(m[i][j]) * 10))}'>{_num(f'correlation/matrix/{i}/{j}', m[i][j])}"
+        cells = "".join(f"<td class='c{min(9, int(abs(m[i][j]) * 10))}'>{number_span(f'correlation/matrix/{i}/{j}', m[i][j])}"
                         f"</td>" for j in range(len(keys)))
         rows.append(f"<tr><th><small>{html.escape(k)}</small></th>{cells}</tr>")
     return f"<div class='wide'><table><tr><th></th>{head}</tr>{''.join(rows)}</table></div>"
@@ -95,9 +78,9 @@ def _residuals(data: dict) -> str:
             ww = w.get(name, {})
             p = f"residuals/{_key(label)}/{name}"
             rows.append(f"<tr><td>{html.escape(label)}</td><td>{name}</td><td>{html.escape(ww.get('unit', ''))}</td>"
-                        f"<td>{_num(p, rms)}</td>"
-                        f"<td>{_num(f'weights/{_key(label)}/{name}/noise', ww.get('noise'))}</td>"
-                        f"<td>{_num(f'weights/{_key(label)}/{name}/sigma', ww.get('sigma'))}</td>"
+                        f"<td>{number_span(p, rms)}</td>"
+                        f"<td>{number_span(f'weights/{_key(label)}/{name}/noise', ww.get('noise'))}</td>"
+                        f"<td>{number_span(f'weights/{_key(label)}/{name}/sigma', ww.get('sigma'))}</td>"
                         f"<td>{html.escape(ww.get('noise_source', ''))}</td></tr>")
     return ("<table><tr><th>experiment</th><th>signal</th><th>unit</th><th>residual RMS</th>"
             "<th>noise after processing</th><th>weight σ</th><th>noise from</th></tr>" + "".join(rows) + "</table>")
@@ -115,10 +98,10 @@ def _validation(data: dict) -> str:
     for label, e in v.items():
         p = f"validation/{_key(label)}"
         rec = e.get("recorded")
-        rows.append(f"<tr><td>{html.escape(label)}</td><td>{_num(p + '/recorded', rec, 'rad/s')}</td>"
-                    f"<td>{_num(p + '/prior', e.get('prior'), 'rad/s')} ({_fmt(rel(e.get('prior'), rec))})</td>"
-                    f"<td>{_num(p + '/identified', e.get('identified'), 'rad/s')} "
-                    f"({_fmt(rel(e.get('identified'), rec))})</td></tr>")
+        rows.append(f"<tr><td>{html.escape(label)}</td><td>{number_span(p + '/recorded', rec, 'rad/s')}</td>"
+                    f"<td>{number_span(p + '/prior', e.get('prior'), 'rad/s')} ({table_value(rel(e.get('prior'), rec))})</td>"
+                    f"<td>{number_span(p + '/identified', e.get('identified'), 'rad/s')} "
+                    f"({table_value(rel(e.get('identified'), rec))})</td></tr>")
     return ("<p>Each holdout's gimbal-rate error RMS: the rate from <code>gimbal_angle</code> by central differences at "
             "the record's rate, minus <code>gimbal_rate_cmd</code>, after <code>metrics.start</code>; computed the same "
             "way from the record and from each replay (relative difference to the record in brackets).</p>"
@@ -129,7 +112,7 @@ def _validation(data: dict) -> str:
 def _first_stage(data: dict) -> str:
     rows = []
     for label, e in data["first_stage"].items():
-        est = ", ".join(f"{html.escape(k)} = {_num(f'first_stage/{_key(label)}/estimates/{_key(k)}', v)}"
+        est = ", ".join(f"{html.escape(k)} = {number_span(f'first_stage/{_key(label)}/estimates/{_key(k)}', v)}"
                         for k, v in e["estimates"].items()) or "none (no closed form for this record)"
         note = html.escape(str(e["detail"].get("note", "")))
         rows.append(f"<tr><td>{html.escape(label)}</td><td>{est}</td><td>{'yes' if e['used'] else 'no'}</td>"
@@ -141,7 +124,7 @@ def _first_stage(data: dict) -> str:
 def _experiments(data: dict) -> str:
     rows = "".join(
         f"<tr><td>{html.escape(e['label'])}</td><td>{e['kind']}</td><td>{'holdout' if e['holdout'] else 'fitted'}</td>"
-        f"<td>{'yes' if e['locked_gimbal'] else 'no'}</td><td>{_fmt(e['cutoff_hz'])} Hz</td>"
+        f"<td>{'yes' if e['locked_gimbal'] else 'no'}</td><td>{table_value(e['cutoff_hz'])} Hz</td>"
         f"<td><code>{html.escape(', '.join(f'{k} = {v}' for k, v in e['set'].items())) or '—'}</code></td></tr>"
         for e in data["experiments"])
     return ("<table><tr><th>record</th><th>kind</th><th>use</th><th>gimbal locked</th><th>low-pass</th>"
@@ -163,7 +146,7 @@ def build_identify_report(data: dict, figures: list[dict], folder: Path) -> str:
     der = data.get("derived", {})
 
     def dnum(lab, key, unit):
-        return _num(f"derived/{lab}/{key}", der.get(lab, {}).get(key), unit)
+        return number_span(f"derived/{lab}/{key}", der.get(lab, {}).get(key), unit)
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8">
 <title>sgcmg identification: {html.escape(Path(data['file']).name)}</title>
@@ -171,9 +154,9 @@ def build_identify_report(data: dict, figures: list[dict], folder: Path) -> str:
 <body>
 <h1>Identification of the servo from bench records: {html.escape(Path(data['file']).name)}</h1>
 <p>Prior: <code>{html.escape(str(data['base']))}</code>. The fit {verdict}
-({html.escape(data['message'])}) after {_num('iterations', data['iterations'])} least-squares iterations;
-weighted cost {_num('cost', data['cost'])}; {_num('timing/cases', t.get('cases'))} simulated cases in
-{_num('timing/total_s', t.get('total_s'), 's')} (median Jacobian {_num('timing/jacobian_s_median', t.get('jacobian_s_median'), 's')}).
+({html.escape(data['message'])}) after {number_span('iterations', data['iterations'])} least-squares iterations;
+weighted cost {number_span('cost', data['cost'])}; {number_span('timing/cases', t.get('cases'))} simulated cases in
+{number_span('timing/total_s', t.get('total_s'), 's')} (median Jacobian {number_span('timing/jacobian_s_median', t.get('jacobian_s_median'), 's')}).
 All values SI.</p>
 
 <h2>1. Records</h2>
@@ -181,7 +164,7 @@ All values SI.</p>
 
 <h2>2. Estimates</h2>
 <p>Standard errors from the Jacobian at the optimum, s²·(JᵀJ)⁻¹ with s² the residual variance, widened by the
-uncertainty of the keys left at their prior (taken as known to ±{_num('prior_uncertainty', data.get('prior_uncertainty'))}
+uncertainty of the keys left at their prior (taken as known to ±{number_span('prior_uncertainty', data.get('prior_uncertainty'))}
 of their value, 1 sigma; the column "from the data alone" leaves that out).  The 95 % interval is the estimate
 ± 1.96 standard errors.</p>
 {_parameters(data)}

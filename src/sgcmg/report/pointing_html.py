@@ -18,6 +18,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .labels import number_span  # noqa: E402
+
 __all__ = ["pointing_figures", "pointing_section", "POINTING_FIGURES"]
 
 DEG = 180.0 / math.pi
@@ -129,22 +131,6 @@ def pointing_figures(arrays: dict, data: dict, out_dir: Path) -> list[dict]:
     return out
 
 
-def _fmt(v) -> str:
-    if v is None:
-        return "—"
-    if isinstance(v, (int, float)) and not isinstance(v, bool):
-        return "0" if v == 0 else f"{v:.4g}"
-    return html.escape(str(v))
-
-
-def _num(key: str, v, unit: str = "") -> str:
-    """A number bound to its ``metrics.json`` path (as the rest of the report)."""
-    if v is None or isinstance(v, (bool, str)):
-        return _fmt(v)
-    u = f" {unit}" if unit else ""
-    return f'<span class="num" data-key="{html.escape(key)}" data-value="{v!r}">{_fmt(v)}</span>{u}'
-
-
 _METRICS = {
     "slew": [("slew_tracking_error_max", "tracking error max during the slew", "rad"),
              ("settling_time", "settling time (0.01 deg, 0.001 deg/s)", "s"),
@@ -167,9 +153,9 @@ def _metrics_table(p: dict, name: str) -> str:
         for lab in labels:
             src = p["ideal"][name] if lab == "ideal" else p["cases"][name][lab]
             path = f"pointing/ideal/{name}/{key}" if lab == "ideal" else f"pointing/cases/{name}/{lab}/{key}"
-            cells.append(f"<td>{_num(path, src.get(key))}</td>")
+            cells.append(f"<td>{number_span(path, src.get(key))}</td>")
         rows.append(f"<tr><td>{html.escape(what)}</td><td>{unit}</td>{''.join(cells)}</tr>")
-    bw = "".join(f"<td>{_num(f'pointing/cases/{name}/{lab}/speed_bandwidth', p['cases'][name][lab].get('speed_bandwidth'))}</td>"
+    bw = "".join(f"<td>{number_span(f'pointing/cases/{name}/{lab}/speed_bandwidth', p['cases'][name][lab].get('speed_bandwidth'))}</td>"
                  for lab in p["variants"])
     rows.append(f"<tr><td>speed-loop bandwidth (tuned)</td><td>Hz</td><td>—</td>{bw}</tr>")
     return f"<table><tr><th>metric</th><th>unit</th>{head}</tr>{''.join(rows)}</table>"
@@ -186,7 +172,7 @@ def _reasons_table(p: dict, name: str) -> str:
                                 ("torque_error_rms", "torque error τ − τ_cmd", "N·m"),
                                 ("attitude_error_predicted_rms", "attitude error it predicts through the loop", "rad"),
                                 ("servo_attitude_error_rms", "servo's share of the attitude error (run − ideal)", "rad")):
-            cells = "".join(f"<td>{_num(f'{base}/{key}/{i}', v)}</td>" for i, v in enumerate(r[key]))
+            cells = "".join(f"<td>{number_span(f'{base}/{key}/{i}', v)}</td>" for i, v in enumerate(r[key]))
             first = f"<td rowspan=4>{html.escape(lab)}</td>" if key == "gimbal_rate_error_rms" else ""
             rows.append(f"<tr>{first}<td>{html.escape(what)}</td><td>{unit}</td>{cells}</tr>")
     return (f"<table><tr><th>variant</th><th>RMS of</th><th>unit</th>{head}</tr>{''.join(rows)}</table>")
@@ -213,9 +199,9 @@ def _conclusions(p: dict) -> str:
             better = "direct" if e["direct"] < e["harmonic"] else "harmonic"
             ratio = max(e["harmonic"], e["direct"]) / min(e["harmonic"], e["direct"])
             items.append(
-                f"{what}, {label}: geared {_num(f'pointing/summary/{name}/{key}/harmonic', e['harmonic'], 'rad')}, "
-                f"direct {_num(f'pointing/summary/{name}/{key}/direct', e['direct'], 'rad')}, ideal servos "
-                f"{_num(f'pointing/summary/{name}/{key}/ideal', e['ideal'], 'rad')}: the {better} drive points "
+                f"{what}, {label}: geared {number_span(f'pointing/summary/{name}/{key}/harmonic', e['harmonic'], 'rad')}, "
+                f"direct {number_span(f'pointing/summary/{name}/{key}/direct', e['direct'], 'rad')}, ideal servos "
+                f"{number_span(f'pointing/summary/{name}/{key}/ideal', e['ideal'], 'rad')}: the {better} drive points "
                 f"{ratio:.3g} times better; the best variant is {html.escape(str(e['best_variant']))}.")
     for name in ("slew", "fine_pointing"):
         r = p["cases"][name]["harmonic"]["reasons"]
@@ -223,14 +209,14 @@ def _conclusions(p: dict) -> str:
         base = f"pointing/cases/{name}"
         items.append(
             f"{name.replace('_', ' ')}: the geared servo's torque error above 5 Hz (the two-inertia mode's band) is "
-            f"{_num(f'{base}/harmonic/reasons/torque_error_rms/2', r['torque_error_rms'][2], 'N·m')} RMS, and the "
+            f"{number_span(f'{base}/harmonic/reasons/torque_error_rms/2', r['torque_error_rms'][2], 'N·m')} RMS, and the "
             f"attitude loop and the body's inertia turn it into "
-            f"{_num(f'{base}/harmonic/reasons/attitude_error_predicted_rms/2', r['attitude_error_predicted_rms'][2], 'rad')}; "
+            f"{number_span(f'{base}/harmonic/reasons/attitude_error_predicted_rms/2', r['attitude_error_predicted_rms'][2], 'rad')}; "
             f"what reaches the attitude is its error below 5 Hz, "
-            f"{_num(f'{base}/harmonic/reasons/torque_error_rms/0', r['torque_error_rms'][0], 'N·m')} below the "
-            f"attitude bandwidth and {_num(f'{base}/harmonic/reasons/torque_error_rms/1', r['torque_error_rms'][1], 'N·m')} "
-            f"from there to 5 Hz (direct: {_num(f'{base}/direct/reasons/torque_error_rms/0', d['torque_error_rms'][0])} and "
-            f"{_num(f'{base}/direct/reasons/torque_error_rms/1', d['torque_error_rms'][1])} N·m). "
+            f"{number_span(f'{base}/harmonic/reasons/torque_error_rms/0', r['torque_error_rms'][0], 'N·m')} below the "
+            f"attitude bandwidth and {number_span(f'{base}/harmonic/reasons/torque_error_rms/1', r['torque_error_rms'][1], 'N·m')} "
+            f"from there to 5 Hz (direct: {number_span(f'{base}/direct/reasons/torque_error_rms/0', d['torque_error_rms'][0])} and "
+            f"{number_span(f'{base}/direct/reasons/torque_error_rms/1', d['torque_error_rms'][1])} N·m). "
             f"{_agreement(r)}")
     return "<ul>" + "".join(f"<li>{t}</li>" for t in items) + "</ul>"
 
@@ -249,14 +235,14 @@ def pointing_section(data: dict, figures: list[dict], number: int) -> str:
 <h2>{number}. At the spacecraft: pointing error</h2>
 <p>Each variant above, at its tuned bandwidth, drives every unit of the same four-unit pyramid (gimbal axes
 54.74 deg from +z) on a spacecraft of principal inertias {', '.join(f'{v:g}' for v in inertia)} kg·m². Quaternion
-feedback at {_num('pointing/attitude_control/bandwidth', ac['bandwidth'], 'Hz')} and damping
-{_num('pointing/attitude_control/damping', ac['damping'])}, run with the singularity-robust steering by flight
-software at {_num('pointing/attitude_control/sample_rate', ac['sample_rate'], 'Hz')}; every gimbal servo is modelled
+feedback at {number_span('pointing/attitude_control/bandwidth', ac['bandwidth'], 'Hz')} and damping
+{number_span('pointing/attitude_control/damping', ac['damping'])}, run with the singularity-robust steering by flight
+software at {number_span('pointing/attitude_control/sample_rate', ac['sample_rate'], 'Hz')}; every gimbal servo is modelled
 whole and coupled to the body at every speed-loop sample. Two manoeuvres: a slew of
-{_num('pointing/manoeuvres/slew/angle_deg', sl.get('angle_deg'), 'deg')} in {_num('pointing/manoeuvres/slew/time', sl.get('time'), 's')}
-(peak body rate 1 deg/s; metrics after {_num('pointing/manoeuvres/slew/metrics_start', sl['metrics_start'], 's')}), and fine
-pointing for {_num('pointing/manoeuvres/fine_pointing/duration', fp['duration'], 's')} under a constant and a periodic
-disturbance torque (metrics from {_num('pointing/manoeuvres/fine_pointing/metrics_start', fp['metrics_start'], 's')}).
+{number_span('pointing/manoeuvres/slew/angle_deg', sl.get('angle_deg'), 'deg')} in {number_span('pointing/manoeuvres/slew/time', sl.get('time'), 's')}
+(peak body rate 1 deg/s; metrics after {number_span('pointing/manoeuvres/slew/metrics_start', sl['metrics_start'], 's')}), and fine
+pointing for {number_span('pointing/manoeuvres/fine_pointing/duration', fp['duration'], 's')} under a constant and a periodic
+disturbance torque (metrics from {number_span('pointing/manoeuvres/fine_pointing/metrics_start', fp['metrics_start'], 's')}).
 Errors follow ECSS-E-ST-60-10C: APE is the attitude error itself, RPE the error less its mean over a 1 s window
 (worst placement), PDE the drift of that mean over 10 s. The ideal servos follow their commands exactly: the
 difference is the servo's share. {figs}.</p>
