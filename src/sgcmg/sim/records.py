@@ -31,7 +31,7 @@ from ..params import ParameterError, Params
 from ..params.overrides import suggest
 from .layout import SIGNAL_NAMES
 
-__all__ = ["INPUT_COLUMNS", "INPUT_UNITS", "Columns", "read_columns", "write_columns", "InputTable",
+__all__ = ["check_times_increase", "INPUT_COLUMNS", "INPUT_UNITS", "Columns", "read_columns", "write_columns", "InputTable",
            "read_input_table", "hold", "bench_record", "quantise_angle"]
 
 #: Columns that drive a test: the gimbal-rate command (rad/s, speed loop closed), the q-current
@@ -146,6 +146,16 @@ def read_columns(path: str | Path, what: str = "record") -> Columns:
     return out
 
 
+def check_times_increase(t: np.ndarray, lines, path) -> None:
+    """Refuse times (s) that do not increase strictly, naming the file line (``lines[i]`` of row i) of the first
+    row that does not."""
+    bad = np.flatnonzero(~(np.diff(t) > 0))
+    if bad.size:
+        k = int(bad[0])
+        raise ParameterError(f"{path}: line {lines[k + 1]}: t = {t[k + 1]:.9g} s is not after the previous row's "
+                             f"{t[k]:.9g} s; times must increase strictly")
+
+
 def write_columns(path: str | Path, t: np.ndarray, columns: dict) -> None:
     """Write a record CSV: ``t`` then the columns in order, 12 significant digits (one count of a 23-bit
     encoder at 100 rad is 7.5e-7 rad, well inside them); NaN (a missing value) as an empty field."""
@@ -227,12 +237,7 @@ def read_input_table(path: str | Path, key: str = "scenario.input_table") -> Inp
         if bad.size:
             raise ParameterError(f"{path}: line {cols.lines[bad[0]]}: '{name}' is empty; every row needs a "
                                  f"value of {'t' if name == 't' else 'each input column'}")
-    step = np.diff(t)
-    bad = np.flatnonzero(~(step > 0))
-    if bad.size:
-        k = int(bad[0])
-        raise ParameterError(f"{path}: line {cols.lines[k + 1]}: t = {t[k + 1]:g} s is not after the previous "
-                             f"time {t[k]:g} s; times must increase strictly")
+    check_times_increase(t, cols.lines, path)
     return InputTable(path, t - t[0], {c: cols.data[c] for c in present})
 
 

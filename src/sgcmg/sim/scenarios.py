@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..params.schema import ParameterError, ScenarioParams
-from .records import InputTable, read_input_table
+from .records import InputTable, check_times_increase, read_input_table
 
 __all__ = ["Scenario", "read_table"]
 
@@ -68,12 +68,7 @@ def read_table(path: str | Path, columns: tuple[str, ...], key: str) -> np.ndarr
             data[i, j] = v
     if data.shape[0] < 2:
         raise ParameterError(f"{path}: {data.shape[0]} data row(s); at least 2 are needed ({want})")
-    dt = np.diff(data[:, 0])
-    bad = np.flatnonzero(~(dt > 0))
-    if bad.size:
-        k = int(bad[0])
-        raise ParameterError(f"{path}: line {lines[k + 1]}: t = {data[k + 1, 0]:g} s is not after the previous "
-                             f"time {data[k, 0]:g} s; times must increase strictly")
+    check_times_increase(data[:, 0], lines, path)
     return data
 
 

@@ -23,7 +23,7 @@ from ...analysis.fitting import lowpass_decimate, rate_from_angle
 from ...params import ParameterError, Params
 from ...params.overrides import suggest
 from ...sim.layout import SIGNAL_NAMES
-from ...sim.records import INPUT_COLUMNS, INPUT_UNITS, hold, read_columns, write_columns
+from ...sim.records import INPUT_COLUMNS, INPUT_UNITS, check_times_increase, hold, read_columns, write_columns
 from .kinds import Kind
 from .spec import ExperimentSpec
 
@@ -82,12 +82,8 @@ def _check_time(cols, path: Path, allow_resample: bool) -> tuple[np.ndarray, flo
     missing = np.flatnonzero(np.isnan(t))
     if missing.size:
         raise ParameterError(f"{path}: line {cols.lines[missing[0]]}: 't' is empty; every row needs its time")
+    check_times_increase(t, cols.lines, path)
     step = np.diff(t)
-    bad = np.flatnonzero(~(step > 0))
-    if bad.size:
-        k = int(bad[0])
-        raise ParameterError(f"{path}: line {cols.lines[k + 1]}: t = {t[k + 1]:.9g} s is not after the previous "
-                             f"row's {t[k]:.9g} s; t must increase strictly")
     dt = float(np.median(step))
     off = np.flatnonzero(np.abs(step - dt) > UNIFORM_TOLERANCE * dt)
     if off.size and not allow_resample:
