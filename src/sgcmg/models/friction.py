@@ -16,8 +16,8 @@ import math
 
 from .._jit import law, vectorized
 
-__all__ = ["sat_sign", "coulomb_viscous", "stribeck_torque", "dahl_rate", "dahl_after",
-           "coulomb_viscous_array", "stribeck_torque_array"]
+__all__ = ["sat_sign", "coulomb_viscous", "stribeck_shape", "stribeck_torque", "dahl_rate", "dahl_after",
+           "coulomb_viscous_array", "stribeck_shape_array", "stribeck_torque_array"]
 
 
 @law
@@ -55,6 +55,19 @@ def coulomb_viscous(v, coulomb, viscous, inv_band):
 
 
 @law
+def stribeck_shape(w, inv_w_s, eps):
+    """The Stribeck curve's shape exp(−(|w|/w_s)^ε), 1 at rest and falling to 0 with speed (-).
+
+    ``w`` in rad/s, ``inv_w_s`` = 1 / Stribeck speed in s/rad, ``eps`` the exponent ε.
+    """
+    r = abs(w) * inv_w_s
+    if eps != 1.0:
+        r = r * r if eps == 2.0 else r ** eps
+    # exp(-36) < 2.4e-16: beyond it the Stribeck term is below double rounding of T_c, so skip the exp.
+    return math.exp(-r) if r < 36.0 else 0.0
+
+
+@law
 def stribeck_torque(w, t_c, t_s, inv_w_s, eps, k_v, inv_band):
     """Mesh friction with a Stribeck curve (the seed's T_fh), N·m.
 
@@ -76,11 +89,7 @@ def stribeck_torque(w, t_c, t_s, inv_w_s, eps, k_v, inv_band):
     inv_band : float
         1 / regularisation band of the sign, s/rad.
     """
-    r = abs(w) * inv_w_s
-    if eps != 1.0:
-        r = r * r if eps == 2.0 else r ** eps
-    # exp(-36) < 2.4e-16: beyond it the Stribeck term is below double rounding of T_c, so skip the exp.
-    shape = math.exp(-r) if r < 36.0 else 0.0
+    shape = stribeck_shape(w, inv_w_s, eps)
     return (t_c + (t_s - t_c) * shape) * sat_sign(w, inv_band) + k_v * w
 
 
@@ -146,3 +155,4 @@ def dahl_after(z, v, dt, k_c, inv_k_c, sigma, lam):
 #: Array entry points: the same compiled laws, element-wise.
 coulomb_viscous_array = vectorized(coulomb_viscous)
 stribeck_torque_array = vectorized(stribeck_torque)
+stribeck_shape_array = vectorized(stribeck_shape)

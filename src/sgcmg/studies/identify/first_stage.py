@@ -29,6 +29,7 @@ from scipy import signal
 
 from ...analysis.fitting import decimation_factor, lowpass_decimate, plateaus, rate_from_angle
 from ...analysis.frf import closed_loop_frf, fit_resonance
+from ...models.friction import stribeck_shape_array
 from ...params import Params
 from .model import ExperimentModel, offset_key
 
@@ -118,7 +119,7 @@ def _friction(model: ExperimentModel, p: Params, free: set) -> tuple[dict, dict]
         cols = {}
         if p.harmonic:
             hd = p.harmonic_drive
-            shape = np.exp(-(np.abs(w_m) / hd.stribeck_speed) ** hd.stribeck_exp)
+            shape = stribeck_shape_array(w_m, 1.0 / hd.stribeck_speed, hd.stribeck_exp)
             y = y - (m.coulomb_torque * sgn + m.viscous_coeff * w_m)
             cols["harmonic_drive.coulomb_torque"] = sgn * (1.0 - shape)
             if "harmonic_drive.stribeck_torque" in free and np.any(shape > 0.05):
