@@ -241,14 +241,12 @@ def _flight_software(X, G, B, S, ref_row, table_row, work, a_buf, rates, cmd):
 
 
 @block
-def _save_row(o, P, G, B, S, sig, work, cmd, t, t_ext):
+def _save_row(o, P, G, B, S, sig, work, cmd, t, t_ext, m, w):
     """Write the saved row o at the period's start (time t, s): body, units, array (layout
-    :func:`sgcmg.sim.array_layout.column_names`)."""
+    :func:`sgcmg.sim.array_layout.column_names`); m and w are the body's mass matrix and rate there."""
     n = G.shape[0]
     q = (S[AST.q0], S[AST.q1], S[AST.q2], S[AST.q3])
     h_b = _v(S, AST.h_x)
-    m, hr = _stage(B, G, work, _S0, _L0, False)
-    w = sym_solve(m, (h_b[0] - hr[0], h_b[1] - hr[1], h_b[2] - hr[2]))
     ideal = B[BODY.ideal] != 0.0
     # ω̇ at this instant: M·ω̇ = −ω × H + τ_ext − Σ (L̇·g + h·δ̇·t + (J_s − J_t)·δ̇·(t·(s·ω) + s·(t·ω))).
     gyro = cross(w, h_b)
@@ -372,7 +370,7 @@ def run_array(P, X, C, G, B, S, cmd, ref, table, dist, n_periods, out, sig, work
     n_periods : int
         Periods in this chunk; the chunk starts on a flight-software sample and on a saved row.
     out : float[n_periods // save_div, n_columns]
-    sig, work, a_buf, rates : scratch, float[n, NS], float[n, 11], float[n, 3], float[n]
+    sig, work, a_buf, rates : scratch, float[n, NS], float[n, N_WORK], float[n, 3], float[n]
     status : int64[3]
         (code, tick, unit) of a stop; code 0 means the chunk ran through.
     """
@@ -409,7 +407,7 @@ def run_array(P, X, C, G, B, S, cmd, ref, table, dist, n_periods, out, sig, work
         t_a = (dist[k, 0], dist[k, 1], dist[k, 2])
         t_b = (dist[k + 1, 0], dist[k + 1, 1], dist[k + 1, 2])
         if kg % save_div == 0:
-            _save_row(out[n_saved], P, G, B, S, sig, work, cmd, kg * T, t_a)
+            _save_row(out[n_saved], P, G, B, S, sig, work, cmd, kg * T, t_a, m0, w0)
             n_saved += 1
         t_m = (0.5 * (t_a[0] + t_b[0]), 0.5 * (t_a[1] + t_b[1]), 0.5 * (t_a[2] + t_b[2]))
         mm, hrm = _stage(B, G, work, _S0, _L0, True)
