@@ -1,4 +1,4 @@
-"""A sweep's output directory: the spec, the Parquet parts (the journal a rerun resumes from), the results."""
+"""A sweep's output directory: its sweep file (sweep.toml), the Parquet parts (the journal a rerun resumes from), the results."""
 
 from __future__ import annotations
 
