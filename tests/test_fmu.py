@@ -8,7 +8,6 @@ path is the same kernel over the same ticks, so they agree to the bit here.
 
 from __future__ import annotations
 
-import ctypes
 import json
 import math
 import subprocess
@@ -23,28 +22,18 @@ import pytest
 fmpy = pytest.importorskip("fmpy", reason="FMPy (the dev extra) runs the FMU in these tests")
 pytest.importorskip("pythonfmu", reason="pythonfmu (the fmu extra) builds the FMU")
 
-from fmpy import extract, read_model_description, simulate_fmu  # noqa: E402
+from fmpy import read_model_description, simulate_fmu  # noqa: E402
 from fmpy.fmi1 import FMICallException  # noqa: E402
-from fmpy.fmi2 import (  # noqa: E402
-    FMU2Slave,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-)
-from fmpy.logging import addLoggerProxy  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
 import sgcmg  # noqa: E402
+from fmu_helpers import MAIN, PLANT, Session, compare, drive  # noqa: E402
 from sgcmg.cli import main  # noqa: E402
 from sgcmg.fmu.variables import LEFT_OUT, parameter_variables  # noqa: E402
 from sgcmg.params import SECTIONS  # noqa: E402
 from sgcmg.sim.scenarios import Scenario  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-#: Six outputs a system engineer reads first, and the rest of the plant's.
-MAIN = ("gimbal_angle", "gimbal_rate", "motor_speed", "i_q", "flexspline_torque", "output_torque")
-PLANT = MAIN + ("motor_angle", "i_d", "twist", "bearing_friction", "mesh_friction", "dahl_torque", "motor_friction")
 RTOL = 1e-9
 
 
@@ -55,84 +44,8 @@ def fmus(tmp_path_factory):
     out = {}
     for name in ("seed-harmonic", "seed-direct"):
         path = folder / f"{name}.fmu"
-        assert main(["fmu", "--preset", name, "--out", str(path)]) == 0
+        assert main(["fmu", "--python", "--preset", name, "--out", str(path)]) == 0
         out[name] = path
-    return out
-
-
-class Session:
-    """One FMU instance driven step by step through FMPy's FMI 2.0 API, its log kept."""
-
-    def __init__(self, path, parameters=None, start_time=0.0, initialise=True):
-        self.md = read_model_description(path)
-        self.var = {v.name: v for v in self.md.modelVariables}
-        self.log = []
-        self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._logger)
-        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
-        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(fmpy.free)
-        # FMPy's proxy formats the message as a printf string, as C importers do.
-        addLoggerProxy(ctypes.byref(self._callbacks))
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=extract(path),
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName="servo")
-        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
-        self.fmu.setupExperiment(startTime=start_time)
-        self.fmu.enterInitializationMode()
-        for name, value in (parameters or {}).items():
-            self.set(name, value)
-        self.t = start_time
-        if initialise:
-            self.fmu.exitInitializationMode()
-
-    def _logger(self, env, instance, status, category, message):
-        self.log.append((status, message.decode("utf-8")))
-
-    def messages(self):
-        return " | ".join(m for _, m in self.log)
-
-    def set(self, name, value):
-        v = self.var[name]
-        setter = {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger, "Boolean": self.fmu.setBoolean,
-                  "String": self.fmu.setString}[v.type]
-        setter([v.valueReference], [value])
-
-    def get(self, names):
-        return self.fmu.getReal([self.var[n].valueReference for n in names])
-
-    def step(self, size, **inputs):
-        for name, value in inputs.items():
-            self.set(name, value)
-        self.fmu.doStep(currentCommunicationPoint=self.t, communicationStepSize=size)
-        self.t += size
-
-
-def _drive(session, p, duration, base=(0.0, 0.0, 0.0), names=PLANT):
-    """Step ``session`` at the speed-loop period through ``duration`` s, each step holding the scenario's
-    command at its start (the run's sample); returns float[n_steps + 1, len(names)] from t = 0."""
-    sc = Scenario.from_params(p.scenario)
-    rate = p.control.current_loop_rate
-    speed_div = round(rate / p.control.speed_loop_rate)
-    n = round(duration * p.control.speed_loop_rate)
-    rows = [session.get(names)]
-    for k in range(n):
-        t_run = k * speed_div * (1.0 / rate)  # the run's time of this speed sample, tick · dt, to the bit
-        cmd = float(sc.command(np.array([t_run]))[0])
-        session.step(speed_div / rate, gimbal_rate_cmd=cmd, base_rate_x=base[0], base_rate_y=base[1],
-                     base_rate_z=base[2])
-        rows.append(session.get(names))
-    return np.array(rows)
-
-
-def _compare(rows, run, names, every):
-    """Largest relative difference per signal between FMU rows (one per communication step, every
-    ``every``-th a run sample) and the run's saved samples."""
-    m = min(len(run.t), (len(rows) - 1) // every + 1)
-    out = {}
-    for j, name in enumerate(names):
-        want = run[name][:m]
-        got = rows[: m * every: every, j]
-        scale = np.max(np.abs(want))
-        out[name] = float(np.max(np.abs(got - want)) / scale) if scale > 0 else float(np.max(np.abs(got)))
     return out
 
 
@@ -183,8 +96,8 @@ def test_the_model_description_validates_and_names_every_variable_with_its_unit(
 def test_the_fmu_in_fmpy_gives_the_run(fmus, preset, scenario):
     p = sgcmg.with_overrides(sgcmg.preset(preset), {"scenario.name": scenario})
     run = sgcmg.simulate(p, 1.0)
-    rows = _drive(Session(fmus[preset]), p, 1.0)
-    worst = _compare(rows, run, PLANT, every=round(p.control.speed_loop_rate / p.solver.save_rate))
+    rows = drive(Session(fmus[preset]), p, 1.0)
+    worst = compare(rows, run, PLANT, every=round(p.control.speed_loop_rate / p.solver.save_rate))
     assert max(worst.values()) <= RTOL, worst
     assert np.max(np.abs(run["gimbal_rate"])) > 0.03  # the servo moved
 
@@ -201,7 +114,7 @@ def test_fmpys_own_master_gives_the_run(fmus, scenario):
     res = simulate_fmu(str(fmus["seed-harmonic"]), stop_time=1.0, output_interval=0.0005, input=table,
                        output=list(MAIN))
     rows = np.column_stack([res[n] for n in MAIN])
-    worst = _compare(rows, run, MAIN, every=2)
+    worst = compare(rows, run, MAIN, every=2)
     assert max(worst.values()) <= RTOL, worst
 
 
@@ -213,8 +126,8 @@ def test_parameters_set_before_initialisation_are_the_runs(fmus):
     overrides["gimbal.rotor_inertia"] = (1.8, 0.5, 0.5)
     p = sgcmg.with_overrides(sgcmg.preset("seed-harmonic"), {**overrides, "scenario.name": "sine"})
     run = sgcmg.simulate(p, 1.0)
-    rows = _drive(Session(fmus["seed-harmonic"], parameters=changes), p, 1.0)
-    worst = _compare(rows, run, PLANT, every=2)
+    rows = drive(Session(fmus["seed-harmonic"], parameters=changes), p, 1.0)
+    worst = compare(rows, run, PLANT, every=2)
     assert max(worst.values()) <= RTOL, worst
     # and they change the servo: the preset's run is not this one
     plain = sgcmg.simulate(sgcmg.with_overrides(sgcmg.preset("seed-harmonic"), {"scenario.name": "sine"}), 1.0)
@@ -233,8 +146,8 @@ def test_the_base_rate_gives_the_gyroscopic_torque_in_the_flexspline_and_the_out
     p1 = sgcmg.with_overrides(p0, {"scenario.base_rate": (0.0, w_y, 0.0)})
     names = ("gimbal_angle", "gimbal_rate", "flexspline_torque", "bearing_friction", "output_torque_z",
              "output_torque_x", "output_torque_y", "output_torque")
-    still = _drive(Session(fmus["seed-harmonic"], parameters={"motor.cogging_torque": 0.0}), p0, 1.5, names=names)
-    moving = _drive(Session(fmus["seed-harmonic"], parameters={"motor.cogging_torque": 0.0}), p1, 1.5,
+    still = drive(Session(fmus["seed-harmonic"], parameters={"motor.cogging_torque": 0.0}), p0, 1.5, names=names)
+    moving = drive(Session(fmus["seed-harmonic"], parameters={"motor.cogging_torque": 0.0}), p1, 1.5,
                     base=(0.0, w_y, 0.0), names=names)
     h = p0.derived().angular_momentum
     d = p0.derived()
@@ -261,7 +174,7 @@ def test_the_base_rate_gives_the_gyroscopic_torque_in_the_flexspline_and_the_out
     assert np.allclose(along, moving[:, 7], rtol=1e-12, atol=1e-12)
     # and the FMU with a base rate gives the run with that base rate
     run = sgcmg.simulate(p1, 1.5)
-    worst = _compare(moving[:, [0, 1, 2, 3, 7]], run, ("gimbal_angle", "gimbal_rate", "flexspline_torque",
+    worst = compare(moving[:, [0, 1, 2, 3, 7]], run, ("gimbal_angle", "gimbal_rate", "flexspline_torque",
                                                         "bearing_friction", "output_torque"), every=2)
     assert max(worst.values()) <= RTOL, worst
 
@@ -426,7 +339,7 @@ def test_the_importer_survives_refusals_and_frees_the_instances(fmus, tmp_path):
 def test_the_command_writes_the_fmu_atomically(tmp_path, capsys):
     out = tmp_path / "x.fmu"
     assert main(["fmu", "--preset", "seed-direct", "--out", str(out)]) == 0
-    assert out.is_file() and out.stat().st_size > 100_000
+    assert out.is_file() and out.stat().st_size > 10_000
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x.fmu"]  # no staging file left
     assert "x.fmu" in capsys.readouterr().out
     md = read_model_description(str(out), validate=True)
@@ -465,7 +378,7 @@ def test_an_output_that_is_not_an_fmu_file_exits_2(tmp_path, capsys):
 
 def test_without_pythonfmu_the_command_says_what_to_install(tmp_path, capsys, monkeypatch):
     monkeypatch.setitem(sys.modules, "pythonfmu", None)  # an import of it now fails
-    assert main(["fmu", "--preset", "seed-harmonic", "--out", str(tmp_path / "x.fmu")]) == 1
+    assert main(["fmu", "--python", "--preset", "seed-harmonic", "--out", str(tmp_path / "x.fmu")]) == 1
     err = capsys.readouterr().err.strip()
     assert "pip install 'sgcmg[fmu]'" in err and len(err.splitlines()) == 1, err
     assert list(tmp_path.iterdir()) == []

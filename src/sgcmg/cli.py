@@ -310,17 +310,31 @@ def cmd_plot_sweep(args) -> int:
 
 
 def cmd_fmu(args) -> int:
-    """`sgcmg fmu`: write an FMI 2.0 co-simulation FMU of the servo set and print where, with the tick (µs)
-    a communication step must be a whole number of; returns the exit code (0).
+    """`sgcmg fmu`: write an FMI 2.0 co-simulation FMU of the servo set (native unless ``--python``) and print
+    where, with the tick (µs) a communication step must be a whole number of; returns the exit code (0, or 2
+    when the native unit cannot be built here).
     """
-    from .fmu import build_fmu  # deferred: see above (the FMU's checks bring SciPy)
+    from .fmu import NativeUnavailable, build_fmu, build_native_fmu  # deferred: see above (SciPy)
 
     p = _params_from_args(args)
     t0 = time.perf_counter()
-    path, warnings = build_fmu(p, Path(args.out), overwrite=args.overwrite)
+    if args.python:
+        if args.sources_only:
+            raise InputError("--sources-only: the Python unit has no sources to build; drop --python for the "
+                             "native unit's source FMU")
+        path, warnings = build_fmu(p, Path(args.out), overwrite=args.overwrite)
+        kind = "Python (pythonfmu; runs where sgcmg is installed)"
+    else:
+        try:
+            path, warnings = build_native_fmu(p, Path(args.out), overwrite=args.overwrite,
+                                              sources_only=args.sources_only)
+        except NativeUnavailable as exc:
+            print(f"sgcmg: error: {_one_line(exc)}", file=sys.stderr)
+            return EXIT_INPUT
+        kind = "native source (no binary: build it from sources/)" if args.sources_only else "native (no Python)"
     for key, text in warnings.items():
         _warn(key, text)
-    print(f"FMI 2.0 co-simulation FMU of the {p.drive.kind} servo ({p.source}) written to {path} "
+    print(f"FMI 2.0 co-simulation FMU, {kind}, of the {p.drive.kind} servo ({p.source}) written to {path} "
           f"in {time.perf_counter() - t0:.1f} s; one communication step = a whole number of "
           f"{1e6 / p.control.current_loop_rate:g} µs ticks")
     return EXIT_OK
@@ -541,12 +555,16 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--metrics", help="comma-separated metric names")
     sp.set_defaults(func=cmd_plot_sweep)
 
-    sp = sub.add_parser("fmu", help="write an FMI 2.0 co-simulation FMU of the servo")
+    sp = sub.add_parser("fmu", help="write an FMI 2.0 co-simulation FMU of the servo (native C)")
     _add_source(sp)
     sp.add_argument("--set", action="append", metavar="KEY=VALUE",
                     help="override a parameter, e.g. harmonic_drive.ratio=80")
     sp.add_argument("--out", required=True, help="the FMU file to write, e.g. servo.fmu")
     sp.add_argument("--overwrite", action="store_true", help="replace an existing file")
+    sp.add_argument("--sources-only", action="store_true",
+                    help="write the native unit's sources without a binary (for an importer that builds it)")
+    sp.add_argument("--python", action="store_true",
+                    help="the pythonfmu unit instead (needs sgcmg[fmu]; runs where Python and sgcmg are installed)")
     sp.set_defaults(func=cmd_fmu)
 
     kinds = ("friction", "torque_twist", "frequency_response", "tracking")

@@ -32,6 +32,9 @@ __all__ = [
     "UNSET",
     "Variable",
     "input_variables",
+    "mounting_variables",
+    "native_input_variables",
+    "native_output_variables",
     "output_variables",
     "overrides_from",
     "parameter_start",
@@ -58,6 +61,7 @@ UNITS: dict[str, tuple[dict[str, int], dict[str, float]]] = {
     "kg": ({"kg": 1}, {}),
     "kg.m2": ({"kg": 1, "m": 2}, {}),
     "N.m": ({"kg": 1, "m": 2, "s": -2}, {}),
+    "N.m.s": ({"kg": 1, "m": 2, "s": -1}, {}),
     "N.m/rad": ({"kg": 1, "m": 2, "s": -2, "rad": -1}, {}),
     "N.m.s/rad": ({"kg": 1, "m": 2, "s": -1, "rad": -1}, {}),
     "V/A": ({"kg": 1, "m": 2, "s": -3, "A": -2}, {}),
@@ -126,6 +130,35 @@ _INPUTS = {
     "base_rate_y": ("rad/s", "spacecraft angular velocity in {g0}, y"),
     "base_rate_z": ("rad/s", "spacecraft angular velocity in {g0}, z (the gimbal axis)"),
     "base_accel_z": ("rad/s2", "spacecraft angular acceleration about the gimbal axis (the J_g·ω̇_z torque)"),
+}
+
+
+#: The native unit's further inputs: the rest of the base's angular acceleration in {g0}.
+_NATIVE_INPUTS = {
+    "base_accel_x": ("rad/s2", "spacecraft angular acceleration in {g0}, x (enters the reaction torque only)"),
+    "base_accel_y": ("rad/s2", "spacecraft angular acceleration in {g0}, y (enters the reaction torque only)"),
+}
+
+#: The native unit's further outputs, by name: unit and description.  Each is computed at a communication
+#: point from the signals there and the inputs held over the last step.
+_NATIVE_OUTPUTS = {
+    **{f"unit_momentum_{a}": ("N.m.s", f"the unit's angular momentum H = A·ω + L·g + h·s relative to inertial "
+                                       f"space, {a}-component in {{g0}}") for a in "xyz"},
+    **{f"reaction_torque_{a}": ("N.m", f"the unit's torque on the base, −dH/dt|_base − ω × H, {a}-component in "
+                                       f"{{g0}}") for a in "xyz"},
+    **{f"unit_momentum_body_{a}": ("N.m.s", f"unit_momentum, {a}-component in the body frame (the mounting)")
+       for a in "xyz"},
+    **{f"reaction_torque_body_{a}": ("N.m", f"reaction_torque, {a}-component in the body frame (the mounting)")
+       for a in "xyz"},
+    **{f"unit_inertia_body_{c}": ("kg.m2", f"the unit's inertia A = J_t·1 + (J_s − J_t)·s·sᵀ + (J_g + J_m − "
+                                           f"J_t)·g·gᵀ in the body frame, {c} (to add to the body's)")
+       for c in ("xx", "yy", "zz", "xy", "xz", "yz")},
+}
+
+#: The mounting, in the body frame: settable parameters of the native unit until initialisation ends.
+_MOUNTING = {
+    "mounting.gimbal_axis": ((0.0, 0.0, 1.0), "gimbal axis g in the body frame, a unit vector"),
+    "mounting.spin_axis": ((1.0, 0.0, 0.0), "spin axis s0 at δ = 0 in the body frame, a unit vector ⟂ g"),
 }
 
 
@@ -251,3 +284,24 @@ def overrides_from(p: Params, values: dict) -> dict:
         else:
             overrides[var.key] = value
     return {k: v for k, v in overrides.items() if v != p.get(k)}
+
+
+def mounting_variables() -> list[tuple[Variable, float]]:
+    """The native unit's mounting parameters, one per component, with their start values (the identity:
+    the body frame is {g0})."""
+    out = []
+    for key, (start, text) in _MOUNTING.items():
+        for i, value in enumerate(start):
+            out.append((Variable(f"{key}[{i + 1}]", "Real", "parameter", None, f"{text}; component {i + 1}", key, i,
+                                 -1.0, 1.0), value))
+    return out
+
+
+def native_input_variables() -> list[Variable]:
+    """The native unit's inputs: those of :func:`input_variables`, and the base acceleration's x and y."""
+    return input_variables() + [Variable(n, "Real", "input", *v) for n, v in _NATIVE_INPUTS.items()]
+
+
+def native_output_variables() -> list[Variable]:
+    """The native unit's outputs: those of :func:`output_variables`, then momentum, reaction torque and inertia."""
+    return output_variables() + [Variable(n, "Real", "output", *v) for n, v in _NATIVE_OUTPUTS.items()]
