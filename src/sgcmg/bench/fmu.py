@@ -1,0 +1,148 @@
+"""``sgcmg bench`` figures of the native FMU: the cost of a communication step, and a whole run in FMPy.
+
+* ``fmu_step_us``: one ``fmi2DoStep`` of 0.5 ms (10 ticks of the geared seed servo, the seed sine's
+  command set before each step), called through ctypes on the unit's binary with no importer
+  around it, each call timed; median, 99th percentile and worst over 20 s (40 000 steps).  Beside
+  it the kernel's own 10 ticks (a 20 s :func:`sgcmg.simulate`'s kernel loop per tick, times 10)
+  and the ctypes overhead of a call that does nothing.
+* ``fmu_step_ratio``: the step's median over the kernel's 10 ticks.
+* ``fmu_fmpy_20s_s``: 20 s of the seed sine in FMPy's ``simulate_fmu`` at 0.5 ms (the command as an
+  input table), the native unit; with FMPy's own per-step overhead (the wall less the unit's
+  steps) and, when pythonfmu is installed, the Python unit's wall on the same run.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import statistics
+import tempfile
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from ..api import simulate
+from ..params import preset, with_overrides
+from ..sim.scenarios import Scenario
+
+__all__ = ["bench_fmu"]
+
+_LOGGER = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p)
+_ALLOC = ctypes.CFUNCTYPE(ctypes.c_void_p, ctypes.c_size_t, ctypes.c_size_t)
+_FREE = ctypes.CFUNCTYPE(None, ctypes.c_void_p)
+
+
+class _Callbacks(ctypes.Structure):
+    _fields_ = [("logger", _LOGGER), ("allocateMemory", _ALLOC), ("freeMemory", _FREE),
+                ("stepFinished", ctypes.c_void_p), ("componentEnvironment", ctypes.c_void_p)]
+
+
+def _commands(p, n_steps: int) -> np.ndarray:
+    speed_div = round(p.control.current_loop_rate / p.control.speed_loop_rate)
+    return Scenario.from_params(p.scenario).command(np.arange(n_steps) * speed_div / p.control.current_loop_rate)
+
+
+def _step_times(binary: Path, guid: str, vr_cmd: int, commands: np.ndarray, step: float) -> tuple[list, float]:
+    """(seconds of each fmi2DoStep, seconds of a ctypes call that does nothing) on the unit's binary."""
+    lib = ctypes.CDLL(str(binary))
+    libc = ctypes.CDLL(None)
+    libc.calloc.restype = ctypes.c_void_p
+    libc.calloc.argtypes = [ctypes.c_size_t, ctypes.c_size_t]
+    libc.free.argtypes = [ctypes.c_void_p]
+    callbacks = _Callbacks(_LOGGER(lambda *a: None), _ALLOC(libc.calloc), _FREE(libc.free), None, None)
+    lib.fmi2Instantiate.restype = ctypes.c_void_p
+    lib.fmi2Instantiate.argtypes = [ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p,
+                                    ctypes.POINTER(_Callbacks), ctypes.c_int, ctypes.c_int]
+    unit = lib.fmi2Instantiate(b"bench", 1, guid.encode(), b"", ctypes.byref(callbacks), 0, 0)
+    if not unit:
+        raise RuntimeError("the native unit did not instantiate")
+    c = ctypes.c_void_p(unit)
+    for name in ("fmi2EnterInitializationMode", "fmi2ExitInitializationMode"):
+        getattr(lib, name).argtypes = [ctypes.c_void_p]
+    lib.fmi2SetupExperiment.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_double, ctypes.c_double,
+                                        ctypes.c_int, ctypes.c_double]
+    lib.fmi2SetReal.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
+                                ctypes.POINTER(ctypes.c_double)]
+    lib.fmi2DoStep.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
+    lib.fmi2FreeInstance.argtypes = [ctypes.c_void_p]
+    lib.fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0)
+    lib.fmi2EnterInitializationMode(c)
+    lib.fmi2ExitInitializationMode(c)
+    vr = (ctypes.c_uint * 1)(vr_cmd)
+    value = (ctypes.c_double * 1)()
+    do_step, set_real, clock = lib.fmi2DoStep, lib.fmi2SetReal, time.perf_counter
+    times = []
+    for k, cmd in enumerate(commands):
+        value[0] = cmd
+        set_real(c, vr, 1, value)
+        t0 = clock()
+        status = do_step(c, k * step, step, 1)
+        times.append(clock() - t0)
+        if status != 0:
+            raise RuntimeError(f"fmi2DoStep returned {status} at step {k}")
+    lib.fmi2FreeInstance(c)
+    nothing = lib.fmi2GetTypesPlatform
+    t0 = clock()
+    for _ in range(10000):
+        nothing()
+    return times, (clock() - t0) / 10000
+
+
+def bench_fmu(s: dict, figure) -> dict:
+    """The native unit's step cost against the kernel's, and 20 s of the seed sine in FMPy (see the module)."""
+    from fmpy import read_model_description, simulate_fmu  # deferred: FMPy is a dev dependency
+
+    from ..fmu import build_fmu, build_native_fmu
+
+    p = with_overrides(preset("seed-harmonic"), {"scenario.name": "sine"})
+    duration, step = p.scenario.duration, 1.0 / p.control.speed_loop_rate
+    n = round(duration / step)
+    commands = _commands(p, n + 1)
+    out: dict = {}
+    with tempfile.TemporaryDirectory(prefix="sgcmg-bench-fmu-") as tmp:
+        native, _ = build_native_fmu(p, Path(tmp) / "native.fmu")
+        md = read_model_description(str(native))
+        vr_cmd = next(v.valueReference for v in md.modelVariables if v.name == "gimbal_rate_cmd")
+        with zipfile.ZipFile(native) as zf:
+            zf.extractall(Path(tmp) / "native")
+        binary = Path(tmp) / "native" / "binaries" / "linux64" / "SgcmgServo.so"
+        simulate(p, 0.1)
+        run = simulate(p)
+        kernel_10_ticks = run.stats["wall_time"] / run.stats["ticks"] * 10
+        steps, overhead = [], 0.0
+        for _ in range(s.get("fmu_reps", 3)):
+            times, overhead = _step_times(binary, md.guid, vr_cmd, commands[:n], step)
+            steps.append(times)
+        per_rep = [statistics.median(t) for t in steps]
+        every = np.concatenate(steps)
+        out["fmu_step_us"] = figure([m * 1e6 for m in per_rep], "µs", step_s=step, ticks_per_step=10,
+                                    p99_us=float(np.percentile(every, 99)) * 1e6, worst_us=float(every.max()) * 1e6,
+                                    steps_per_rep=n, ctypes_call_us=overhead * 1e6,
+                                    kernel_10_ticks_us=kernel_10_ticks * 1e6,
+                                    timed="each fmi2DoStep through ctypes on the binary, no importer")
+        out["fmu_step_ratio"] = figure([m / kernel_10_ticks for m in per_rep], "x",
+                                       against="the kernel's 10 ticks (20 s simulate(), kernel loop per tick × 10)")
+        table = np.array(list(zip(np.arange(n + 1) * step, commands)),
+                         dtype=[("time", float), ("gimbal_rate_cmd", float)])
+
+        def fmpy_wall(path):
+            t0 = time.perf_counter()
+            simulate_fmu(str(path), stop_time=duration, output_interval=step, input=table, output=["gimbal_rate"])
+            return time.perf_counter() - t0
+
+        walls = [fmpy_wall(native) for _ in range(s.get("fmu_reps", 3))]
+        unit_s = statistics.median([sum(t) for t in steps])
+        detail = {"duration_s": duration, "step_s": step, "native_steps_s": unit_s,
+                  "fmpy_overhead_us_per_step": (statistics.median(walls) - unit_s) / n * 1e6}
+        try:
+            python_unit, _ = build_fmu(p, Path(tmp) / "python.fmu")
+        except RuntimeError as exc:  # pythonfmu (the fmu extra) is not installed
+            detail["python_unit"] = f"not measured: {exc}"
+        else:
+            fmpy_wall(python_unit)  # loads the kernel from numba's cache
+            python_wall = fmpy_wall(python_unit)
+            detail["python_unit_s"] = python_wall
+            detail["speedup_over_python_unit"] = python_wall / statistics.median(walls)
+        out["fmu_fmpy_20s_s"] = figure(walls, "s", **detail)
+    return out
