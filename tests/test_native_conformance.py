@@ -26,8 +26,11 @@ import numpy as np
 import pytest
 
 from sgcmg.analysis.metrics import compute_metrics
+from sgcmg.control.filters import notch_biquad
 from sgcmg.fmu.cbuild import CompilerMissing, compile_library, find_compiler
 from sgcmg.fmu.cgen import NATIVE_DIR, layout_header, write_sources
+from sgcmg.models import friction, gimbal, harmonic_drive, pmsm
+from sgcmg.models.sensors import quantise
 from sgcmg.params import preset, with_overrides
 from sgcmg.sim import layout
 from sgcmg.sim.array_kernel import gimbal_accelerations
@@ -77,6 +80,17 @@ def native(tmp_path_factory):
     lib.sgcmg_supported.argtypes = [_VP, ctypes.c_char_p, ctypes.c_int]
     lib.sgcmg_supported.restype = ctypes.c_int
     return lib
+
+
+@pytest.fixture(scope="session")
+def laws(tmp_path_factory):
+    """The native servo built with its laws exported (``SGCMG_EXPORT_LAWS``), for law-by-law tests."""
+    if find_compiler() is None:
+        pytest.skip("no C compiler ($CC, cc, gcc or clang) to build the native servo")
+    folder = tmp_path_factory.mktemp("native_laws")
+    path = compile_library(write_sources(folder / "sources"), folder / "libsgcmg_laws.so",
+                           defines=("SGCMG_EXPORT_LAWS",))
+    return ctypes.CDLL(str(path))
 
 
 def _ptr(a):
@@ -212,6 +226,20 @@ def test_the_c_core_names_no_column_by_number():
     assert not found, found
 
 
+def test_the_c_core_keeps_no_state_and_includes_only_the_c_library_it_may():
+    # Reentrant: no file-scope variable (every file-scope declaration is a function, a type or a macro),
+    # and only <math.h>, <stdint.h>, <string.h> besides its own headers.
+    for name in ("sgcmg_servo.c", "sgcmg_servo.h"):
+        text = (NATIVE_DIR / name).read_text()
+        includes = set(re.findall(r"^#include\s+([<\"][^>\"]+[>\"])", text, re.MULTILINE))
+        assert includes <= {"<math.h>", "<stdint.h>", "<string.h>", '"sgcmg_servo.h"', '"sgcmg_layout.h"'}, includes
+        assert not re.search(r"\b(malloc|calloc|realloc|free|printf|fopen)\s*\(", text)
+        top = [ln for ln in text.splitlines() if ln and not ln[0].isspace()
+               and ln.split()[0] in ("static", "SGCMG_LAW", "double", "int", "int64_t", "const")]
+        assert all("(" in ln for ln in top), [ln for ln in top if "(" not in ln]
+    assert re.findall(r"^static const int \w+\[", layout_header(), re.MULTILINE)  # read-only tables only
+
+
 def test_write_sources_writes_the_header_and_the_c_files(tmp_path):
     files = write_sources(tmp_path)
     assert [f.name for f in files] == ["sgcmg_layout.h", "sgcmg_servo.h", "sgcmg_servo.c"]
@@ -267,6 +295,8 @@ OPTIONS = {
     "ripple": dict(motor__ripple_fraction=0.02),
     "twist-ff-linear": dict(compensation__twist_feedforward=1.0),
     "twist-ff-hysteretic": dict(compensation__twist_feedforward=1.0, compensation__twist_model="hysteretic"),
+    "twist-ff-reversals": dict(compensation__twist_feedforward=1.0, compensation__twist_model="hysteretic",
+                               scenario__period=0.05),
     "twist-ff-no-lead": dict(compensation__twist_feedforward=0.9, compensation__twist_model="hysteretic",
                              compensation__feedforward_lead=0.0, compensation__twist_rate_limit=0.0),
     "dual-loop": dict(control__feedback="dual"),
@@ -357,6 +387,102 @@ def test_chunked_runs_carry_the_state(native):
 
 
 _COG_KW = {"motor__cogging_torque": 0.02, "compensation__strategy": "dob"}
+
+
+# --- law by law -------------------------------------------------------------------------------------
+
+_RNG_SEED = 20240611
+_N_DRAWS = 400
+
+
+def _draws(*columns):
+    """Argument tuples: every combination of the fixed choices (tuples) with uniform draws in the
+    (lo, hi) ranges (lists), _N_DRAWS of them, from a fixed seed."""
+    rng = np.random.default_rng(_RNG_SEED)
+    out = []
+    for _ in range(_N_DRAWS):
+        out.append(tuple(float(rng.choice(c)) if isinstance(c, tuple) else float(rng.uniform(*c))
+                         for c in columns))
+    return out
+
+
+_SEED_HD = dict(k1=6340.0, k_st=76.0)
+#: (C name, Python law, number of outputs, argument tuples, relative tolerance, absolute tolerance).
+LAWS = [
+    ("quantise", quantise, 1, _draws([-10.0, 10.0], (0.0, 2 * math.pi / 2**17, 2 * math.pi / 2**12)), 0.0, 0.0),
+    ("sat_sign", friction.sat_sign, 1, _draws([-3e-4, 3e-4], (1e4, 1e2)), 0.0, 0.0),
+    ("coulomb_viscous", friction.coulomb_viscous, 1, _draws([-0.1, 0.1], (0.46, 0.0), (0.05,), (1e4,)),
+     1e-14, 1e-18),
+    ("stribeck_shape", friction.stribeck_shape, 1, _draws([-40.0, 40.0], (10.0, 0.5), (1.0, 2.0, 0.7, 1.5)),
+     1e-14, 1e-300),
+    ("stribeck_torque", friction.stribeck_torque, 1,
+     _draws([-3.0, 3.0], (0.046,), (0.03, 0.06), (10.0,), (1.0, 2.0, 0.7), (2e-4,), (1e2,)), 1e-14, 1e-18),
+    ("dahl_rate", friction.dahl_rate, 1,
+     _draws([-0.6, 0.6], [-0.1, 0.1], (0.0, 1 / 0.46), (3000.0,), (1.0, 1.5, 0.6)), 1e-13, 1e-15),
+    ("dahl_after", friction.dahl_after, 1,
+     _draws([-0.46, 0.46], [-0.05, 0.05], (5e-4, 0.0, 1.0), (0.46,), (1 / 0.46, 0.0), (3000.0,),
+            (1.0, 1.5, 0.6)), 1e-13, 1e-15),
+    ("flexspline_torque", harmonic_drive.flexspline_torque, 1,
+     _draws([-2e-4, 2e-4], [-2e-4, 2e-4], (6340.0,), (0.0, 76.0), (0.5, 0.7, 1.0), (1e4,)), 1e-13, 1e-16),
+    ("branch_turning_twist", harmonic_drive.branch_turning_twist, 1,
+     _draws((6340.0, 1000.0), (0.0, 76.0, 300.0), (0.5, 0.7, 1.0)), 1e-14, 0.0),
+    ("twist_under_torque", harmonic_drive.twist_under_torque, 1,
+     # Both branches, the jump of a load reversal, and (band 10 rad/s, long dt) the creep that reaches T/K1.
+     _draws([-2e-4, 2e-4], [-1.0, 1.0], (0.0, 5e-4), (_SEED_HD["k1"],), (_SEED_HD["k_st"],), (0.5, 0.7), (1e4,))
+     + _draws([-6e-5, 6e-5], [-0.3, 0.3], (0.0, 5e-4, 0.1), (_SEED_HD["k1"],), (_SEED_HD["k_st"],), (0.5, 0.7),
+              (1e4, 10.0)), 1e-11, 1e-16),
+    ("three_slope_torque", harmonic_drive.three_slope_torque, 1,
+     _draws([-1e-3, 1e-3], [-1.0, 1.0], (6340.0,), (9000.0,), (12000.0,), (0.5,), (2.0, 0.2), (2.9e-4, 0.0)),
+     1e-13, 1e-15),
+    ("dahl_flexspline_torque", harmonic_drive.dahl_flexspline_torque, 1,
+     _draws([-1e-4, 1e-4], [-0.9, 0.9], (6340.0,)), 1e-14, 1e-16),
+    ("current_rates", pmsm.current_rates, 2,
+     _draws([-3.0, 3.0], [-3.0, 3.0], [-24.0, 24.0], [-24.0, 24.0], [-500.0, 500.0], (1.2,), (2e-3,), (2.5e-3,),
+            (500.0,), (400.0,), (0.05,)), 1e-12, 1e-9),
+    ("electromagnetic_torque", pmsm.electromagnetic_torque, 1,
+     _draws([-3.0, 3.0], [-3.0, 3.0], (4.0,), (0.05,), (2e-3,), (2.5e-3,), (1.5, 1.0)), 1e-13, 1e-16),
+    ("ripple_torque", pmsm.ripple_torque, 1, _draws([-1.0, 1.0], [-50.0, 50.0], (4.0,), (0.0, 0.02), (6.0,)),
+     1e-12, 1e-16),
+    ("sincos_small", pmsm.sincos_small, 2, _draws([-0.1, 0.1]), 1e-15, 1e-17),
+    ("base_coupling_torque", gimbal.base_coupling_torque, 1,
+     _draws([-3.0, 3.0], [-0.02, 0.02], [-0.02, 0.02], [-0.01, 0.01], (0.3,), (0.1,), (50.0,)), 1e-12, 1e-15),
+    ("output_torque", gimbal.output_torque, 1, _draws((50.0,), [-0.2, 0.2], [-0.02, 0.02]), 1e-14, 1e-15),
+    ("notch_biquad", notch_biquad, 5, _draws([1.0, 800.0], (0.025, 0.0), (0.25,), (5e-4,)), 1e-12, 1e-14),
+]
+
+
+def _cogging_draws():
+    rng = np.random.default_rng(_RNG_SEED)
+    out = []
+    for _ in range(_N_DRAWS):
+        theta_ref = rng.uniform(-3.0, 3.0)
+        theta = theta_ref + rng.choice([rng.uniform(-3e-3, 3e-3), rng.uniform(-0.1, 0.1)])
+        n = float(rng.choice([24.0, 1.0]))
+        out.append((theta, theta_ref, math.sin(n * theta_ref), math.cos(n * theta_ref), n))
+    return out
+
+
+LAWS.append(("cogging_phase", pmsm.cogging_phase, 2, _cogging_draws(), 1e-14, 1e-15))
+
+
+@pytest.mark.parametrize(("name", "law", "n_out", "draws", "rtol", "atol"), LAWS, ids=[law[0] for law in LAWS])
+def test_each_law_matches_its_python_twin(laws, name, law, n_out, draws, rtol, atol):
+    f = getattr(laws, name)
+    n_in = len(draws[0])
+    f.argtypes = [ctypes.c_double] * n_in + ([] if n_out == 1 else [ctypes.POINTER(ctypes.c_double)] * n_out)
+    f.restype = ctypes.c_double if n_out == 1 else None
+    for args in draws:
+        want = law(*args)
+        if n_out == 1:
+            got = f(*args)
+            want = (want,)
+            got = (got,)
+        else:
+            outs = [ctypes.c_double() for _ in range(n_out)]
+            f(*args, *(ctypes.byref(o) for o in outs))
+            got = tuple(o.value for o in outs)
+        for g, w in zip(got, want):
+            assert abs(g - w) <= rtol * abs(w) + atol, (name, args, g, w)
 
 
 # --- divergence --------------------------------------------------------------------------------------

@@ -64,7 +64,7 @@ def compile_flags() -> list[str]:
     return flags
 
 
-def compile_library(sources: list[Path], out: Path, include_dirs=()) -> Path:
+def compile_library(sources: list[Path], out: Path, include_dirs=(), defines=()) -> Path:
     """Compile C sources into the shared library ``out`` (``-std=c99 -O2 -fPIC -shared -lm``).
 
     Parameters
@@ -76,6 +76,9 @@ def compile_library(sources: list[Path], out: Path, include_dirs=()) -> Path:
         The library to write (``.so`` on Linux, ``.dylib`` on macOS, by the caller's choice of name).
     include_dirs : sequence of path
         Extra folders for ``#include``.
+    defines : sequence of str
+        Preprocessor macros (``NAME`` or ``NAME=value``), passed as ``-D``; the native servo takes
+        ``SGCMG_EXPORT_LAWS`` to export its laws for a test.
 
     Returns
     -------
@@ -101,7 +104,8 @@ def compile_library(sources: list[Path], out: Path, include_dirs=()) -> Path:
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     dirs = list(dict.fromkeys([*(str(Path(d)) for d in include_dirs), *(str(s.parent) for s in sources)]))
-    cmd = [*cc.split(), *compile_flags(), *(f"-I{d}" for d in dirs), *(str(s) for s in c_files),
+    cmd = [*cc.split(), *compile_flags(), *(f"-D{m}" for m in defines), *(f"-I{d}" for d in dirs),
+           *(str(s) for s in c_files),
            "-o", str(out), "-lm"]
     try:
         run = subprocess.run(cmd, capture_output=True, text=True, check=False)

@@ -21,6 +21,14 @@
 /* math.pi (M_PI is not part of C99). */
 #define SGCMG_PI 3.14159265358979323846
 
+/* The laws (one per function of models/ and control/filters.py) are file-local; a build with
+   -DSGCMG_EXPORT_LAWS exports them, so that a test can call each against its Python twin. */
+#ifdef SGCMG_EXPORT_LAWS
+#define SGCMG_LAW
+#else
+#define SGCMG_LAW static
+#endif
+
 /* (theta_ref, sin, cos of n*theta_ref): the carried cogging reference (sim.plant.cogging_reference). */
 typedef struct {
     double theta;
@@ -31,7 +39,7 @@ typedef struct {
 /* ---------------------------------------------------------------- laws: models/sensors.py */
 
 /* models.sensors.quantise */
-static double quantise(double angle, double lsb)
+SGCMG_LAW double quantise(double angle, double lsb)
 {
     if (lsb == 0.0)
         return angle;
@@ -41,7 +49,7 @@ static double quantise(double angle, double lsb)
 /* ---------------------------------------------------------------- laws: models/friction.py */
 
 /* models.friction.sat_sign: clip(v*inv_band, -1, 1) */
-static double sat_sign(double v, double inv_band)
+SGCMG_LAW double sat_sign(double v, double inv_band)
 {
     double t = v * inv_band;
     t = (t > -1.0) ? t : -1.0;
@@ -49,13 +57,13 @@ static double sat_sign(double v, double inv_band)
 }
 
 /* models.friction.coulomb_viscous */
-static double coulomb_viscous(double v, double coulomb, double viscous, double inv_band)
+SGCMG_LAW double coulomb_viscous(double v, double coulomb, double viscous, double inv_band)
 {
     return coulomb * sat_sign(v, inv_band) + viscous * v;
 }
 
 /* models.friction.stribeck_shape */
-static double stribeck_shape(double w, double inv_w_s, double eps)
+SGCMG_LAW double stribeck_shape(double w, double inv_w_s, double eps)
 {
     double r = fabs(w) * inv_w_s;
     if (eps != 1.0)
@@ -65,7 +73,7 @@ static double stribeck_shape(double w, double inv_w_s, double eps)
 }
 
 /* models.friction.stribeck_torque */
-static double stribeck_torque(double w, double t_c, double t_s, double inv_w_s, double eps, double k_v,
+SGCMG_LAW double stribeck_torque(double w, double t_c, double t_s, double inv_w_s, double eps, double k_v,
                               double inv_band)
 {
     double shape = stribeck_shape(w, inv_w_s, eps);
@@ -73,7 +81,7 @@ static double stribeck_torque(double w, double t_c, double t_s, double inv_w_s, 
 }
 
 /* models.friction.dahl_rate */
-static double dahl_rate(double t_dahl, double v, double inv_k_c, double sigma, double lam)
+SGCMG_LAW double dahl_rate(double t_dahl, double v, double inv_k_c, double sigma, double lam)
 {
     double s, z;
     if (inv_k_c == 0.0)
@@ -88,7 +96,7 @@ static double dahl_rate(double t_dahl, double v, double inv_k_c, double sigma, d
 }
 
 /* models.friction.dahl_after */
-static double dahl_after(double z, double v, double dt, double k_c, double inv_k_c, double sigma, double lam)
+SGCMG_LAW double dahl_after(double z, double v, double dt, double k_c, double inv_k_c, double sigma, double lam)
 {
     double s, a, u0, u, base;
     if (inv_k_c == 0.0 || v == 0.0)
@@ -112,7 +120,7 @@ static double dahl_after(double z, double v, double dt, double k_c, double inv_k
 /* ---------------------------------------------------------------- laws: models/harmonic_drive.py */
 
 /* models.harmonic_drive.flexspline_torque */
-static double flexspline_torque(double dtheta, double dtheta_rate, double k1, double k_st, double alpha,
+SGCMG_LAW double flexspline_torque(double dtheta, double dtheta_rate, double k1, double k_st, double alpha,
                                 double inv_band)
 {
     double t = k1 * dtheta;
@@ -125,7 +133,7 @@ static double flexspline_torque(double dtheta, double dtheta_rate, double k1, do
 }
 
 /* models.harmonic_drive.branch_turning_twist */
-static double branch_turning_twist(double k1, double k_st, double alpha)
+SGCMG_LAW double branch_turning_twist(double k1, double k_st, double alpha)
 {
     if (alpha >= 1.0 || k_st == 0.0)
         return 0.0;
@@ -133,7 +141,7 @@ static double branch_turning_twist(double k1, double k_st, double alpha)
 }
 
 /* models.harmonic_drive.branch_root */
-static double branch_root(double torque, double lo, double hi, double k1, double k_st, double alpha,
+SGCMG_LAW double branch_root(double torque, double lo, double hi, double k1, double k_st, double alpha,
                           double direction)
 {
     int i;
@@ -148,7 +156,7 @@ static double branch_root(double torque, double lo, double hi, double k1, double
 }
 
 /* models.harmonic_drive.twist_under_torque */
-static double twist_under_torque(double dtheta, double torque, double dt, double k1, double k_st, double alpha,
+SGCMG_LAW double twist_under_torque(double dtheta, double torque, double dt, double k1, double k_st, double alpha,
                                  double inv_band)
 {
     double r = torque - k1 * dtheta;
@@ -176,7 +184,7 @@ static double twist_under_torque(double dtheta, double torque, double dt, double
 }
 
 /* models.harmonic_drive.three_slope_torque */
-static double three_slope_torque(double dtheta, double branch, double k1, double k2, double k3, double t1,
+SGCMG_LAW double three_slope_torque(double dtheta, double branch, double k1, double k2, double k3, double t1,
                                  double t2, double loss)
 {
     double x = dtheta + 0.5 * loss * branch;
@@ -195,7 +203,7 @@ static double three_slope_torque(double dtheta, double branch, double k1, double
 }
 
 /* models.harmonic_drive.dahl_flexspline_torque */
-static double dahl_flexspline_torque(double dtheta, double z, double k)
+SGCMG_LAW double dahl_flexspline_torque(double dtheta, double z, double k)
 {
     return k * dtheta + z;
 }
@@ -203,7 +211,7 @@ static double dahl_flexspline_torque(double dtheta, double z, double k)
 /* ---------------------------------------------------------------- laws: models/pmsm.py */
 
 /* models.pmsm.current_rates */
-static void current_rates(double i_d, double i_q, double u_d, double u_q, double w_e, double r_s, double l_d,
+SGCMG_LAW void current_rates(double i_d, double i_q, double u_d, double u_q, double w_e, double r_s, double l_d,
                           double l_q, double inv_ld, double inv_lq, double psi_f, double *di_d, double *di_q)
 {
     *di_d = (u_d - r_s * i_d + w_e * l_q * i_q) * inv_ld;
@@ -211,14 +219,14 @@ static void current_rates(double i_d, double i_q, double u_d, double u_q, double
 }
 
 /* models.pmsm.electromagnetic_torque */
-static double electromagnetic_torque(double i_d, double i_q, double p_n, double psi_f, double l_d, double l_q,
+SGCMG_LAW double electromagnetic_torque(double i_d, double i_q, double p_n, double psi_f, double l_d, double l_q,
                                      double k)
 {
     return k * p_n * (psi_f * i_q + (l_d - l_q) * i_d * i_q);
 }
 
 /* models.pmsm.ripple_torque */
-static double ripple_torque(double t_e, double theta_m, double p_n, double ripple_frac, double ripple_order)
+SGCMG_LAW double ripple_torque(double t_e, double theta_m, double p_n, double ripple_frac, double ripple_order)
 {
     if (ripple_frac == 0.0)
         return 0.0;
@@ -229,7 +237,7 @@ static double ripple_torque(double t_e, double theta_m, double p_n, double rippl
 #define SERIES_LIMIT 0.1
 
 /* models.pmsm.sincos_small */
-static void sincos_small(double d, double *sin_d, double *cos_d)
+SGCMG_LAW void sincos_small(double d, double *sin_d, double *cos_d)
 {
     double d2 = d * d;
     *sin_d = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0))));
@@ -237,7 +245,7 @@ static void sincos_small(double d, double *sin_d, double *cos_d)
 }
 
 /* models.pmsm.cogging_phase: (sin, cos) of n*theta_m from those at theta_ref */
-static void cogging_phase(double theta_m, double theta_ref, double sin_ref, double cos_ref, double cog_periods,
+SGCMG_LAW void cogging_phase(double theta_m, double theta_ref, double sin_ref, double cos_ref, double cog_periods,
                           double *s, double *c)
 {
     double d = cog_periods * (theta_m - theta_ref);
@@ -255,7 +263,7 @@ static void cogging_phase(double theta_m, double theta_ref, double sin_ref, doub
 /* ---------------------------------------------------------------- laws: models/gimbal.py */
 
 /* models.gimbal.base_coupling_torque */
-static double base_coupling_torque(double delta, double w_x, double w_y, double dw_z, double j_g,
+SGCMG_LAW double base_coupling_torque(double delta, double w_x, double w_y, double dw_z, double j_g,
                                    double js_minus_jt, double h)
 {
     double c = cos(delta);
@@ -266,7 +274,7 @@ static double base_coupling_torque(double delta, double w_x, double w_y, double 
 }
 
 /* models.gimbal.output_torque */
-static double output_torque(double h, double delta_rate, double w_z)
+SGCMG_LAW double output_torque(double h, double delta_rate, double w_z)
 {
     return h * (delta_rate + w_z);
 }
@@ -274,7 +282,7 @@ static double output_torque(double h, double delta_rate, double w_z)
 /* ---------------------------------------------------------------- laws: control/filters.py */
 
 /* control.filters.notch_biquad: b[0..2], a[1..2] of the notch at f0 (Hz), Tustin pre-warped */
-static void notch_biquad(double f0, double zeta_z, double zeta_p, double ts, double *nb0, double *nb1,
+SGCMG_LAW void notch_biquad(double f0, double zeta_z, double zeta_p, double ts, double *nb0, double *nb1,
                          double *nb2, double *na1, double *na2)
 {
     double w0 = 2.0 * SGCMG_PI * f0;
@@ -595,7 +603,7 @@ static double lost_motion_reference(double *c, const double *p, double cmd, doub
 /* ---------------------------------------------------------------- controllers: sim/controllers.py */
 
 /* sim.controllers.schedule_lookup: notch centre (Hz) at load torque |v| */
-static double schedule_lookup(double v, const double *p)
+SGCMG_LAW double schedule_lookup(double v, const double *p)
 {
     double a = fabs(v);
     int i;
