@@ -20,6 +20,7 @@ import ctypes
 import math
 import platform
 import re
+import subprocess
 import time
 
 import numpy as np
@@ -238,6 +239,16 @@ def test_the_c_core_keeps_no_state_and_includes_only_the_c_library_it_may():
                and ln.split()[0] in ("static", "SGCMG_LAW", "double", "int", "int64_t", "const")]
         assert all("(" in ln for ln in top), [ln for ln in top if "(" not in ln]
     assert re.findall(r"^static const int \w+\[", layout_header(), re.MULTILINE)  # read-only tables only
+
+
+def test_the_c_core_compiles_without_warnings(tmp_path):
+    cc = find_compiler()
+    if cc is None:
+        pytest.skip("no C compiler")
+    src = write_sources(tmp_path)
+    run = subprocess.run([*cc.split(), "-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Wshadow", "-Werror",
+                          "-fsyntax-only", f"-I{tmp_path}", str(src[-1])], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
 
 
 def test_write_sources_writes_the_header_and_the_c_files(tmp_path):

@@ -889,11 +889,14 @@ static int servo_period(double *c, double *x, const double *p, cog_ref *ref, int
 }
 
 /* sim.kernel.run_case */
-int sgcmg_run_case(const double *p, double *xs, double *c, const double *cmd, const double *base,
+int sgcmg_run_case(const double *p_row, double *xs, double *c, const double *cmd, const double *base,
                    const double *inj, int64_t n_ticks, double *out, int64_t *status)
 {
-    int64_t speed_div = (int64_t)p[P_SPEED_DIV];
-    int64_t save_div = (int64_t)p[P_SAVE_DIV];
+    /* A private copy of the packed row, as the Python kernel's packed tuple: the compiler then knows
+       that no store to c, x or out changes a parameter, and keeps them out of memory round trips. */
+    double p[SGCMG_NP];
+    int64_t speed_div = (int64_t)p_row[P_SPEED_DIV];
+    int64_t save_div = (int64_t)p_row[P_SAVE_DIV];
     int moving_base = base != NULL;
     int injecting = inj != NULL;
     int64_t tick0 = (int64_t)c[C_TICK];
@@ -903,6 +906,7 @@ int sgcmg_run_case(const double *p, double *xs, double *c, const double *cmd, co
     int64_t n_saved = 0;
     int64_t done = 0;
     int64_t j = 0; /* speed sample within the chunk */
+    memcpy(p, p_row, sizeof p);
     memcpy(x, xs, sizeof x);
     ref.theta = c[C_COG_REF_THETA];
     ref.s = c[C_COG_REF_SIN];

@@ -21,6 +21,9 @@ extern "C" {
    w_z, dw_z per speed sample) or NULL for a base that does not move; inj[n_speed] or NULL; out: rows of
    SGCMG_NS doubles, one per saved sample (as many as multiples of save_div among the chunk's ticks), may be
    NULL only if none is due; status[SGCMG_NSTATUS] as the Python status row. Returns status[0]. */
+/* status is written only on a stop, as in Python: zero it before the first call, and after a stop
+   restore xs and c before calling again. A chunk may start and end at any tick; the speed and saved
+   samples stay on the multiples of speed_div and save_div of the tick clock c[C_TICK]. */
 int sgcmg_run_case(const double *p, double *xs, double *c, const double *cmd, const double *base,
                    const double *inj, int64_t n_ticks, double *out, int64_t *status);
 
