@@ -24,6 +24,9 @@ Adding a plant state
     5. ``integrators``: ``_axpy``, ``rk4_step`` and ``heun_step``, field by field.
     6. ``pack.initial_state``: its value at t = 0.
     7. A saved signal of the same name (below), so that runs, arrays and the FMU show it.
+    8. The native port ``fmu/native/sgcmg_servo.c``: its rate in ``plant_rhs`` (its index macro
+       comes with the generated header, :func:`sgcmg.fmu.cgen.layout_header`);
+       ``tests/test_native_conformance.py`` fails until the C matches.
 
 Adding a signal
     1. ``layout.Signals``: the field (SI).
@@ -32,14 +35,17 @@ Adding a signal
        a signal without one).
     4. An array run shows a servo signal only when ``array_layout.SERVO_COLUMNS`` and
        ``array_kernel._save_row`` name it.
+    5. The native port's ``save_sample`` (``fmu/native/sgcmg_servo.c``) writes it too.
 
 Adding a host of the servo period (a Basilisk module, another kernel)
     1. Hold the unit's packed tuple (``kernel.packed``, or ``array_kernel.packed_row``
        for a row of a table), its plant state (``plant.load_state``), its controller row
        ``c`` and the cogging reference carried in ``c``.
     2. Call ``kernel.servo_period`` once per speed sample (or for the ticks up to the next
-       one); never restate its sequence.  Advance ``c[CTRL.tick]`` and write the state and
-       reference back (``plant.store_state``) only when it returns ``ok``.
+       one); never restate its sequence (the C port, ``fmu/native/sgcmg_servo.c``, is the one
+       other statement of it, pinned to this one by ``tests/test_native_conformance.py``).
+       Advance ``c[CTRL.tick]`` and write the state and reference back (``plant.store_state``)
+       only when it returns ``ok``.
     3. On a stop, report the status row it wrote (code, tick of the stop, tick of the
        state returned) with ``failure.failure_message`` or ``failure.stop_description``;
        the state it returns is the last finite one.
