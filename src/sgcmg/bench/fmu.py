@@ -3,8 +3,9 @@
 * ``fmu_step_us``: one ``fmi2DoStep`` of 0.5 ms (10 ticks of the geared seed servo, the seed sine's
   command set before each step), called through ctypes on the unit's binary with no importer
   around it, each call timed; median, 99th percentile and worst over 20 s (40 000 steps).  Beside
-  it the kernel's own 10 ticks (a 20 s :func:`sgcmg.simulate`'s kernel loop per tick, times 10)
-  and the ctypes overhead of a call that does nothing.
+  it the kernel's own 10 ticks (a 20 s :func:`sgcmg.simulate`'s kernel loop per tick, times 10),
+  the ctypes overhead of a call that does nothing, and one ``fmi2GetReal`` of every output after a
+  step (the unit computes its outputs on that first read).
 * ``fmu_step_ratio``: the step's median over the kernel's 10 ticks.
 * ``fmu_fmpy_20s_s``: 20 s of the seed sine in FMPy's ``simulate_fmu`` at 0.5 ms (the command as an
   input table), the native unit; with FMPy's own per-step overhead (the wall less the unit's
@@ -23,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..api import simulate
+from ..fmu import build_fmu, build_native_fmu
 from ..params import preset, with_overrides
 from ..sim.scenarios import Scenario
 
@@ -43,8 +45,10 @@ def _commands(p, n_steps: int) -> np.ndarray:
     return Scenario.from_params(p.scenario).command(np.arange(n_steps) * speed_div / p.control.current_loop_rate)
 
 
-def _step_times(binary: Path, guid: str, vr_cmd: int, commands: np.ndarray, step: float) -> tuple[list, float]:
-    """(seconds of each fmi2DoStep, seconds of a ctypes call that does nothing) on the unit's binary."""
+def _step_times(binary: Path, guid: str, vr_cmd: int, outputs: list[int], commands: np.ndarray,
+                step: float) -> tuple[list, list, float]:
+    """(seconds of each fmi2DoStep, seconds of each read of every output after it, seconds of a ctypes call
+    that does nothing) on the unit's binary."""
     lib = ctypes.CDLL(str(binary))
     libc = ctypes.CDLL(None)
     libc.calloc.restype = ctypes.c_void_p
@@ -65,20 +69,26 @@ def _step_times(binary: Path, guid: str, vr_cmd: int, commands: np.ndarray, step
     lib.fmi2SetReal.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
                                 ctypes.POINTER(ctypes.c_double)]
     lib.fmi2DoStep.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
+    lib.fmi2GetReal.argtypes = lib.fmi2SetReal.argtypes
     lib.fmi2FreeInstance.argtypes = [ctypes.c_void_p]
     lib.fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0)
     lib.fmi2EnterInitializationMode(c)
     lib.fmi2ExitInitializationMode(c)
     vr = (ctypes.c_uint * 1)(vr_cmd)
     value = (ctypes.c_double * 1)()
-    do_step, set_real, clock = lib.fmi2DoStep, lib.fmi2SetReal, time.perf_counter
-    times = []
+    read = (ctypes.c_uint * len(outputs))(*outputs)
+    got = (ctypes.c_double * len(outputs))()
+    do_step, set_real, get_real, clock = lib.fmi2DoStep, lib.fmi2SetReal, lib.fmi2GetReal, time.perf_counter
+    times, reads = [], []
     for k, cmd in enumerate(commands):
         value[0] = cmd
         set_real(c, vr, 1, value)
         t0 = clock()
         status = do_step(c, k * step, step, 1)
-        times.append(clock() - t0)
+        t1 = clock()
+        get_real(c, read, len(outputs), got)
+        reads.append(clock() - t1)
+        times.append(t1 - t0)
         if status != 0:
             raise RuntimeError(f"fmi2DoStep returned {status} at step {k}")
     lib.fmi2FreeInstance(c)
@@ -86,14 +96,12 @@ def _step_times(binary: Path, guid: str, vr_cmd: int, commands: np.ndarray, step
     t0 = clock()
     for _ in range(10000):
         nothing()
-    return times, (clock() - t0) / 10000
+    return times, reads, (clock() - t0) / 10000
 
 
 def bench_fmu(s: dict, figure) -> dict:
     """The native unit's step cost against the kernel's, and 20 s of the seed sine in FMPy (see the module)."""
     from fmpy import read_model_description, simulate_fmu  # deferred: FMPy is a dev dependency
-
-    from ..fmu import build_fmu, build_native_fmu
 
     p = with_overrides(preset("seed-harmonic"), {"scenario.name": "sine"})
     duration, step = p.scenario.duration, 1.0 / p.control.speed_loop_rate
@@ -104,29 +112,35 @@ def bench_fmu(s: dict, figure) -> dict:
         native, _ = build_native_fmu(p, Path(tmp) / "native.fmu")
         md = read_model_description(str(native))
         vr_cmd = next(v.valueReference for v in md.modelVariables if v.name == "gimbal_rate_cmd")
+        outputs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
         with zipfile.ZipFile(native) as zf:
             zf.extractall(Path(tmp) / "native")
         binary = Path(tmp) / "native" / "binaries" / "linux64" / "SgcmgServo.so"
         simulate(p, 0.1)
         run = simulate(p)
         kernel_10_ticks = run.stats["wall_time"] / run.stats["ticks"] * 10
-        steps, overhead = [], 0.0
+        steps, reads, overhead = [], [], 0.0
         for _ in range(s.get("fmu_reps", 3)):
-            times, overhead = _step_times(binary, md.guid, vr_cmd, commands[:n], step)
+            times, read, overhead = _step_times(binary, md.guid, vr_cmd, outputs, commands[:n], step)
             steps.append(times)
+            reads.append(read)
         per_rep = [statistics.median(t) for t in steps]
         every = np.concatenate(steps)
         out["fmu_step_us"] = figure([m * 1e6 for m in per_rep], "µs", step_s=step, ticks_per_step=10,
                                     p99_us=float(np.percentile(every, 99)) * 1e6, worst_us=float(every.max()) * 1e6,
                                     steps_per_rep=n, ctypes_call_us=overhead * 1e6,
+                                    read_all_outputs_us=statistics.median(np.concatenate(reads)) * 1e6,
+                                    outputs=len(outputs),
                                     kernel_10_ticks_us=kernel_10_ticks * 1e6,
                                     timed="each fmi2DoStep through ctypes on the binary, no importer")
         out["fmu_step_ratio"] = figure([m / kernel_10_ticks for m in per_rep], "x",
                                        against="the kernel's 10 ticks (20 s simulate(), kernel loop per tick × 10)")
-        table = np.array(list(zip(np.arange(n + 1) * step, commands)),
-                         dtype=[("time", float), ("gimbal_rate_cmd", float)])
-
         def fmpy_wall(path):
+            # Every input in the table (the command, the rest held at zero), as a master would wire them.
+            names = [v.name for v in read_model_description(str(path)).modelVariables if v.causality == "input"]
+            table = np.zeros(n + 1, dtype=[("time", float)] + [(name, float) for name in names])
+            table["time"] = np.arange(n + 1) * step
+            table["gimbal_rate_cmd"] = commands
             t0 = time.perf_counter()
             simulate_fmu(str(path), stop_time=duration, output_interval=step, input=table, output=["gimbal_rate"])
             return time.perf_counter() - t0

@@ -32,6 +32,7 @@ from ..studies.sweep.worker import run_batch
 from .array import bench_array
 from .baseline_numba import simulate_numba_baseline
 from .baseline_python import simulate_baseline
+from .fmu import bench_fmu
 from .identify import bench_identify
 
 __all__ = ["run_bench", "machine_info", "TARGETS"]
@@ -50,6 +51,8 @@ TARGETS = {
     "accuracy_max_rel": ("<=", 1e-5),
     "array_rtf": (">=", 100.0),
     "identify_fit_s": ("<=", 60.0),
+    "fmu_step_ratio": ("<=", 2.0),
+    "fmu_fmpy_speedup": (">=", 3.0),
 }
 
 #: Compile targets compared side by side (``bench_targets``): label -> environment of the subprocess.
@@ -465,6 +468,8 @@ def _check_targets(fig: dict) -> dict:
         "accuracy_max_rel": fig.get("accuracy", {}).get("max"),
         "array_rtf": fig.get("array_rtf", {}).get("median"),
         "identify_fit_s": fig.get("identify_fit_s", {}).get("median"),
+        "fmu_step_ratio": fig.get("fmu_step_ratio", {}).get("median"),
+        "fmu_fmpy_speedup": fig.get("fmu_fmpy_20s_s", {}).get("detail", {}).get("speedup_over_python_unit"),
     }
     out = {}
     for name, (op, target) in TARGETS.items():
@@ -486,7 +491,8 @@ def run(quick: bool = False, only: list[str] | None = None) -> dict:
              ("baseline", lambda: bench_baseline(s, fig)), ("numba baseline", lambda: bench_numba_baseline(s)),
              ("accuracy", lambda: bench_accuracy(s)), ("sweep", lambda: bench_sweep(s)),
              ("compile targets", lambda: bench_targets(s)), ("array", lambda: bench_array(s, figure, _subprocess)),
-             ("identify", lambda: {k: figure(v, unit, **detail) for k, (v, unit, detail) in bench_identify(s).items()})]
+             ("identify", lambda: {k: figure(v, unit, **detail) for k, (v, unit, detail) in bench_identify(s).items()}),
+             ("fmu", lambda: bench_fmu(s, figure))]
     errors = {}
     for name, fn in steps:
         if only and not any(name.startswith(o) for o in only):

@@ -57,15 +57,16 @@ def compile_flags() -> list[str]:
     the compiler, its defaults (GCC's GNU modes and clang on arm64 fuse into FMA) and the target; so
     one set of sources gives the same numbers on every supported platform, and they differ from the
     numba kernel (which may fuse) by rounding only, a difference the conformance test bounds.
+    ``-O3`` rather than ``-O2``: the same numbers, a communication step about 5 % faster (``sgcmg bench``).
     """
-    flags = ["-std=c99", "-O2", "-fPIC", "-shared", "-ffp-contract=off"]
+    flags = ["-std=c99", "-O3", "-fPIC", "-shared", "-ffp-contract=off"]
     if platform.system() == "Darwin":
         flags.append("-dynamiclib")
     return flags
 
 
 def compile_library(sources: list[Path], out: Path, include_dirs=(), defines=()) -> Path:
-    """Compile C sources into the shared library ``out`` (``-std=c99 -O2 -fPIC -shared -lm``).
+    """Compile C sources into the shared library ``out`` (:func:`compile_flags`, then ``-lm``).
 
     Parameters
     ----------

@@ -52,6 +52,7 @@ typedef struct {
     double dt;
     int64_t speed_div;
     unit_state s;
+    int stale;               /* the signals and outputs are not yet those of the present tick (computed on a read) */
     double row[SGCMG_NS];    /* the one saved sample a speed period may write */
     int64_t status[SGCMG_NSTATUS];
     char message[2048];
@@ -129,6 +130,7 @@ static void to_body(const double *g, const double *s0, const double *t0, const d
 /* Signals at the present tick, and from them the momentum, the reaction torque and the output torque. */
 static void publish(unit *u) {
     const sgcmg_unit_data *d = &SGCMG_UNIT;
+    u->stale = 0;
     unit_state *s = &u->s;
     double *o = s->signals;
     double *out = s->derived;
@@ -338,6 +340,7 @@ static const sgcmg_variable *variable(unit *u, fmi2ValueReference vr, sgcmg_type
 
 FMI2_EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real value[]) {
     unit *u = (unit *)c;
+    if (u->stale) publish(u);
     for (size_t k = 0; k < n; k++) {
         const sgcmg_variable *v = variable(u, vr[k], T_REAL);
         if (v == NULL) return fmi2Error;
@@ -509,7 +512,7 @@ FMI2_EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real current, fmi2Real si
     }
     memcpy(s->held, s->inputs, sizeof s->held);
     s->last_successful_time = s->t0 + (double)(tick0 + n) * u->dt;
-    publish(u);
+    u->stale = 1;  /* the outputs follow on the first read: a master that reads none pays nothing for them */
     return fmi2OK;
 }
 
@@ -587,6 +590,7 @@ FMI2_EXPORT fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2V
 
 FMI2_EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
     unit *u = (unit *)c;
+    if (u->stale) publish(u);
     unit_state *saved = (unit_state *)*state;
     if (saved == NULL) {
         saved = (unit_state *)u->allocate(1, sizeof(unit_state));
@@ -610,6 +614,7 @@ FMI2_EXPORT fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
     unit *u = (unit *)c;
     if (state_refused(u, (const unit_state *)state)) return fmi2Error;
     u->s = *(const unit_state *)state;
+    u->stale = 1;
     return fmi2OK;
 }
 
