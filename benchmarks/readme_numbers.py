@@ -197,15 +197,17 @@ def fmu() -> str:
     c, s = r["compare"], r["step_by_step"]
     worst = max(c["worst"].values())
     rows = [
-        ("`sgcmg fmu --preset seed-harmonic` (starting Python and sgcmg included)", f"{build:.1f} s"),
-        ("instantiate (imports sgcmg) / initialise (checks, the kernel from the cache)",
-         f"{s['instantiate']:.1f} s / {s['initialise']:.2f} s"),
+        ("`sgcmg fmu --preset seed-harmonic`: the native unit, compiled here (starting Python and sgcmg included)",
+         f"{build:.1f} s"),
+        ("instantiate / initialise (no Python: the binary's own)",
+         f"{1e3 * s['instantiate']:.2f} ms / {1e3 * s['initialise']:.2f} ms"),
         (f"{c['duration']:g} s of the seed sine in FMPy's `simulate_fmu`, {c['steps']} steps of 0.5 ms",
          f"{c['fmu_wall']:.1f} s ({1e6 * c['fmu_wall'] / c['steps']:.0f} µs per step)"),
         ("one step by FMPy's calls (set the command, doStep, read six outputs)",
          f"{1e6 * s['loop'] / s['steps']:.0f} µs"),
         ("`sgcmg run`'s kernel for the same 20 s", f"{c['kernel_wall']:.3f} s"),
-        ("largest difference FMU − run, six signals, relative", "0 (to the bit)" if worst == 0.0 else f"{worst:.2g}"),
+        ("largest difference FMU − run, six signals, relative to each one's peak",
+         "0 (to the bit)" if worst == 0.0 else f"{worst:.2g}"),
     ]
     lines = ["| the FMU | measured |", "|---|---|"] + [f"| {a} | {b} |" for a, b in rows]
     return "\n".join(lines) + "\n\n" + _machine_line()

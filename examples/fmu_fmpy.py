@@ -1,7 +1,7 @@
 """The servo's FMU in FMPy: the seed's sine through the FMU against ``sgcmg run``.
 
-Build the FMU, then run this script (it writes the figure and prints the timings and
-the largest differences):
+Build the FMU (the native unit; ``--python`` for the pythonfmu one), then run this script
+(it writes the figure and prints the timings and the largest differences):
 
     sgcmg fmu --preset seed-harmonic --out out/servo.fmu
     python examples/fmu_fmpy.py out/servo.fmu out/fmu-fmpy.png     # --json: the numbers as JSON
@@ -103,11 +103,11 @@ def step_by_step(fmu_path: str, steps: int = 20000) -> dict:
     fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu_path),
                     modelIdentifier=md.coSimulation.modelIdentifier, instanceName="servo")
     t0 = time.perf_counter()
-    fmu.instantiate()                      # imports sgcmg into the importer's Python
+    fmu.instantiate()
     t1 = time.perf_counter()
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
-    fmu.exitInitializationMode()           # validates the set, loads the kernel
+    fmu.exitInitializationMode()
     t2 = time.perf_counter()
     outputs = [vr[n] for n in SIGNALS[:6]]
     for k in range(steps):
