@@ -27,7 +27,7 @@ LAYERS = [
     ("analysis", {"analysis"}),
     ("studies", {"studies"}),
     ("report", {"report"}),
-    ("application", {"api", "app", "bench", "fmu", "calibrate"}),
+    ("application", {"api", "app", "bench", "fmu", "calibrate", "basilisk"}),
     ("interface", {"cli", "__main__", "__init__"}),
 ]
 
