@@ -202,6 +202,33 @@ def cmd_run_array(args) -> int:
     return EXIT_OK
 
 
+def cmd_basilisk(args) -> int:
+    """`sgcmg basilisk ARRAY.toml --out DIR`: run an array file's spacecraft, servos and manoeuvre in Basilisk
+    (sgcmg servos on ``vscmgStateEffector``'s gimbals) and write timeseries.csv, metrics.json, params.toml and
+    basilisk.png; returns the exit code (0; 2 without Basilisk or for a setup it refuses)."""
+    try:
+        # Deferred: Basilisk is an optional dependency (the basilisk extra) and takes seconds to import.
+        from .basilisk.errors import BasiliskSetupError
+        from .basilisk.scenario import write_basilisk_run
+    except ImportError as exc:
+        raise InputError('basilisk: Basilisk is not installed: pip install "sgcmg[basilisk]"') from exc
+    ap = _array_from_args(args)
+    try:
+        run, metrics = write_basilisk_run(ap, Path(args.out), overwrite=args.overwrite, plots=not args.no_plots,
+                                          task_step=args.task_step)
+    except BasiliskSetupError as exc:
+        raise InputError(f"basilisk: {exc}") from exc
+    if not args.quiet:
+        b = metrics["basilisk"]
+        p = metrics.get("pointing")
+        what = (f"attitude error APE max {math.degrees(p['ape']['max']):.4g} deg from {metrics['metrics_start']:g} s"
+                if p else f"momentum drift {metrics['momentum']['max_rel']:.3g} of n·h")
+        print(f"Basilisk: {ap.n_units}-unit array, {ap.manoeuvre.kind}: {run.stats['simulated_time']:.4g} s "
+              f"simulated in {b['wall_time']:.3g} s ({b['real_time_factor']:.1f}x real time, task step "
+              f"{b['task_step']:g} s); {what} -> {args.out}/")
+    return EXIT_OK
+
+
 def cmd_run(args) -> int:
     """`sgcmg run`: simulate one servo case (or hand an array file to :func:`cmd_run_array`) and write its
     result folder (``--out``); print the simulated time, the speed against real time, the rate-error RMS
@@ -503,6 +530,20 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--no-plots", action="store_true", help="do not draw signals.png")
     sp.add_argument("--quiet", action="store_true", help="no progress, warnings or summary on the console")
     sp.set_defaults(func=cmd_run)
+
+    sp = sub.add_parser("basilisk", help="run an array file in Basilisk, sgcmg servos on vscmgStateEffector's "
+                                         "gimbals (needs the basilisk extra)")
+    sp.add_argument("file", help="array file (TOML with an [array] section)")
+    sp.add_argument("--duration", type=float, help="simulated time, s")
+    sp.add_argument("--set", action="append", metavar="KEY=VALUE",
+                    help="override a key of the array file, e.g. manoeuvre.angle_deg=20")
+    sp.add_argument("--task-step", type=float, help="Basilisk's dynamics step, s (default: the servos' speed "
+                                                    "period; a whole number of it)")
+    sp.add_argument("--out", default="out/basilisk", help="output folder (default out/basilisk)")
+    sp.add_argument("--overwrite", action="store_true", help="replace an existing output folder written by sgcmg")
+    sp.add_argument("--no-plots", action="store_true", help="do not draw basilisk.png")
+    sp.add_argument("--quiet", action="store_true", help="no summary on the console")
+    sp.set_defaults(func=cmd_basilisk)
 
     sp = sub.add_parser("paper", help="the seed study: four cases (and variants), report.html")
     sp.add_argument("--out", default="out/paper", help="output folder (default out/paper)")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from ..sim.engine import SimulationError
+
 __all__ = ["BasiliskSetupError", "BasiliskRunError", "INSTALL_HINT"]
 
 #: What to install when Basilisk is missing.
@@ -12,5 +14,5 @@ class BasiliskSetupError(ValueError):
     """The effector, the task rate or the servo sets do not fit together (raised at Reset, before a step)."""
 
 
-class BasiliskRunError(RuntimeError):
+class BasiliskRunError(SimulationError):
     """A servo stopped inside a Basilisk run; the message is sgcmg's (:mod:`sgcmg.sim.failure`)."""

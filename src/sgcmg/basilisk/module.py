@@ -3,23 +3,27 @@
 :class:`SgcmgGimbalServos` is a Basilisk ``NumbaModel``: its update is compiled by numba and called by
 Basilisk's scheduler once per task step.  Per task step of Δt = k speed periods, for every unit i:
 
-1. read Basilisk's gimbal angle δ, gimbal rate δ̇ and wheel speed Ω (``VSCMGSpeedMsgPayload``), the hub's
-   body rate ω and acceleration ω̇ (``SCStatesMsgPayload``) and the reference gimbal rate δ̇_ref
+1. read the effector's gimbal angle δ, gimbal rate δ̇ and wheel speed Ω (``VSCMGSpeedMsgPayload``), the
+   hub's body rate ω and acceleration ω̇ (``SCStatesMsgPayload``: the true ones, which the servo's base
+   coupling is, and ω̇, which ``NavAttMsgPayload`` lacks) and the reference gimbal rate δ̇_ref
    (``VSCMGRefStatesMsgPayload``, as ``vscmgGimbalRateServo`` reads it);
-2. overwrite the servo's δ, δ̇ with Basilisk's (and, for direct drive, the motor's angle and rate too): the
-   motor angle, the currents, the flexspline's hysteresis and the controller states stay the servo's own;
+2. synchronise the servo's gimbal with Basilisk's: the effector writes its speed message before the hub's
+   step, so it carries the state at the start of the last step; the servo's δ, δ̇ (and a direct drive's
+   motor angle and rate, the same body) move by Basilisk's minus the servo's own at that instant.  The
+   motor angle, the currents, the hysteresis states and the controller stay the servo's, so the
+   flexspline's twist θ_m/N − δ follows Basilisk's gimbal;
 3. advance the servo k speed periods (:func:`sgcmg.sim.array_kernel.unit_period`, the servo kernel's one
    sequence) with the base input held: ω resolved in the unit's {g0} and ĝ·ω̇;
 4. hand Basilisk the gimbal torque that gives its gimbal the servo's rate change over the step,
-   u = J·(δ̇_servo(t + Δt) − δ̇(t))/Δt + mean T_gw, which is the mean over the step of the drive's torque on
-   the gimbal (flexspline less bearing friction; direct drive: motor torque less its frictions), since the
-   servo's gimbal obeys J·δ̈ = u − T_gw with T_gw held over each speed period; and the wheel torque
+   u = J·(δ̇_servo(t + Δt) − δ̇_servo(t))/Δt + mean T_gw, which is the mean over the step of the drive's
+   torque on the gimbal (flexspline less bearing friction; direct drive: motor torque less its frictions),
+   since the servo's gimbal obeys J·δ̈ = u − T_gw with T_gw held over each speed period; and the wheel torque
    I_ws·(Ω̇_ref + δ̇·ω_t + ŝ·ω̇) that holds the wheel's speed (sgcmg's units spin at constant speed).
 
-Basilisk integrates the gimbal and the hub with that torque held over the step.  ``docs/basilisk.md``
-gives the scheme's error and the task rate it needs.  The ``inverse-dynamics`` mode applies
-``vscmgGimbalRateServo``'s law instead (u = J_g·(−K·(δ̇ − δ̇_ref)) − (J_s − J_t)·ω_s·ω_t − I_ws·Ω·ω_t), for
-checking the frames, the signs and the message wiring against Basilisk's own module.
+Basilisk integrates the gimbal and the hub with u held over the step.  ``docs/basilisk.md`` gives the
+scheme's error and the task rate it needs.  The ``inverse-dynamics`` mode applies ``vscmgGimbalRateServo``'s
+law instead, u = J_g·(−K·(δ̇ − δ̇_ref)) − (J_s − J_t)·ω_s·ω_t − I_ws·Ω·ω_t and I_ws·(Ω̇_ref + δ̇·ω_t), on the
+same messages: a check of the frames, the signs, the inertias and the wiring against Basilisk's own module.
 """
 
 from __future__ import annotations

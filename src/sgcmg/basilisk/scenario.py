@@ -28,7 +28,7 @@ from ..models.rotation import sym_mul
 from ..output import staged_output, write_json
 from ..params.array import ArrayParams, array_to_toml, with_array_overrides
 from ..sim import array_kernel
-from ..sim.array_engine import array_schedule, pack_array, unit_inertias
+from ..sim.array_engine import _references, _servo_stats, array_schedule, pack_array, unit_inertias
 from ..sim.array_layout import AST, GEO, column_names
 from ..sim.layout import NX, STATE
 from ..sim.manoeuvres import Manoeuvre
@@ -158,10 +158,6 @@ def build_array(ap: ArrayParams, task_step: float | None = None, mode: str = "fu
     step_ns = round(task_step * _NS)
     fsw_step = 1.0 / ap.attitude_control.sample_rate
     save_step = 1.0 / ap.manoeuvre.save_rate
-    for name, value in (("attitude_control.sample_rate", fsw_step), ("manoeuvre.save_rate", save_step)):
-        if abs(value / task_step - round(value / task_step)) > 1e-9:
-            raise BasiliskSetupError(f"task_step = {task_step:g} s: not a whole fraction of {name}'s period "
-                                     f"{value:g} s")
     sim = SimulationBaseClass.SimBaseClass()
     proc = sim.CreateNewProcess("sgcmg")
     proc.addTask(sim.CreateNewTask("fsw", round(fsw_step * _NS), FirstStart=step_ns), 20)
@@ -187,6 +183,11 @@ def build_array(ap: ArrayParams, task_step: float | None = None, mode: str = "fu
     servos = SgcmgGimbalServos(ap.servos, eff, task_step, mode=mode, k_gamma=k_gamma, log_rows=n_rows,
                                log_every=save_every)
     servos.ModelTag = "sgcmgServos"
+    servos.step_nanos()
+    for name, value in (("attitude_control.sample_rate", fsw_step), ("manoeuvre.save_rate", save_step)):
+        if abs(value / task_step - round(value / task_step)) > 1e-9:
+            raise BasiliskSetupError(f"task_step = {task_step:g} s: not a whole fraction of {name}'s period "
+                                     f"{value:g} s")
     fsw = ArrayFlightSoftware(ap, packed, man, task_step)
     fsw.ModelTag = "sgcmgFlightSoftware"
     fsw.scStateInMsg.subscribeTo(sc.scStateOutMsg)
@@ -210,6 +211,10 @@ def build_array(ap: ArrayParams, task_step: float | None = None, mode: str = "fu
     sim.AddModelToTask("log", rec["torque"], 0)
     sim.AddModelToTask("log", rec["speeds"], 0)
     return BasiliskArray(ap, sim, sc, eff, servos, fsw, rec, sched, task_step)
+
+
+# The array engine's _references and _servo_stats are the one definition of a steered run's errors and of a
+# servo's counters; this module reuses them rather than restating them.
 
 
 def _unit_momenta(ap, delta, rate, w):
@@ -301,11 +306,10 @@ def _result(b: BasiliskArray, n_rows: int, wall: float) -> tuple[ArrayRun, dict]
     man = Manoeuvre.from_params(ap)
     if ap.steered:
         # The reference and the errors, as the array engine adds them.
-        from ..sim.array_engine import _references  # one definition of the errors of a steered run
-
         _references(man, t, sig)
+    C = np.asarray(b.servos.memory.C)
     stats = {"wall_time": wall, "simulated_time": float(n_rows / ap.manoeuvre.save_rate),
-             "task_step": b.task_step}
+             "task_step": b.task_step, "units": [_servo_stats(C[i], p, b.schedule) for i, p in enumerate(ap.servos)]}
     run = ArrayRun(t, sig, ap, True, f"ran {stats['simulated_time']:g} s in Basilisk", stats, [])
     mem = b.servos.memory
     extra = {"wall_time": wall, "task_step": b.task_step,
