@@ -55,6 +55,10 @@ MODES = ("full", "inverse-dynamics")
 STATUS_STEP = 9
 
 _NS_PER_S = 1_000_000_000
+
+#: Rows of the servo signals (i_d, i_q, twist, drive torque) the module keeps between two drains
+#: (:meth:`SgcmgGimbalServos.drain_log`).
+LOG_CAPACITY = 256
 #: Relative tolerance of an inertia or a wheel momentum compared with the effector's.
 _REL_TOL = 1e-9
 
@@ -122,6 +126,10 @@ class SgcmgGimbalServos(NumbaModel):
     mode : {"full", "inverse-dynamics"}
         The sgcmg servo, or ``vscmgGimbalRateServo``'s law with gain ``k_gamma`` (1/s).
 
+    log_every : int
+        Log the servo signals every ``log_every`` steps (0: none); :meth:`drain_log` returns them, at most
+        :data:`LOG_CAPACITY` rows between drains.
+
     Messages: ``vscmgRefStatesInMsg`` (gimbal-rate references), ``speedsInMsg`` (the effector's
     ``speedOutMsg``), ``scStateInMsg`` (the hub's ``scStateOutMsg``: ω and ω̇ are the true ones, which the
     servo's base coupling is) in; ``cmdsOutMsg`` (gimbal and wheel torques, N·m) out.  The drive's work on
@@ -129,7 +137,7 @@ class SgcmgGimbalServos(NumbaModel):
     """
 
     def __init__(self, servos, effector, task_step: float, mode: str = "full", k_gamma: float = 0.0,
-                 log_rows: int = 0, log_every: int = 1):
+                 log_every: int = 0):
         super().__init__()
         if mode not in MODES:
             raise BasiliskSetupError(f"mode = {mode!r}: one of {', '.join(MODES)}")
@@ -163,9 +171,10 @@ class SgcmgGimbalServos(NumbaModel):
         m.step_ns = np.int64(0)
         m.last_ns = np.int64(-1)
         m.dt = 0.0
-        m.log = np.zeros((max(int(log_rows), 1), n, 4))
-        m.log_rows = np.int64(log_rows)
-        m.log_every = np.int64(max(int(log_every), 1))
+        # A fixed capacity: the memory's layout is part of what Basilisk files the compiled update under.
+        m.log = np.zeros((LOG_CAPACITY, n, 4))
+        m.log_row = np.int64(0)
+        m.log_every = np.int64(max(int(log_every), 0))
         m.steps = np.int64(0)
         # Basilisk files the compiled update under the update's own code and the memory's layout, not under the
         # code it calls: a field named after the servo kernel's sources gives an edited kernel a fresh compile.
@@ -247,9 +256,18 @@ class SgcmgGimbalServos(NumbaModel):
         m.held = np.array([[v.gamma, v.gammaDot] for v in units], float).reshape(n, 2)
         m.steps = np.int64(0)
         m.log = np.zeros_like(np.asarray(m.log))
+        m.log_row = np.int64(0)
         for name in ("torque", "wheel_torque", "work_gimbal", "work_wheel"):
             setattr(m, name, np.zeros(n))
         super().Reset(CurrentSimNanos)
+
+    def drain_log(self) -> np.ndarray:
+        """The servo signals logged since the last drain, float[rows, n, 4]: i_d, i_q (A), twist (rad) and the
+        drive's torque on the gimbal (N·m) at the start of every ``log_every``-th step; the log is emptied."""
+        m = self.memory
+        rows = np.array(m.log[:int(m.log_row)])
+        m.log_row = np.int64(0)
+        return rows
 
     def stopped(self) -> bool:
         """True once a servo has stopped (the module then hands Basilisk zero torques)."""
@@ -329,8 +347,9 @@ def _update(P, X, C, sig, axes, inert, periods, torque, wheel_torque, held, work
             out_wheel[i] = 0.0
         return
     row = -1
-    if memory.steps % memory.log_every == 0 and memory.steps // memory.log_every < memory.log_rows:
-        row = memory.steps // memory.log_every
+    if memory.log_every > 0 and memory.steps % memory.log_every == 0 and memory.log_row < log.shape[0]:
+        row = memory.log_row
+        memory.log_row += 1
     memory.steps += 1
     for i in range(n):
         d0, r0 = X[i, STATE.gimbal_angle], X[i, STATE.gimbal_rate]

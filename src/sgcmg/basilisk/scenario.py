@@ -33,7 +33,7 @@ from ..sim.array_layout import AST, GEO, column_names
 from ..sim.layout import NX, STATE
 from ..sim.manoeuvres import Manoeuvre
 from .errors import BasiliskRunError, BasiliskSetupError
-from .module import SgcmgGimbalServos, effector_config
+from .module import LOG_CAPACITY, SgcmgGimbalServos, effector_config
 
 __all__ = ["ArrayFlightSoftware", "BasiliskArray", "build_array", "simulate_array_basilisk",
            "write_basilisk_run", "NOT_PROVIDED"]
@@ -114,20 +114,26 @@ class BasiliskArray:
     def __init__(self, ap, sim, sc, effector, servos, fsw, recorders, schedule, task_step):
         self.ap, self.sim, self.sc, self.effector, self.servos, self.fsw = ap, sim, sc, effector, servos, fsw
         self.recorders, self.schedule, self.task_step = recorders, schedule, task_step
+        self.servo_log = np.zeros((0, ap.n_units, 4))
 
     def run(self, duration: float, chunk: float = 1.0) -> float:
-        """Run to ``duration`` (s) in chunks of ``chunk`` s, stopping with sgcmg's message when a servo stops
+        """Run to ``duration`` (s) in chunks of at most ``chunk`` s (and of the servo log's capacity), collecting
+        the servo signals into ``servo_log`` and stopping with sgcmg's message when a servo stops
         (:class:`~sgcmg.basilisk.errors.BasiliskRunError`); wall time, s."""
         t0 = time.perf_counter()
         self.sim.InitializeSimulation()
+        chunk = min(chunk, (LOG_CAPACITY - 1) / self.ap.manoeuvre.save_rate)
+        parts = []
         t = 0.0
         while t < duration - 1e-12:
             t = min(duration, t + chunk)
             self.sim.ConfigureStopTime(round(t * _NS))
             self.sim.ExecuteSimulation()
+            parts.append(self.servos.drain_log())
             msg = self.servos.failure()
             if msg is not None:
                 raise BasiliskRunError(f"Basilisk run stopped: {msg}")
+        self.servo_log = np.concatenate(parts, axis=0)
         return time.perf_counter() - t0
 
 
@@ -179,9 +185,7 @@ def build_array(ap: ArrayParams, task_step: float | None = None, mode: str = "fu
         eff.AddVSCMG(effector_config(p, geo.spin[i], geo.transverse[i], geo.gimbal[i], delta0[i], 0.0))
     sc.addStateEffector(eff)
     save_every = round(save_step / task_step)
-    n_rows = sched["n_periods"] // sched["save_div"]
-    servos = SgcmgGimbalServos(ap.servos, eff, task_step, mode=mode, k_gamma=k_gamma, log_rows=n_rows,
-                               log_every=save_every)
+    servos = SgcmgGimbalServos(ap.servos, eff, task_step, mode=mode, k_gamma=k_gamma, log_every=save_every)
     servos.ModelTag = "sgcmgServos"
     servos.step_nanos()
     for name, value in (("attitude_control.sample_rate", fsw_step), ("manoeuvre.save_rate", save_step)):
@@ -294,7 +298,7 @@ def _result(b: BasiliskArray, n_rows: int, wall: float) -> tuple[ArrayRun, dict]
         sig[f"q_{k}"] = q[:, k]
     sig["singularity_measure"] = np.array([e[3] for e in b.fsw.log])[idx]
     sig["steering_weight"] = np.array([e[4] for e in b.fsw.log])[idx]
-    servo_log = np.asarray(b.servos.memory.log)
+    servo_log = b.servo_log[:n_rows]
     for i in range(n):
         sig[f"gimbal_angle_{i + 1}"] = delta[:, i]
         sig[f"gimbal_rate_{i + 1}"] = rate[:, i]
