@@ -187,7 +187,8 @@ def build_array(ap: ArrayParams, task_step: float | None = None, mode: str = "fu
     save_every = round(save_step / task_step)
     servos = SgcmgGimbalServos(ap.servos, eff, task_step, mode=mode, k_gamma=k_gamma, log_every=save_every)
     servos.ModelTag = "sgcmgServos"
-    servos.step_nanos()
+    # Reset refuses the same, but through Basilisk's scheduler a Python error arrives as SWIG's RuntimeError.
+    servos.check()
     for name, value in (("attitude_control.sample_rate", fsw_step), ("manoeuvre.save_rate", save_step)):
         if abs(value / task_step - round(value / task_step)) > 1e-9:
             raise BasiliskSetupError(f"task_step = {task_step:g} s: not a whole fraction of {name}'s period "
