@@ -150,10 +150,12 @@ def test_full_servo_conserves_momentum_and_accounts_for_energy():
     assert abs(de - work) < 2e-3 * abs(work)
 
 
-def test_slew_agrees_with_sgcmg_run():
+@pytest.mark.parametrize("servo", ["seed-harmonic", "seed-direct"])
+def test_slew_agrees_with_sgcmg_run(servo):
     """A short slew in Basilisk (sgcmg servos, flight software and manoeuvre) and in sgcmg's own array run:
     body rates within 5 % of their peak (measured: about 1e-4), and Basilisk's inertial momentum constant."""
-    ap = _array(**{"manoeuvre.angle_deg": 2.0, "manoeuvre.time": 3.0, "manoeuvre.duration": 8.0})
+    ap = _array(**{"array.servo": servo, "manoeuvre.angle_deg": 2.0, "manoeuvre.time": 3.0,
+                   "manoeuvre.duration": 8.0})
     run, extra = simulate_array_basilisk(ap)
     ref = simulate_array(ap)
     w_b, w_s = run.vector("body_rate"), ref.vector("body_rate")
