@@ -28,7 +28,7 @@ from ..models.rotation import sym_mul
 from ..output import staged_output, write_json
 from ..params.array import ArrayParams, array_to_toml, with_array_overrides
 from ..sim import array_kernel
-from ..sim.array_engine import _references, _servo_stats, array_schedule, pack_array, unit_inertias
+from ..sim.array_engine import array_schedule, fsw_references, pack_array, servo_stats, unit_inertias
 from ..sim.array_layout import AST, GEO, column_names
 from ..sim.layout import NX, STATE
 from ..sim.manoeuvres import Manoeuvre
@@ -88,17 +88,17 @@ class ArrayFlightSoftware(sysModel.SysModel):
             d = sp.gimbalAngles[i] if self.sample_calls else self.ap.initial_gimbal()[i]
             self.X[i, STATE.gimbal_angle] = d
             s = math.cos(d) * G[i, GEO.s0_x:GEO.s0_z + 1] + math.sin(d) * G[i, GEO.t0_x:GEO.t0_z + 1]
-            work[i, array_kernel._S0:array_kernel._S0 + 3] = s
-            work[i, array_kernel._L0] = 0.0
+            work[i, array_kernel.WORK_S0:array_kernel.WORK_S0 + 3] = s
+            work[i, array_kernel.WORK_L0] = 0.0
         # The block reads the body rate as M⁻¹·(H − H_rel): the total momentum that gives Basilisk's ω.
-        m, hr = array_kernel._stage(self.B, G, work, array_kernel._S0, array_kernel._L0, False)
+        m, hr = array_kernel.body_stage(self.B, G, work, array_kernel.WORK_S0, array_kernel.WORK_L0, False)
         h = np.asarray(sym_mul(m, tuple(w))) + np.asarray(hr)
         self.S[AST.q0:AST.q3 + 1] = q
         self.S[AST.h_x:AST.h_z + 1] = h
         tt = np.array([t])
         ref = self.man.reference_rows(tt)[0] if self.ap.steered else np.zeros(10)
         table = self.man.gimbal_commands(tt)[0] if not self.ap.steered else np.zeros(n)
-        array_kernel._flight_software(self.X, G, self.B, self.S, np.ascontiguousarray(ref),
+        array_kernel.flight_software(self.X, G, self.B, self.S, np.ascontiguousarray(ref),
                                       np.ascontiguousarray(table), work, self.a_buf, self.rates, self.cmd)
         out = messaging.VSCMGRefStatesMsgPayload()
         out.gimbalRates = list(self.cmd) + [0.0] * (36 - n)
@@ -218,7 +218,7 @@ def build_array(ap: ArrayParams, task_step: float | None = None, mode: str = "fu
     return BasiliskArray(ap, sim, sc, eff, servos, fsw, rec, sched, task_step)
 
 
-# The array engine's _references and _servo_stats are the one definition of a steered run's errors and of a
+# The array engine's fsw_references and servo_stats are the one definition of a steered run's errors and of a
 # servo's counters; this module reuses them rather than restating them.
 
 
@@ -311,10 +311,10 @@ def _result(b: BasiliskArray, n_rows: int, wall: float) -> tuple[ArrayRun, dict]
     man = Manoeuvre.from_params(ap)
     if ap.steered:
         # The reference and the errors, as the array engine adds them.
-        _references(man, t, sig)
+        fsw_references(man, t, sig)
     C = np.asarray(b.servos.memory.C)
     stats = {"wall_time": wall, "simulated_time": float(n_rows / ap.manoeuvre.save_rate),
-             "task_step": b.task_step, "units": [_servo_stats(C[i], p, b.schedule) for i, p in enumerate(ap.servos)]}
+             "task_step": b.task_step, "units": [servo_stats(C[i], p, b.schedule) for i, p in enumerate(ap.servos)]}
     run = ArrayRun(t, sig, ap, True, f"ran {stats['simulated_time']:g} s in Basilisk", stats, [])
     mem = b.servos.memory
     extra = {"wall_time": wall, "task_step": b.task_step,

@@ -33,7 +33,7 @@ from .manoeuvres import Manoeuvre
 from .pack import initial_controller, initial_state, pack_params
 
 __all__ = ["array_schedule", "pack_array", "unit_inertias", "simulate_array", "prepare_array_kernel",
-           "ARRAY_COMPILE_NOTICE"]
+           "fsw_references", "servo_stats", "ARRAY_COMPILE_NOTICE"]
 
 ARRAY_COMPILE_NOTICE = ("compiling the array kernel (once per machine and sgcmg version: about half a minute on a "
                         "small machine) ...")
@@ -206,7 +206,9 @@ def _integral_torque(B: np.ndarray, S: np.ndarray) -> list[float]:
     return (k_i @ S[AST.z_x:AST.z_z + 1]).tolist()
 
 
-def _servo_stats(c, p, sched) -> dict:
+def servo_stats(c, p, sched) -> dict:
+    """A unit's servo statistics from its controller row c (saturation and stick time, s; counts), as a
+    single run reports them."""
     ts = sched["period"]
     dt = 1.0 / p.control.current_loop_rate
     return {"voltage_saturation_time": float(c[CTRL.volt_sat_ticks] * dt),
@@ -229,7 +231,7 @@ def _failure(ap, status, X, sched) -> str:
             f"{stop_description(p, code, X[unit], t_state)}")
 
 
-def _references(man: Manoeuvre, t: np.ndarray, signals: dict) -> None:
+def fsw_references(man: Manoeuvre, t: np.ndarray, signals: dict) -> None:
     """Add the reference, the attitude error (rotation vector, rad) and the rate error (rad/s) of a steered
     run to ``signals``."""
     q_r, w_r, _ = man.reference(t)
@@ -286,7 +288,7 @@ def simulate_array(ap: ArrayParams, duration: float | None = None, *, chunk_seco
     signals = {name: rows[:, j].copy() for j, name in enumerate(names)}
     t = signals["t"]
     if man.steered and t.size:
-        _references(man, t, signals)
+        fsw_references(man, t, signals)
     S = packed["S"]
     fsw_rate = ap.attitude_control.sample_rate
     stats = {"wall_time": wall, "periods": int(S[AST.period_index]),
@@ -298,7 +300,7 @@ def simulate_array(ap: ArrayParams, duration: float | None = None, *, chunk_seco
                                          else None),
              "integral_held_time": float(S[AST.integral_held_samples] / fsw_rate),
              "integral_torque": _integral_torque(packed["B"], S),
-             "units": ([_servo_stats(packed["C"][i], p, sched) for i, p in enumerate(ap.servos)]
+             "units": ([servo_stats(packed["C"][i], p, sched) for i, p in enumerate(ap.servos)]
                        if not ap.ideal else None)}
     warnings = []
     if stats["near_singular_time"] > 0.0:

@@ -46,11 +46,12 @@ from .kernel import servo_period
 from .layout import CTRL, NP, PARAM, SIG, STATE, Packed
 from .plant import drive_accelerations, load_state, store_state
 
-__all__ = ["unit_period", "gimbal_accelerations", "run_array", "packed_row"]
+__all__ = ["unit_period", "gimbal_accelerations", "run_array", "packed_row", "body_stage", "flight_software", "N_WORK",
+           "WORK_S0", "WORK_T0", "WORK_S1", "WORK_L0", "WORK_L1", "WORK_D0", "WORK_R0", "WORK_LD"]
 
 #: Work columns per unit (work[i, :]): s and t at the period start, s at its end, L at both ends, δ and δ̇
 #: at the start, L̇ at a saved row.
-_S0, _T0, _S1, _L0, _L1, _D0, _R0, _LD = 0, 3, 6, 9, 10, 11, 12, 13
+WORK_S0, WORK_T0, WORK_S1, WORK_L0, WORK_L1, WORK_D0, WORK_R0, WORK_LD = 0, 3, 6, 9, 10, 11, 12, 13
 N_WORK = 14
 
 
@@ -150,7 +151,7 @@ def _m(B, j):
 
 
 @inline
-def _stage(B, G, work, col_s, col_l, mid):
+def body_stage(B, G, work, col_s, col_l, mid):
     """(M, H_rel) of the body at a stage: M = M0 + Σ (J_s − J_t)·s·sᵀ, H_rel = Σ (L·g + h·s); ``mid``
     takes the midpoint of the period (s the bisector of its ends, L their mean)."""
     m = _m(B, BODY.m0_xx)
@@ -159,12 +160,12 @@ def _stage(B, G, work, col_s, col_l, mid):
         gi = G[i]
         g = _v(gi, GEO.g_x)
         if mid:
-            a = _v(work[i], _S0)
-            b = _v(work[i], _S1)
+            a = _v(work[i], WORK_S0)
+            b = _v(work[i], WORK_S1)
             s = (a[0] + b[0], a[1] + b[1], a[2] + b[2])
             k = 1.0 / math.sqrt(dot(s, s))
             s = (s[0] * k, s[1] * k, s[2] * k)
-            lax = 0.5 * (work[i, _L0] + work[i, _L1])
+            lax = 0.5 * (work[i, WORK_L0] + work[i, WORK_L1])
         else:
             s = _v(work[i], col_s)
             lax = work[i, col_l]
@@ -242,7 +243,7 @@ def _integrate_error(B, S, a_buf, rates, hdot, theta, limited):
 
 
 @block
-def _flight_software(X, G, B, S, ref_row, table_row, work, a_buf, rates, cmd):
+def flight_software(X, G, B, S, ref_row, table_row, work, a_buf, rates, cmd):
     """One flight-software sample: ``cmd`` (rad/s) from the steering law or the table row; updates S."""
     n = G.shape[0]
     # The flight software's model: nominal axes and momenta, rotor momentum only.
@@ -263,7 +264,7 @@ def _flight_software(X, G, B, S, ref_row, table_row, work, a_buf, rates, cmd):
         return
     q = (S[AST.q0], S[AST.q1], S[AST.q2], S[AST.q3])
     q_ref = (ref_row[0], ref_row[1], ref_row[2], ref_row[3])
-    m, hr = _stage(B, G, work, _S0, _L0, False)
+    m, hr = body_stage(B, G, work, WORK_S0, WORK_L0, False)
     w = sym_solve(m, (S[AST.h_x] - hr[0], S[AST.h_y] - hr[1], S[AST.h_z] - hr[2]))
     u = tracking_torque(q, w, q_ref, _v(ref_row, 4), _v(ref_row, 7),
                         _m(B, BODY.jc_xx), _m(B, BODY.kp_xx), _m(B, BODY.kd_xx))
@@ -302,13 +303,13 @@ def _save_row(o, P, G, B, S, sig, work, cmd, t, t_ext, m, w):
     r = (t_ext[0] - gyro[0], t_ext[1] - gyro[1], t_ext[2] - gyro[2])
     for i in range(n):
         gi = G[i]
-        s, tt, g = _v(work[i], _S0), _v(work[i], _T0), _v(gi, GEO.g_x)
-        dd = work[i, _R0]
+        s, tt, g = _v(work[i], WORK_S0), _v(work[i], WORK_T0), _v(gi, GEO.g_x)
+        dd = work[i, WORK_R0]
         ldot = 0.0  # L̇ = J_g·δ̈ + J_m·θ̈_m (0 for an ideal servo), kept for the unit torques below
         if not ideal:
             a_g, a_m = gimbal_accelerations(sig[i], P[i])
             ldot = gi[GEO.j_g] * a_g + gi[GEO.j_m] * a_m
-        work[i, _LD] = ldot
+        work[i, WORK_LD] = ldot
         k = gi[GEO.js_minus_jt] * dd
         ws, wt = dot(w, s), dot(w, tt)
         hd = gi[GEO.h] * dd
@@ -324,12 +325,12 @@ def _save_row(o, P, G, B, S, sig, work, cmd, t, t_ext, m, w):
     h_rotor = (0.0, 0.0, 0.0)
     for i in range(n):
         gi = G[i]
-        s, tt, g = _v(work[i], _S0), _v(work[i], _T0), _v(gi, GEO.g_x)
-        dd = work[i, _R0]
+        s, tt, g = _v(work[i], WORK_S0), _v(work[i], WORK_T0), _v(gi, GEO.g_x)
+        dd = work[i, WORK_R0]
         ti = unit_torque(w, dw, s, tt, g, gi[GEO.h], gi[GEO.js_minus_jt], gi[GEO.j_t], gi[GEO.j_g] + gi[GEO.j_m],
-                         work[i, _L0], work[i, _LD], dd)
+                         work[i, WORK_L0], work[i, WORK_LD], dd)
         j = N_BODY_COLS + N_UNIT_COLS * i
-        o[j] = work[i, _D0]
+        o[j] = work[i, WORK_D0]
         o[j + 1] = dd
         o[j + 2] = cmd[i]
         o[j + 3], o[j + 4], o[j + 5] = ti
@@ -372,19 +373,19 @@ def _unit_ends(X, G, work, start, carried):
         lax = gi[GEO.j_g] * X[i, STATE.gimbal_rate] + gi[GEO.j_m] * X[i, STATE.motor_speed]
         if start:
             if carried:
-                s = (work[i, _S1], work[i, _S1 + 1], work[i, _S1 + 2])
+                s = (work[i, WORK_S1], work[i, WORK_S1 + 1], work[i, WORK_S1 + 2])
                 t = cross(_v(gi, GEO.g_x), s)
             else:
                 s, t = unit_axes(_v(gi, GEO.s0_x), _v(gi, GEO.t0_x), X[i, STATE.gimbal_angle])
-            work[i, _S0], work[i, _S0 + 1], work[i, _S0 + 2] = s
-            work[i, _T0], work[i, _T0 + 1], work[i, _T0 + 2] = t
-            work[i, _L0] = lax
-            work[i, _D0] = X[i, STATE.gimbal_angle]
-            work[i, _R0] = X[i, STATE.gimbal_rate]
+            work[i, WORK_S0], work[i, WORK_S0 + 1], work[i, WORK_S0 + 2] = s
+            work[i, WORK_T0], work[i, WORK_T0 + 1], work[i, WORK_T0 + 2] = t
+            work[i, WORK_L0] = lax
+            work[i, WORK_D0] = X[i, STATE.gimbal_angle]
+            work[i, WORK_R0] = X[i, STATE.gimbal_rate]
         else:
             s, t = unit_axes(_v(gi, GEO.s0_x), _v(gi, GEO.t0_x), X[i, STATE.gimbal_angle])
-            work[i, _S1], work[i, _S1 + 1], work[i, _S1 + 2] = s
-            work[i, _L1] = lax
+            work[i, WORK_S1], work[i, WORK_S1 + 1], work[i, WORK_S1 + 2] = s
+            work[i, WORK_L1] = lax
 
 
 @block
@@ -442,7 +443,7 @@ def run_array(P, X, C, G, B, S, cmd, ref, table, dist, n_periods, out, sig, work
         kg = int(S[AST.period_index])
         _unit_ends(X, G, work, True, k > 0)
         if kg % fsw_div == 0:
-            _flight_software(X, G, B, S, ref[j_f] if ref.shape[0] > 0 else dist[0],
+            flight_software(X, G, B, S, ref[j_f] if ref.shape[0] > 0 else dist[0],
                              table[j_f] if table.shape[0] > 0 else dist[0], work, a_buf, rates, cmd)
             j_f += 1
             if ideal:
@@ -452,7 +453,7 @@ def run_array(P, X, C, G, B, S, cmd, ref, table, dist, n_periods, out, sig, work
                 _unit_ends(X, G, work, True, k > 0)
         q = (S[AST.q0], S[AST.q1], S[AST.q2], S[AST.q3])
         h = (S[AST.h_x], S[AST.h_y], S[AST.h_z])
-        m0, hr0 = _stage(B, G, work, _S0, _L0, False)
+        m0, hr0 = body_stage(B, G, work, WORK_S0, WORK_L0, False)
         w0 = sym_solve(m0, (h[0] - hr0[0], h[1] - hr0[1], h[2] - hr0[2]))
         if ideal:
             for i in range(n):
@@ -467,8 +468,8 @@ def run_array(P, X, C, G, B, S, cmd, ref, table, dist, n_periods, out, sig, work
             _save_row(out[n_saved], P, G, B, S, sig, work, cmd, kg * T, t_a, m0, w0)
             n_saved += 1
         t_m = (0.5 * (t_a[0] + t_b[0]), 0.5 * (t_a[1] + t_b[1]), 0.5 * (t_a[2] + t_b[2]))
-        mm, hrm = _stage(B, G, work, _S0, _L0, True)
-        m1, hr1 = _stage(B, G, work, _S1, _L1, False)
+        mm, hrm = body_stage(B, G, work, WORK_S0, WORK_L0, True)
+        m1, hr1 = body_stage(B, G, work, WORK_S1, WORK_L1, False)
         qh = _body_rk4((q, h), T, 0.0, (m0, hr0, t_a), (mm, hrm, t_m), (m1, hr1, t_b))
         q = quat_normalize(qh[0])
         h = qh[1]
