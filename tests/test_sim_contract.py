@@ -193,3 +193,30 @@ def test_the_one_rk4_scheme_is_fourth_order_exact_on_a_linear_system():
     # Inputs that vary over the step are taken at the start (k1), middle (k2, k3) and end (k4).
     y = step((1.0, 0.0), 1.0, 0.0, 0.0, 0.0, 1.0)
     assert y[0] == pytest.approx(1.0 + (1.0 / 6.0) * 1.0, rel=1e-15)  # only k4 = λ_end·(x + h·k3) = 1 counts
+
+
+def test_every_layout_is_packed_by_name_and_a_missing_or_extra_name_is_refused():
+    """sim.layout.pack_named packs the servo's and the array's layouts: each value lands in its named column,
+    and a name the layout lacks or a field the values lack stops the packing, naming both."""
+    import numpy as np
+
+    from sgcmg.params.array import array_from_document
+    from sgcmg.sim.array_engine import pack_array, unit_inertias
+    from sgcmg.sim.array_layout import BODY, GEO, BodyParams
+    from sgcmg.sim.layout import pack_named
+
+    values = {name: float(i) for i, name in enumerate(BodyParams._fields)}
+    assert pack_named(BodyParams, values, "test").tolist() == list(range(len(BodyParams._fields)))
+    with pytest.raises(KeyError, match=r"missing \['period'\]"):
+        pack_named(BodyParams, {k: v for k, v in values.items() if k != "period"}, "test")
+    with pytest.raises(KeyError, match=r"not in the layout \['periods'\]"):
+        pack_named(BodyParams, {**values, "periods": 1.0}, "test")
+    ap = array_from_document({"array": {}, "spacecraft": {"inertia": [[8000.0, 1.0, 2.0], [1.0, 7000.0, 3.0],
+                                                                       [2.0, 3.0, 5000.0]]},
+                              "manoeuvre": {"kind": "hold", "duration": 1.0}})
+    packed = pack_array(ap)
+    G, B = packed["G"], packed["B"]
+    inert = unit_inertias(ap.servos[0])
+    assert G[0, GEO.h] == inert["h"] and G[0, GEO.j_m] == inert["j_m"] and G[0, GEO.ratio] == inert["ratio"]
+    assert np.allclose(G[:, [GEO.g_x, GEO.g_y, GEO.g_z]], ap.geometry().gimbal)
+    assert (B[BODY.jb_xx], B[BODY.jb_yy], B[BODY.jb_xy], B[BODY.jb_yz]) == (8000.0, 7000.0, 1.0, 3.0)

@@ -33,7 +33,7 @@ Adding a signal
     2. ``kernel.save_sample``: the value written, from the state, the controller and ``q``.
     3. ``fmu.variables._OUTPUTS``: its unit and description (``output_variables`` refuses
        a signal without one).
-    4. An array run shows a servo signal only when ``array_layout.SERVO_COLUMNS`` and
+    4. An array run shows a servo signal only when ``array_layout.ServoColumns`` and
        ``array_kernel._save_row`` name it.
     5. The native port's ``save_sample`` (``fmu/native/sgcmg_servo.c``) writes it too.
 

@@ -28,7 +28,7 @@ from .array_layout import AST, BODY, GEO, NA, NG, STATUS_BODY, BodyParams, UnitG
 from .array_result import ArraySimulationResult
 from .engine import SimulationError
 from .failure import stop_description
-from .layout import CTRL, NS, PARAM, STATE, STATUS_NONFINITE
+from .layout import CTRL, NS, PARAM, STATE, STATUS_NONFINITE, pack_named
 from .manoeuvres import Manoeuvre
 from .pack import initial_controller, initial_state, pack_params
 
@@ -66,9 +66,16 @@ def unit_inertias(p) -> dict:
             "j_g": d.load_inertia, "j_m": j_m, "ratio": d.ratio}
 
 
-def _sym6(m) -> tuple:
+def _sym6(name: str, m) -> dict:
+    """A symmetric 3×3 matrix as the six named fields ``name_xx, _yy, _zz, _xy, _xz, _yz`` of a layout."""
     m = np.asarray(m, float)
-    return (m[0, 0], m[1, 1], m[2, 2], m[0, 1], m[0, 2], m[1, 2])
+    return {f"{name}_xx": m[0, 0], f"{name}_yy": m[1, 1], f"{name}_zz": m[2, 2], f"{name}_xy": m[0, 1],
+            f"{name}_xz": m[0, 2], f"{name}_yz": m[1, 2]}
+
+
+def _vec3(name: str, v) -> dict:
+    """A 3-vector as the three named fields ``name_x, _y, _z`` of a layout."""
+    return {f"{name}_{a}": float(c) for a, c in zip("xyz", v)}
 
 
 def pack_array(ap: ArrayParams) -> dict:
@@ -96,9 +103,11 @@ def pack_array(ap: ArrayParams) -> dict:
         X[i] = x
         C[i] = initial_controller(p, x)
         g, s0, t0 = geo.gimbal[i], geo.spin[i], geo.transverse[i]
-        G[i] = np.array(UnitGeometry(*s0, *t0, *g, *geo.spin_nominal[i], *geo.transverse_nominal[i],
-                                     *geo.gimbal_nominal[i], inert["h"], nominal["h"], inert["js_minus_jt"],
-                                     inert["j_t"], inert["j_g"], inert["j_m"], inert["ratio"]), dtype=float)
+        G[i] = pack_named(UnitGeometry, {
+            **_vec3("s0", s0), **_vec3("t0", t0), **_vec3("g", g), **_vec3("ns0", geo.spin_nominal[i]),
+            **_vec3("nt0", geo.transverse_nominal[i]), **_vec3("ng", geo.gimbal_nominal[i]),
+            "h": inert["h"], "h_nom": nominal["h"], "js_minus_jt": inert["js_minus_jt"], "j_t": inert["j_t"],
+            "j_g": inert["j_g"], "j_m": inert["j_m"], "ratio": inert["ratio"]}, "pack_array")
         gg = np.outer(g, g)
         m0 += inert["j_t"] * (np.eye(3) - gg) + (inert["j_g"] + inert["j_m"]) * gg
         # The controller's inertia: the bus with every unit at its initial angle, nominal axes and values.
@@ -114,11 +123,13 @@ def pack_array(ap: ArrayParams) -> dict:
         k_p, k_d = pd_gains(j_c, ac.bandwidth, ac.damping)
         k_i = np.zeros((3, 3))
     h_ref = float(np.mean(G[:, GEO.h_nom]))
-    B = np.array(BodyParams(*_sym6(m0), *_sym6(J), *_sym6(j_c), *_sym6(k_p), *_sym6(k_d), *_sym6(k_i),
-                            1.0 if pid else 0.0, ac.integral_torque_limit, st.lambda0, st.mu,
-                            h_ref, math.radians(st.gimbal_rate_limit_deg_s), st.singular_measure_min,
-                            1.0 if ap.steered else 0.0, 1.0 if ap.ideal else 0.0, float(sched["fsw_div"]),
-                            float(sched["save_div"]), sched["period"]), dtype=float)
+    B = pack_named(BodyParams, {
+        **_sym6("m0", m0), **_sym6("jb", J), **_sym6("jc", j_c), **_sym6("kp", k_p), **_sym6("kd", k_d),
+        **_sym6("ki", k_i), "integral": 1.0 if pid else 0.0, "integral_limit": ac.integral_torque_limit,
+        "lambda0": st.lambda0, "mu": st.mu, "h_ref": h_ref, "rate_limit": math.radians(st.gimbal_rate_limit_deg_s),
+        "measure_min": st.singular_measure_min, "steered": 1.0 if ap.steered else 0.0,
+        "ideal": 1.0 if ap.ideal else 0.0, "fsw_div": float(sched["fsw_div"]), "save_div": float(sched["save_div"]),
+        "period": sched["period"]}, "pack_array")
     # The body's total momentum J·ω + Σ H_i at t = 0 (gimbals at rest).
     w0 = np.asarray(ap.spacecraft.initial_rate, float)
     h_total = J @ w0

@@ -40,7 +40,20 @@ from ..control.attitude import DELIVERY_TOLERANCE, attitude_error, tracking_torq
 from ..control.steering import limit_rates, steering_rates
 from ..models.cmg_array import add_outer, unit_axes, unit_relative_momentum, unit_torque
 from ..models.rotation import cross, dot, quat_normalize, quat_rate, quat_rotate, sym_mul, sym_solve
-from .array_layout import AST, BODY, GEO, N_ARRAY_COLS, N_BODY_COLS, N_SERVO_COLS, N_UNIT_COLS, STATUS_BODY
+from .array_layout import (
+    ACOL,
+    AST,
+    BCOL,
+    BODY,
+    GEO,
+    N_ARRAY_COLS,
+    N_BODY_COLS,
+    N_SERVO_COLS,
+    N_UNIT_COLS,
+    SCOL,
+    STATUS_BODY,
+    UCOL,
+)
 from .integrators import rk4_scheme
 from .kernel import servo_period
 from .layout import CTRL, NP, PARAM, SIG, STATE, Packed
@@ -317,9 +330,9 @@ def _save_row(o, P, G, B, S, sig, work, cmd, t, t_ext, m, w):
              r[1] - ldot * g[1] - hd * tt[1] - k * (tt[1] * ws + s[1] * wt),
              r[2] - ldot * g[2] - hd * tt[2] - k * (tt[2] * ws + s[2] * wt))
     dw = sym_solve(m, r)
-    o[0] = t
-    o[1], o[2], o[3] = w
-    o[4], o[5], o[6], o[7] = q
+    o[BCOL.t] = t
+    o[BCOL.body_rate_x], o[BCOL.body_rate_y], o[BCOL.body_rate_z] = w
+    o[BCOL.q_0], o[BCOL.q_1], o[BCOL.q_2], o[BCOL.q_3] = q
     tau = (0.0, 0.0, 0.0)
     tau_cmd = (0.0, 0.0, 0.0)
     h_rotor = (0.0, 0.0, 0.0)
@@ -330,18 +343,19 @@ def _save_row(o, P, G, B, S, sig, work, cmd, t, t_ext, m, w):
         ti = unit_torque(w, dw, s, tt, g, gi[GEO.h], gi[GEO.js_minus_jt], gi[GEO.j_t], gi[GEO.j_g] + gi[GEO.j_m],
                          work[i, WORK_L0], work[i, WORK_LD], dd)
         j = N_BODY_COLS + N_UNIT_COLS * i
-        o[j] = work[i, WORK_D0]
-        o[j + 1] = dd
-        o[j + 2] = cmd[i]
-        o[j + 3], o[j + 4], o[j + 5] = ti
+        o[j + UCOL.gimbal_angle] = work[i, WORK_D0]
+        o[j + UCOL.gimbal_rate] = dd
+        o[j + UCOL.gimbal_rate_cmd] = cmd[i]
+        o[j + UCOL.output_torque_x], o[j + UCOL.output_torque_y], o[j + UCOL.output_torque_z] = ti
         col = N_BODY_COLS + N_UNIT_COLS * n + N_ARRAY_COLS + N_SERVO_COLS * i
         if ideal:
-            o[col], o[col + 1], o[col + 2], o[col + 3] = 0.0, 0.0, 0.0, 0.0
+            o[col + SCOL.i_d], o[col + SCOL.i_q], o[col + SCOL.drive_torque], o[col + SCOL.twist] = 0.0, 0.0, 0.0, 0.0
         else:
             # The torque the drive puts on the gimbal: the flexspline's (geared) or the motor's (direct).
-            o[col], o[col + 1] = sig[i, SIG.i_d], sig[i, SIG.i_q]
-            o[col + 2] = sig[i, SIG.torque_em] if P[i, PARAM.direct] != 0.0 else sig[i, SIG.flexspline_torque]
-            o[col + 3] = sig[i, SIG.twist]
+            o[col + SCOL.i_d], o[col + SCOL.i_q] = sig[i, SIG.i_d], sig[i, SIG.i_q]
+            direct = P[i, PARAM.direct] != 0.0
+            o[col + SCOL.drive_torque] = sig[i, SIG.torque_em] if direct else sig[i, SIG.flexspline_torque]
+            o[col + SCOL.twist] = sig[i, SIG.twist]
         tau = (tau[0] + ti[0], tau[1] + ti[1], tau[2] + ti[2])
         hc = gi[GEO.h] * cmd[i]
         tau_cmd = (tau_cmd[0] - hc * tt[0], tau_cmd[1] - hc * tt[1], tau_cmd[2] - hc * tt[2])
@@ -350,17 +364,18 @@ def _save_row(o, P, G, B, S, sig, work, cmd, t, t_ext, m, w):
     tau_cmd = (tau_cmd[0] - gr[0], tau_cmd[1] - gr[1], tau_cmd[2] - gr[2])
     jw = sym_mul(_m(B, BODY.jb_xx), w)
     j = N_BODY_COLS + N_UNIT_COLS * n
-    o[j], o[j + 1], o[j + 2] = tau
-    o[j + 3], o[j + 4], o[j + 5] = h_b[0] - jw[0], h_b[1] - jw[1], h_b[2] - jw[2]
-    o[j + 6], o[j + 7], o[j + 8] = tau_cmd
-    if B[BODY.steered] != 0.0:
-        o[j + 9], o[j + 10], o[j + 11] = S[AST.u_x], S[AST.u_y], S[AST.u_z]
-    else:
-        o[j + 9], o[j + 10], o[j + 11] = tau_cmd
-    o[j + 12], o[j + 13], o[j + 14] = t_ext
-    o[j + 15], o[j + 16], o[j + 17] = quat_rotate(q, h_b)
-    o[j + 18] = S[AST.measure]
-    o[j + 19] = S[AST.lam]
+    o[j + ACOL.array_torque_x], o[j + ACOL.array_torque_y], o[j + ACOL.array_torque_z] = tau
+    o[j + ACOL.array_momentum_x] = h_b[0] - jw[0]
+    o[j + ACOL.array_momentum_y] = h_b[1] - jw[1]
+    o[j + ACOL.array_momentum_z] = h_b[2] - jw[2]
+    o[j + ACOL.torque_cmd_x], o[j + ACOL.torque_cmd_y], o[j + ACOL.torque_cmd_z] = tau_cmd
+    u = (S[AST.u_x], S[AST.u_y], S[AST.u_z]) if B[BODY.steered] != 0.0 else tau_cmd
+    o[j + ACOL.control_torque_x], o[j + ACOL.control_torque_y], o[j + ACOL.control_torque_z] = u
+    o[j + ACOL.disturbance_torque_x], o[j + ACOL.disturbance_torque_y], o[j + ACOL.disturbance_torque_z] = t_ext
+    h_n = quat_rotate(q, h_b)
+    o[j + ACOL.momentum_inertial_x], o[j + ACOL.momentum_inertial_y], o[j + ACOL.momentum_inertial_z] = h_n
+    o[j + ACOL.singularity_measure] = S[AST.measure]
+    o[j + ACOL.steering_weight] = S[AST.lam]
 
 
 @block

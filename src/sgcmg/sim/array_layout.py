@@ -14,6 +14,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 __all__ = ["UnitGeometry", "BodyParams", "ArrayState", "GEO", "BODY", "AST", "NG", "NB", "NA",
+           "BodyColumns", "UnitColumns", "ArrayColumns", "ServoColumns", "BCOL", "UCOL", "ACOL", "SCOL",
            "BODY_COLUMNS", "UNIT_COLUMNS", "ARRAY_COLUMNS", "SERVO_COLUMNS", "N_BODY_COLS", "N_UNIT_COLS",
            "N_ARRAY_COLS", "N_SERVO_COLS",
            "column_names", "REF_COLUMNS", "STATUS_BODY"]
@@ -133,19 +134,69 @@ class ArrayState(NamedTuple):
 #: Columns of the flight software's reference table, ref[j, :] at each sample of a chunk.
 REF_COLUMNS = ("q_0", "q_1", "q_2", "q_3", "w_x", "w_y", "w_z", "dw_x", "dw_y", "dw_z")
 
-BODY_COLUMNS = ("t", "body_rate_x", "body_rate_y", "body_rate_z", "q_0", "q_1", "q_2", "q_3")
-UNIT_COLUMNS = ("gimbal_angle", "gimbal_rate", "gimbal_rate_cmd", "output_torque_x", "output_torque_y",
-                "output_torque_z")
-ARRAY_COLUMNS = ("array_torque_x", "array_torque_y", "array_torque_z",
-                 "array_momentum_x", "array_momentum_y", "array_momentum_z",
-                 "torque_cmd_x", "torque_cmd_y", "torque_cmd_z",
-                 "control_torque_x", "control_torque_y", "control_torque_z",
-                 "disturbance_torque_x", "disturbance_torque_y", "disturbance_torque_z",
-                 "momentum_inertial_x", "momentum_inertial_y", "momentum_inertial_z",
-                 "singularity_measure", "steering_weight")
-#: The servo's own signals per unit, after the array's columns: dq currents (A), the drive's torque on the
-#: gimbal (the flexspline's, or the direct motor's, N·m) and the flexspline twist (rad); 0 for ideal servos.
-SERVO_COLUMNS = ("i_d", "i_q", "drive_torque", "twist")
+class BodyColumns(NamedTuple):
+    """The body's saved columns, first in a row: time (s), body rate in {b} (rad/s), attitude quaternion."""
+
+    t: float
+    body_rate_x: float
+    body_rate_y: float
+    body_rate_z: float
+    q_0: float
+    q_1: float
+    q_2: float
+    q_3: float
+
+
+class UnitColumns(NamedTuple):
+    """A unit's saved columns (suffix ``_i``): gimbal angle (rad), rate and command (rad/s), its torque on the
+    body in {b} (N·m)."""
+
+    gimbal_angle: float
+    gimbal_rate: float
+    gimbal_rate_cmd: float
+    output_torque_x: float
+    output_torque_y: float
+    output_torque_z: float
+
+
+class ArrayColumns(NamedTuple):
+    """The array's saved columns, after every unit's: torques (N·m) and momenta (N·m·s) in {b} (the inertial
+    momentum in the inertial frame), the singularity measure and the steering weight."""
+
+    array_torque_x: float
+    array_torque_y: float
+    array_torque_z: float
+    array_momentum_x: float
+    array_momentum_y: float
+    array_momentum_z: float
+    torque_cmd_x: float
+    torque_cmd_y: float
+    torque_cmd_z: float
+    control_torque_x: float
+    control_torque_y: float
+    control_torque_z: float
+    disturbance_torque_x: float
+    disturbance_torque_y: float
+    disturbance_torque_z: float
+    momentum_inertial_x: float
+    momentum_inertial_y: float
+    momentum_inertial_z: float
+    singularity_measure: float
+    steering_weight: float
+
+
+class ServoColumns(NamedTuple):
+    """The servo's own signals per unit, after the array's columns: dq currents (A), the drive's torque on the
+    gimbal (the flexspline's, or the direct motor's, N·m) and the flexspline twist (rad); 0 for ideal servos."""
+
+    i_d: float
+    i_q: float
+    drive_torque: float
+    twist: float
+
+
+BODY_COLUMNS, UNIT_COLUMNS = BodyColumns._fields, UnitColumns._fields
+ARRAY_COLUMNS, SERVO_COLUMNS = ArrayColumns._fields, ServoColumns._fields
 N_BODY_COLS, N_UNIT_COLS, N_ARRAY_COLS = len(BODY_COLUMNS), len(UNIT_COLUMNS), len(ARRAY_COLUMNS)
 N_SERVO_COLS = len(SERVO_COLUMNS)
 
@@ -153,6 +204,11 @@ NG, NB, NA = len(UnitGeometry._fields), len(BodyParams._fields), len(ArrayState.
 GEO = UnitGeometry(*range(NG))
 BODY = BodyParams(*range(NB))
 AST = ArrayState(*range(NA))
+#: Column numbers of a saved row by name, within each group: ``o[BCOL.q_0]``, ``o[unit_start + UCOL.gimbal_rate]``.
+BCOL = BodyColumns(*range(N_BODY_COLS))
+UCOL = UnitColumns(*range(N_UNIT_COLS))
+ACOL = ArrayColumns(*range(N_ARRAY_COLS))
+SCOL = ServoColumns(*range(N_SERVO_COLS))
 
 #: status[0] of an array run beside the servo's codes (sim.layout.STATUS_*): the body's state became non-finite.
 STATUS_BODY = 3

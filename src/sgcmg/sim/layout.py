@@ -12,12 +12,15 @@ into constants.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import NamedTuple
+
+import numpy as np
 
 __all__ = [
     "Packed", "State", "Controller", "Signals", "CTRL", "SIG", "PARAM", "STATE",
     "PARAM_NAMES", "STATE_NAMES", "CTRL_NAMES", "SIGNAL_NAMES", "NP", "NX", "NC", "NS",
-    "NS_POINTS", "STATUS_OK", "STATUS_NONFINITE", "STATUS_BOUND",
+    "NS_POINTS", "STATUS_OK", "STATUS_NONFINITE", "STATUS_BOUND", "pack_named",
 ]
 
 
@@ -254,3 +257,21 @@ NS_POINTS = 8
 STATUS_OK, STATUS_NONFINITE, STATUS_BOUND = 0, 1, 2
 #: Entries of a case's status row.
 NSTATUS = 3
+
+
+def pack_named(layout: type, values: Mapping[str, float], packer: str) -> np.ndarray:
+    """The row float[len(layout._fields)] of the named layout ``layout`` (a ``NamedTuple`` class) from
+    ``values`` by name; every layout (the servo's and the array's) is packed through here.
+
+    Raises
+    ------
+    KeyError
+        For a field of the layout that ``values`` lacks or a name that is not a field, naming both sides
+        (``packer``, the function that builds ``values``, and the layout).
+    """
+    missing = [n for n in layout._fields if n not in values]
+    extra = [n for n in values if n not in layout._fields]
+    if missing or extra:
+        raise KeyError(f"{packer} and {layout.__module__}.{layout.__qualname__} disagree: missing {missing}, "
+                       f"not in the layout {extra}")
+    return np.array(layout(**values), dtype=float)

@@ -16,7 +16,7 @@ from ..control.observer import observer_bandwidth, observer_nominal_inertia
 from ..control.schedule import notch_schedule_table
 from ..models.sensors import quantise
 from ..params import Params
-from .layout import CTRL, NC, NS_POINTS, NX, PARAM_NAMES, STATE, Packed
+from .layout import CTRL, NC, NS_POINTS, NX, STATE, Packed, pack_named
 
 __all__ = ["pack_params", "pack", "initial_state", "initial_controller", "notch_coefficients_for", "notch_centre"]
 
@@ -134,11 +134,7 @@ def pack_params(p: Params, cmd_row: int = 0, base_row: int = -1, inj_row: int = 
         "cog_mu": mu, "cog_obs_lag": lag, "cog_hp_a": slow,
         **_compensation_values(p),
     }
-    missing = [n for n in PARAM_NAMES if n not in values]
-    extra = [n for n in values if n not in PARAM_NAMES]
-    if missing or extra:
-        raise KeyError(f"pack_params and sim.layout.Packed disagree: missing {missing}, not in the layout {extra}")
-    return np.array(Packed(**values), dtype=float)
+    return pack_named(Packed, values, "pack_params")
 
 
 def pack(p: Params) -> Packed:
