@@ -165,12 +165,19 @@ batch_kernel = numba.njit(**_OPTIONS)
 
 
 def vectorized(scalar_law):
-    """The array entry point of a scalar law: the compiled law applied element-wise (NumPy broadcasting).
+    """The array entry point of a scalar law: a compiled NumPy ufunc of the law (broadcasting, any shape).
 
-    One law, two entry points: the kernel calls the scalar law, analysis calls
-    this on arrays; both run the same compiled code.
+    One law, two entry points: the kernel calls the scalar law, analysis calls this on arrays; both
+    compile the same source with the same options (numba's ``vectorize``, compiled for float64 at the
+    first call and cached like the kernels), so the loop over the elements is compiled too.  With the
+    JIT disabled it is NumPy's ``vectorize`` of the plain function.
     """
-    return np.vectorize(scalar_law, otypes=[float])
+    if numba.config.DISABLE_JIT:
+        return np.vectorize(scalar_law, otypes=[float])
+    py_func = getattr(scalar_law, "py_func", scalar_law)
+    n = py_func.__code__.co_argcount
+    signature = numba.float64(*([numba.float64] * n))
+    return numba.vectorize([signature], cache=True, fastmath=FASTMATH)(py_func)
 
 
 def is_cached(kernel, args) -> bool | None:
