@@ -47,13 +47,14 @@ def _parse_value(raw: str):
         return raw
 
 
-def _set_overrides(items) -> dict:
-    """``--set KEY=VALUE`` options as a dict (values parsed as TOML, else kept as strings)."""
+def _set_overrides(items, example: str = "harmonic_drive.ratio=80") -> dict:
+    """``--set KEY=VALUE`` options as a dict (values parsed as TOML, else kept as strings); the refusal of an
+    item without ``=`` shows ``example``."""
     overrides = {}
     for item in items or []:
         key, sep, raw = item.partition("=")
         if not sep:
-            raise InputError(f"--set {item!r}: expected KEY=VALUE, e.g. --set harmonic_drive.ratio=80")
+            raise InputError(f"--set {item!r}: expected KEY=VALUE, e.g. --set {example}")
         overrides[key.strip()] = _parse_value(raw.strip())
     return overrides
 
@@ -84,11 +85,7 @@ def _array_from_args(args):
     overrides = {}
     if getattr(args, "duration", None) is not None:
         overrides["manoeuvre.duration"] = args.duration
-    for item in getattr(args, "set", None) or []:
-        key, sep, raw = item.partition("=")
-        if not sep:
-            raise InputError(f"--set {item!r}: expected KEY=VALUE, e.g. --set manoeuvre.angle_deg=20")
-        overrides[key.strip()] = _parse_value(raw.strip())
+    overrides.update(_set_overrides(getattr(args, "set", None), example="manoeuvre.angle_deg=20"))
     return with_array_overrides(ap, overrides) if overrides else ap
 
 
