@@ -21,8 +21,8 @@ from sgcmg.analysis.linear import (
     two_inertia_plant,
 )
 from sgcmg.control.filters import lowpass_coefficient, notch_coefficients
-from sgcmg.control.tuning import current_pi_gains, speed_pi_gains
 from sgcmg.models.two_inertia import frequencies as resonance_frequencies
+from sgcmg.params.tuning import current_pi_gains, speed_pi_gains
 
 # Seed / docs/parameters.md values (SI).
 J_PW, J_HW, N, K1, J_L = 5e-5, 1e-4, 120.0, 6340.0, 0.9

@@ -591,7 +591,7 @@ def bandwidth_for_margins(
     ----------
     make_loop : callable
         ``make_loop(bandwidth_hz) -> SpeedLoop``; typically retunes the PI
-        with :func:`sgcmg.control.tuning.speed_pi_gains` and calls
+        with :func:`sgcmg.params.tuning.speed_pi_gains` and calls
         :func:`speed_loop`.
     gm_min_db : float, optional
         Minimum gain margin (dB).

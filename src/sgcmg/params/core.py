@@ -26,6 +26,7 @@ from .schema import (
     SetupParams,
     SolverParams,
 )
+from .tuning import current_pi_gains, speed_pi_gains
 
 __all__ = ["Params", "Derived"]
 
@@ -163,12 +164,14 @@ def _derive(p: Params) -> Derived:
     scale = math.sqrt(1.5) if m.dq_convention == "power-invariant" else 1.0
     v_lim = m.dc_bus_voltage / math.sqrt(3.0) * scale
     i_lim = m.current_limit * scale
-    w_ci = 2 * math.pi * c.current_bandwidth
-    w_cs = 2 * math.pi * c.speed_bandwidth
-    cur_kp = c.current_kp if c.current_kp is not None else m.inductance_q * w_ci
-    cur_ki = c.current_ki if c.current_ki is not None else m.resistance * w_ci
-    spd_kp = c.speed_kp if c.speed_kp is not None else j_total * w_cs / k_t
-    spd_ki = c.speed_ki if c.speed_ki is not None else spd_kp * w_cs / c.speed_integral_ratio
+    cur_kp, cur_ki = current_pi_gains(m.inductance_q, m.resistance, c.current_bandwidth)
+    cur_kp = c.current_kp if c.current_kp is not None else cur_kp
+    cur_ki = c.current_ki if c.current_ki is not None else cur_ki
+    spd_kp, spd_ki = speed_pi_gains(j_total, k_t, c.speed_bandwidth, c.speed_integral_ratio)
+    if c.speed_kp is not None:
+        spd_kp = c.speed_kp
+        spd_ki = spd_kp * (2.0 * math.pi * c.speed_bandwidth) / c.speed_integral_ratio  # the rule's zero, this kp
+    spd_ki = c.speed_ki if c.speed_ki is not None else spd_ki
     f_a, f_r = frequencies(j_motor, j_load, hd.stiffness, n) if harmonic else (None, None)
     js_minus_jt = (g.rotor_inertia[0] + g.gimbal_inertia[0]) - (g.rotor_inertia[1] + g.gimbal_inertia[1])
     lsb_m, lsb_g = encoder_lsb(p.sensors.motor_encoder_bits), encoder_lsb(p.sensors.gimbal_encoder_bits)

@@ -2,8 +2,10 @@
 
 Both rules are the textbook rigid-body / pole-zero-cancellation designs.
 They ignore the harmonic-drive compliance; :mod:`sgcmg.analysis.linear`
-checks the margins they actually give on the flexible plant.  The derived
-gains of a parameter set (:class:`sgcmg.params.Derived`) follow the same rules.
+checks the margins they actually give on the flexible plant.  They sit with
+the parameters so that the derived gains of a set (:class:`sgcmg.params.Derived`)
+are these functions' values, and the analysis and the controllers above use the
+same ones.
 """
 
 from __future__ import annotations
