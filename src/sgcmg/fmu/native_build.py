@@ -145,8 +145,6 @@ def _unit_data(p: Params, variables, guid: str, description: str) -> str:
     inputs = _enum("sgcmg_unit.h", "IN_")
     start = _input_start(p)
     mounting = [value for _var, value in mounting_variables()]
-    j_m = p.motor.rotor_inertia + (p.harmonic_drive.wave_generator_inertia if p.harmonic else 0.0)
-    j_t = p.gimbal.rotor_inertia[1] + p.gimbal.gimbal_inertia[1]
 
     def row(values):
         return "{" + ", ".join(_c_double(v) for v in values) + "}"
@@ -169,9 +167,9 @@ def _unit_data(p: Params, variables, guid: str, description: str) -> str:
         f"    {row(mounting)},",
         f"    {_c_double(field_info(ScenarioParams, 'base_rate').hi)},",
         f"    {_c_double(inert.angular_momentum)},",
-        f"    {_c_double(j_t)},",
+        f"    {_c_double(inert.transverse_inertia)},",
         f"    {_c_double(inert.load_inertia)},",
-        f"    {_c_double(j_m)},",
+        f"    {_c_double(inert.motor_rotor_inertia)},",
         f"    {_c_double(inert.js_minus_jt)},",
         "    {" + ", ".join(_c_text(n) for n in STATE_NAMES) + "},",
         "};",

@@ -73,6 +73,11 @@ class Derived:
         Integral gain ω_o of the outer gimbal-rate loop of ``control.feedback = 'dual'``, 1/s:
         2π·control.outer_bandwidth, or 2π·OUTER_BANDWIDTH_FRACTION·control.speed_bandwidth when
         that is unset; 0 with motor or gimbal feedback.
+    transverse_inertia : float
+        J_t = I_w,yy + I_g,yy, transverse inertia of rotor and gimbal, kg·m².
+    motor_rotor_inertia : float
+        J_m, what turns at the motor speed relative to the base: J_pw (+ J_hw with a harmonic drive),
+        kg·m²; with J_gwz the unit's inertia on the gimbal axis.
     """
 
     ratio: float
@@ -96,6 +101,8 @@ class Derived:
     gimbal_encoder_lsb: float
     feedback_lsb: float
     outer_gain: float
+    transverse_inertia: float
+    motor_rotor_inertia: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -181,7 +188,9 @@ def _derive(p: Params) -> Derived:
         outer_gain = 2 * math.pi * f_o
     return Derived(n, j_load, j_motor, j_total, g.rotor_inertia[0] * g.rotor_spin_rate, k_t, k,
                    v_lim, i_lim, cur_kp, cur_ki, spd_kp, spd_ki, f_a, f_r, js_minus_jt,
-                   spd_kp * k_t / j_total, lsb_m, lsb_g, lsb_g if c.feedback == "gimbal" else lsb_m, outer_gain)
+                   spd_kp * k_t / j_total, lsb_m, lsb_g, lsb_g if c.feedback == "gimbal" else lsb_m, outer_gain,
+                   g.rotor_inertia[1] + g.gimbal_inertia[1],
+                   m.rotor_inertia + (hd.wave_generator_inertia if harmonic else 0.0))
 
 
 def _check_consistency(p: Params) -> None:

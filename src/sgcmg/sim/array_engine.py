@@ -60,10 +60,9 @@ def array_schedule(ap: ArrayParams, duration: float | None = None) -> dict:
 def unit_inertias(p) -> dict:
     """A unit's momentum and inertias from its servo set: h, J_s − J_t, J_t, J_g, J_m (kg·m², N·m·s) and the
     drive ratio (θ̇_m/δ̇ with a rigid drive)."""
-    d, g = p.derived(), p.gimbal
-    j_m = p.motor.rotor_inertia + (p.harmonic_drive.wave_generator_inertia if p.harmonic else 0.0)
-    return {"h": d.angular_momentum, "js_minus_jt": d.js_minus_jt, "j_t": g.rotor_inertia[1] + g.gimbal_inertia[1],
-            "j_g": d.load_inertia, "j_m": j_m, "ratio": d.ratio}
+    d = p.derived()
+    return {"h": d.angular_momentum, "js_minus_jt": d.js_minus_jt, "j_t": d.transverse_inertia,
+            "j_g": d.load_inertia, "j_m": d.motor_rotor_inertia, "ratio": d.ratio}
 
 
 def _sym6(name: str, m) -> dict:
