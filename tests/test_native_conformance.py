@@ -330,6 +330,7 @@ OPTIONS = {
     "voltage-limit": dict(scenario="step", scenario__rate_deg_s=30.0, motor__dc_bus_voltage=6.0),
     "current-limit": dict(scenario="step", scenario__rate_deg_s=60.0),
     "coupling": dict(base=True, gimbal__base_coupling=0.5),
+    "current-loop-offset": dict(sensors__current_loop_offset=0.01),
 }
 
 
@@ -367,6 +368,7 @@ def test_the_options_exercise_their_branches(torque_table):
     assert rows["locked-gimbal"][PARAM.locked] == 1.0 and rows["torque-mode"][PARAM.torque_mode] == 1.0
     assert rows["ideal-encoders"][PARAM.lsb_m] == 0.0 and rows["coarse-encoder"][PARAM.lsb_m] > 1e-3
     assert rows["bearing-dahl"][PARAM.coulomb_on] == 0.0 and rows["bearing-dahl"][PARAM.lam] == 1.5
+    assert rows["current-loop-offset"][PARAM.i_q_sensor_offset] == 0.01
 
 
 def test_injection_matches_the_numba_kernel(native):

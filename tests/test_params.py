@@ -23,7 +23,7 @@ from sgcmg.sim.pack import pack_params
 NOT_PACKED = {
     "gimbal.rotor_mass": "recorded only; no gravity or imbalance model uses it",
     **{f"sensors.{k}": "the sensor model of bench records (sim.records.bench_record); the loop sees the true signals"
-       for k in ("current_noise", "current_offset", "torque_noise", "torque_offset", "noise_seed")},
+       for k in ("current_noise", "current_offset", "torque_noise", "torque_offset", "torque_drift", "noise_seed")},
 }
 #: Sections that never enter the packed row: they shape the command arrays or the post-processing.
 NOT_PACKED_SECTIONS = {"scenario", "metrics"}

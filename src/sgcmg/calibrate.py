@@ -178,12 +178,17 @@ def plan_toml(spec: IdentifySpec, optimised: IdentifySpec, limits: dict) -> str:
     return "\n".join(lines)
 
 
+#: Sensor keys that make a synthetic record but that the bench does not know, so an identification file's
+#: ``set`` leaves them out: the noise, offsets and drift of the sensors, the loop's current sensor among them.
+_SENSOR_FAULTS = ("sensors.current_noise", "sensors.current_offset", "sensors.current_loop_offset",
+                  "sensors.torque_noise", "sensors.torque_offset", "sensors.torque_drift", "sensors.noise_seed")
+
+
 def _bench_set(p: Params, overrides: dict) -> dict:
     """What an identification file's ``set`` must carry for a synthetic record: the bench's settings among
     the overrides, and the PI gains the bench ran (explicit, so a fitted inertia does not move them)."""
     keep = {k: v for k, v in overrides.items() if k.split(".")[0] in BENCH_SECTIONS
-            and k not in ("sensors.current_noise", "sensors.current_offset", "sensors.torque_noise",
-                          "sensors.torque_offset", "sensors.noise_seed")}
+            and k not in _SENSOR_FAULTS}
     d = p.derived()
     for key, value in (("control.speed_kp", d.speed_kp), ("control.speed_ki", d.speed_ki),
                        ("control.current_kp", d.current_kp), ("control.current_ki", d.current_ki)):

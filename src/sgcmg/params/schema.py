@@ -296,14 +296,23 @@ class SensorParams(_Section):
     rate_filter_cutoff: float = _p(100.0, "Hz", "", "E", "first-order low-pass on the backward-difference rate estimate", lo=0.0, lo_open=True, hi=1e6)
     current_noise: float = _p(0.0, "A", "", "E: off (an ideal current sensor)",
                               "1-sigma Gaussian noise on the recorded i_d and i_q (bench records only; the "
-                              "current loop sees the true currents)", lo=0.0, hi=1e3)
-    current_offset: float = _p(0.0, "A", "", "E: off", "constant offset on the recorded i_d and i_q (bench records only)",
+                              "current loop does not see it)", lo=0.0, hi=1e3)
+    current_offset: float = _p(0.0, "A", "", "E: off",
+                               "constant offset on the recorded i_d and i_q that the current loop does not see "
+                               "(the logging channel's own; bench records only; see current_loop_offset)",
                                lo=-1e3, hi=1e3)
+    current_loop_offset: float = _p(0.0, "A", "", "E: off",
+                                    "offset of the q-current sensor the current loop reads: the loop regulates "
+                                    "i_q + offset, so the plant's i_q settles offset below i_q*; the recorded "
+                                    "i_q is that sensor's reading (plus current_offset)", lo=-1e3, hi=1e3)
     torque_noise: float = _p(0.0, "N·m", "", "E: off (an ideal torque sensor)",
                              "1-sigma Gaussian noise on the recorded flexspline_torque (the in-line torque sensor "
                              "of a bench; records only)", lo=0.0, hi=1e5)
     torque_offset: float = _p(0.0, "N·m", "", "E: off", "constant offset on the recorded flexspline_torque (records only)",
                               lo=-1e5, hi=1e5)
+    torque_drift: float = _p(0.0, "N·m/s", "", "E: off",
+                             "linear drift of the recorded flexspline_torque, drift·(t − t_0) from the record's "
+                             "first sample (records only)", lo=-1e5, hi=1e5)
     noise_seed: int = _p(0, "-", "", "E", "seed of the recorded sensor noise (the same seed gives the same record)",
                          lo=0, hi=2**31 - 1)
 

@@ -14,7 +14,18 @@ columns :data:`INPUT_COLUMNS`, in SI units.  An empty field is a missing value.
   log: encoder angles floored to whole counts (``floor(θ/LSB)·LSB``), currents
   and torque with seeded Gaussian noise and constant offsets (the
   ``[sensors]`` keys ``current_noise``, ``current_offset``, ``torque_noise``,
-  ``torque_offset``, ``noise_seed``).
+  ``torque_offset``, ``noise_seed``) and a linear torque drift
+  (``torque_drift``).
+
+What the loop sees and what the log sees.  The current loop reads the q
+current through its sensor, whose offset ``sensors.current_loop_offset`` is
+in the packed row (:func:`sgcmg.sim.controllers.current_loop`): the loop
+regulates the measured current and the plant carries the true one.  The
+record logs that same sensor, so its ``i_q`` is the true current plus
+``current_loop_offset``; ``current_offset`` and ``current_noise`` are the
+logging channel's own, which the loop does not see.  The torque sensor and
+the encoders' record are outside the loop (the encoders the loop reads are
+quantised in the kernel itself).
 """
 
 from __future__ import annotations
@@ -265,17 +276,20 @@ def bench_record(signals: dict, p: Params, names=None, *, noise: bool = True) ->
     names : sequence of str, optional
         Signals to record (default: every one of ``signals``).
     noise : bool
-        Add the noise and offsets (False: encoders only, as the fit compares its simulations).
+        Add the logging channels' noise, offsets and drift (False: encoders and the loop's current
+        sensor only, as the fit compares its simulations).
 
     Returns
     -------
     dict of str to float[n]
         ``motor_angle`` and ``gimbal_angle`` floored to counts of
-        ``sensors.motor_encoder_bits`` and ``gimbal_encoder_bits``; ``i_d``,
+        ``sensors.motor_encoder_bits`` and ``gimbal_encoder_bits``; ``i_q``
+        plus ``current_loop_offset`` (the loop's sensor, always); ``i_d``,
         ``i_q`` plus ``current_offset`` and N(0, ``current_noise``²);
-        ``flexspline_torque`` plus ``torque_offset`` and N(0,
-        ``torque_noise``²), drawn from ``sensors.noise_seed`` (one generator,
-        signals drawn in the order of ``names``); other signals unchanged.
+        ``flexspline_torque`` plus ``torque_offset``,
+        ``torque_drift``·(t − t[0]) and N(0, ``torque_noise``²), drawn from
+        ``sensors.noise_seed`` (one generator, signals drawn in the order of
+        ``names``); other signals unchanged.
     """
     s = p.sensors
     rng = np.random.default_rng(s.noise_seed)
@@ -286,9 +300,14 @@ def bench_record(signals: dict, p: Params, names=None, *, noise: bool = True) ->
             x = quantise_angle(x, s.motor_encoder_bits)
         elif name == "gimbal_angle":
             x = quantise_angle(x, s.gimbal_encoder_bits)
-        elif noise and name in CURRENT_SIGNALS:
+        if name == "i_q" and s.current_loop_offset != 0.0:
+            x = x + s.current_loop_offset
+        if noise and name in CURRENT_SIGNALS:
             x = x + s.current_offset + (rng.normal(0.0, s.current_noise, x.size) if s.current_noise > 0 else 0.0)
         elif noise and name in TORQUE_SIGNALS:
             x = x + s.torque_offset + (rng.normal(0.0, s.torque_noise, x.size) if s.torque_noise > 0 else 0.0)
+            if s.torque_drift != 0.0:
+                t = np.asarray(signals["t"], dtype=float)
+                x = x + s.torque_drift * (t - t[0])
         out[name] = x
     return out

@@ -772,14 +772,15 @@ static void speed_loop(double *c, const double *x, const double *p, double cmd, 
     c[C_STUCK] = stuck ? 1.0 : 0.0;
 }
 
-/* sim.controllers.current_loop: dq PI with decoupling and the SVPWM voltage limit */
+/* sim.controllers.current_loop: dq PI with decoupling and the SVPWM voltage limit, on the measured i_q */
 static void current_loop(double *c, const double *x, const double *p)
 {
     double dt = p[P_DT];
     double w_e = p[P_P_N] * x[X_MOTOR_SPEED];
+    double i_q = x[X_I_Q] + p[P_I_Q_SENSOR_OFFSET];  /* what the loop's sensor reads */
     double e_d = -x[X_I_D];
-    double e_q = c[C_IQ_REF] - x[X_I_Q];
-    double u_d = p[P_CUR_KP] * e_d + c[C_INT_D] - w_e * p[P_L_Q] * x[X_I_Q];
+    double e_q = c[C_IQ_REF] - i_q;
+    double u_d = p[P_CUR_KP] * e_d + c[C_INT_D] - w_e * p[P_L_Q] * i_q;
     double u_q = p[P_CUR_KP] * e_q + c[C_INT_Q] + w_e * (p[P_L_D] * x[X_I_D] + p[P_PSI_F]);
     double mag2 = u_d * u_d + u_q * u_q;
     double v_lim = p[P_V_LIM];
