@@ -62,6 +62,7 @@ UNITS: dict[str, tuple[dict[str, int], dict[str, float]]] = {
     "kg.m2": ({"kg": 1, "m": 2}, {}),
     "N.m": ({"kg": 1, "m": 2, "s": -2}, {}),
     "N.m.s": ({"kg": 1, "m": 2, "s": -1}, {}),
+    "N.m/s": ({"kg": 1, "m": 2, "s": -3}, {}),
     "N.m/rad": ({"kg": 1, "m": 2, "s": -2, "rad": -1}, {}),
     "N.m.s/rad": ({"kg": 1, "m": 2, "s": -1, "rad": -1}, {}),
     "V/A": ({"kg": 1, "m": 2, "s": -3, "A": -2}, {}),
@@ -76,7 +77,7 @@ UNITS: dict[str, tuple[dict[str, int], dict[str, float]]] = {
 _SCHEMA_UNITS = {
     "-": None, "bit": None, "N·m/rad^alpha": None,
     "s": "s", "Hz": "Hz", "rad": "rad", "rad/s": "rad/s", "A": "A", "V": "V", "Ω": "Ohm", "H": "H", "Wb": "Wb",
-    "kg": "kg", "kg·m²": "kg.m2", "N·m": "N.m", "N·m/rad": "N.m/rad", "N·m·s/rad": "N.m.s/rad",
+    "kg": "kg", "kg·m²": "kg.m2", "N·m": "N.m", "N·m/s": "N.m/s", "N·m/rad": "N.m/rad", "N·m·s/rad": "N.m.s/rad",
     "V/A": "V/A", "V/(A·s)": "V/(A.s)", "A·s/rad": "A.s/rad", "A/rad": "A/rad", "dB": "dB",
 }
 
