@@ -87,6 +87,19 @@ def test_a_drifting_torque_sensor_raises_the_trend_diagnostic(tmp_path, capsys):
     assert fit["diagnostics"]["passed"] is False
 
 
+def test_the_bench_torque_drift_key_raises_the_trend_diagnostic(tmp_path):
+    """The same drift made by the bench's sensor model, ``sensors.torque_drift`` = 0.125 N·m/s over the 4 s
+    record (0 → 0.5 N·m): the trend test fails with a change of 0.5 N·m and the warning names a drifting
+    offset; the constant offset alone (the same record without the drift) passes it."""
+    res = identify_file(_twist(tmp_path, "bench_drift", extra={"sensors.torque_drift": 0.125}))
+    trend = res.diagnostics["records"]["bench_drift.csv"]["channels"]["flexspline_torque"]["trend"]
+    assert not trend["passed"] and trend["change"] == pytest.approx(0.5, abs=0.1)
+    assert any("bench_drift.csv, signal flexspline_torque: residual drifts by" in w and "drifting sensor offset" in w
+               for w in res.diagnostics["warnings"])
+    res = identify_file(_twist(tmp_path, "bench_steady"))
+    assert res.diagnostics["records"]["bench_steady.csv"]["channels"]["flexspline_torque"]["trend"]["passed"]
+
+
 def test_a_wrong_torque_constant_is_named_and_considering_it_covers_the_truth(tmp_path):
     """The servo of the record has K_t 5 % above the prior's: K1 comes out about 5 % low, far outside its
     statistical interval; the torque sensor's consistency with K_t·i_q·N (gain ≈ 1.05) and its residual
