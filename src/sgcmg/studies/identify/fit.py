@@ -141,7 +141,7 @@ def _zero_scale(key: str, p: Params) -> float:
     w_max = d.voltage_limit / (p.motor.pole_pairs * p.motor.flux_linkage)
     return {"N·m": 0.01 * t_peak, "N·m·s/rad": 0.01 * t_peak / w_max, "N·m/rad": 0.01 * t_peak * 1e3,
             "N·m/rad^alpha": 0.01 * p.harmonic_drive.stiffness * 0.01, "kg·m²": d.motor_side_inertia,
-            "-": 0.01}.get(unit, 1.0)
+            "-": 0.01, "A": 0.01 * d.current_limit}.get(unit, 1.0)
 
 
 def _plant_key(key: str, role: str, p: Params, bounds: dict, start: float | None = None) -> KeyInfo:
@@ -345,7 +345,8 @@ class Problem:
                     logged = None
                     if processed is not None:
                         n = models[j].n
-                        logged = models[j].log({k: v[:n] for k, v in res.signals.items() if k != "t"})
+                        logged = models[j].log({k: v[:n] for k, v in res.signals.items() if k != "t"},
+                                               res.params.sensors.current_loop_offset)
                     out[c][j] = (processed, logged)
                 else:
                     out[c][j] = processed
@@ -631,8 +632,8 @@ def structural_confounding(models: list, keys: list, order: list[int]) -> dict:
     of every replay are one (both inertias of the motor shaft enter only as their sum), or nil.
 
     The packed rows (:func:`sgcmg.sim.pack.pack_params`) of each replay, moved by ±1e-4 of a key's
-    scale and taken relative to their magnitude, are the columns; Gram–Schmidt in the fit's order
-    with a sine of 1e-6 keeps the first of each group.
+    scale and taken relative to their magnitude (absolute where it is 0), are the columns; Gram–Schmidt
+    in the fit's order with a sine of 1e-6 keeps the first of each group.
     """
     h = 1e-4
     base = [pack_params(m.fixed) for m in models]
@@ -646,7 +647,8 @@ def structural_confounding(models: list, keys: list, order: list[int]) -> dict:
         for m, p0 in zip(models, base):
             up = pack_params(m.params({k.key: k.prior + h * k.scale}))
             down = pack_params(m.params({k.key: k.prior - h * k.scale}))
-            parts.append((up - down) / (2 * h) / (np.abs(p0) + 1e-300))
+            # An entry that is 0 at the prior (an offset that is off) moves in absolute terms.
+            parts.append((up - down) / (2 * h) / np.where(p0 == 0.0, 1.0, np.abs(p0)))
         cols.append(np.concatenate(parts))
     width = max(c.size for c in cols)
     offsets = [j for j, i in enumerate(order) if keys[i].offset]

@@ -27,11 +27,15 @@ from ...params.schema import SECTIONS, field_info
 from .kinds import KINDS, Kind
 from .synthetic import COMMON_OPTIONS, OPTIONS, check_options
 
-__all__ = ["ExperimentSpec", "IdentifySpec", "load_spec", "FITTABLE_SECTIONS", "fittable_keys", "check_fittable",
-           "LIMITS", "DESIGN_OPTIONS"]
+__all__ = ["ExperimentSpec", "IdentifySpec", "load_spec", "FITTABLE_SECTIONS", "FITTABLE_SENSOR_KEYS", "fittable_keys",
+           "check_fittable", "LIMITS", "DESIGN_OPTIONS"]
 
 #: Sections whose numeric keys are plant parameters an identification may estimate.
 FITTABLE_SECTIONS = ("harmonic_drive", "motor", "gimbal", "bearing")
+#: Sensor keys an identification may estimate: the offset of the current sensor inside the current loop,
+#: which moves the plant's current (one sensor, shared by every experiment), unlike the logging channels'
+#: own offsets (the per-record nuisance keys ``sensors.current_offset@FILE``).
+FITTABLE_SENSOR_KEYS = ("sensors.current_loop_offset",)
 
 _TOP_KEYS = ("base", "fit", "bounds", "consider", "experiment", "truth", "options", "compare_laws", "limits",
              "design")
@@ -88,13 +92,14 @@ DESIGN_OPTIONS = {
 
 
 def fittable_keys() -> list[str]:
-    """Every key an identification may estimate: the float keys of the plant's sections."""
+    """Every key an identification may estimate: the float keys of the plant's sections, and the sensor
+    keys of :data:`FITTABLE_SENSOR_KEYS`."""
     out = []
     for section in FITTABLE_SECTIONS:
         for f in dataclasses.fields(SECTIONS[section]):
             if f.type in ("float",) and field_info(SECTIONS[section], f.name).choices is None:
                 out.append(f"{section}.{f.name}")
-    return out
+    return out + list(FITTABLE_SENSOR_KEYS)
 
 
 def check_fittable(key: str, where: str) -> None:
@@ -106,7 +111,8 @@ def check_fittable(key: str, where: str) -> None:
         why = ("a setting of the bench or the controller (give it in an experiment's 'set')"
                if section not in FITTABLE_SECTIONS else "not a continuous plant parameter")
         raise ParameterError(f"{where}: key '{key}' in 'fit' cannot be estimated: {why}; allowed: "
-                             f"the number keys of [{'], ['.join(FITTABLE_SECTIONS)}]")
+                             f"the number keys of [{'], ['.join(FITTABLE_SECTIONS)}] and "
+                             f"{', '.join(FITTABLE_SENSOR_KEYS)}")
     raise ParameterError(f"{where}: unknown key '{key}' in 'fit'{suggest(key, fittable_keys())}")
 
 
