@@ -9,7 +9,7 @@ the spin axis at δ = 0, y_g0 = z_g0 × x_g0) it is the constant
 gimbal axis with ω_t = −ω_x·sin δ + ω_y·cos δ.
 
 Ω_E is the nominal mean angular velocity of the Earth of the IERS Conventions
-(2010), IERS Technical Note 36, §1.2 (7.292115×10⁻⁵ rad/s).
+(2010), IERS Technical Note 36, Table 1.1 (7.292115×10⁻⁵ rad/s).
 """
 
 import math
