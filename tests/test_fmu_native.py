@@ -114,6 +114,15 @@ def test_the_unit_gives_the_run(units, preset, scenario, base):
     assert np.max(np.abs(run["gimbal_rate"])) > 0.03  # the servo moved
 
 
+def test_a_set_saving_every_tick_gives_the_same_unit(units, tmp_path):
+    # solver.save_rate is a run's, not the unit's: at the tick rate a run saves ten samples a speed period,
+    # and the unit (which keeps one) must step as the preset's does.
+    path = tmp_path / "every-tick.fmu"
+    assert main(["fmu", "--preset", "seed-harmonic", "--set", "solver.save_rate=20000", "--out", str(path)]) == 0
+    p = _sine(sgcmg.preset("seed-harmonic"))
+    assert drive(Session(path), p, 0.1).tolist() == drive(Session(units["seed-harmonic"]), p, 0.1).tolist()
+
+
 def test_fmpy_runs_the_unit_with_sgcmg_numba_and_pythonfmu_out_of_reach(units, tmp_path):
     # A fresh interpreter in which importing sgcmg, numba, llvmlite or pythonfmu fails: FMPy's own master
     # runs the unit from its command table, and this process compares what it wrote with the run.

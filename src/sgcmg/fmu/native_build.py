@@ -36,7 +36,7 @@ from .._version import __version__
 from ..output import InputError
 from ..params import Params, to_toml
 from ..params.schema import ScenarioParams, field_info
-from ..sim.layout import NC, NP, NX, SIGNAL_NAMES, STATE_NAMES
+from ..sim.layout import NC, NP, NX, PARAM, SIGNAL_NAMES, STATE_NAMES
 from ..sim.pack import initial_controller, initial_state, pack_params
 from .build import BUILD_FILE, PARAMS_FILE
 from .cbuild import CompilerMissing, compile_library
@@ -140,6 +140,9 @@ def _unit_data(p: Params, variables, guid: str, description: str) -> str:
     """The C source of the unit's data: packed row, initial state, constants and the variable table."""
     inert = p.derived()
     P = pack_params(p, cmd_row=0, base_row=0)
+    # One saved sample per speed period at most (the unit's one-row buffer, fmi2_unit.c): the unit's outputs come
+    # from its state at each communication point, not from saved samples, so solver.save_rate does not matter.
+    P[PARAM.save_div] = P[PARAM.speed_div]
     x0 = initial_state(p)
     c0 = initial_controller(p, x0)
     inputs = _enum("sgcmg_unit.h", "IN_")
