@@ -16,6 +16,7 @@ from fmpy.fmi2 import (
 )
 from fmpy.logging import addLoggerProxy
 
+from sgcmg.cli import main
 from sgcmg.sim.scenarios import Scenario
 
 #: Six outputs a system engineer reads first, and the rest of the plant's.
@@ -96,4 +97,14 @@ def compare(rows, run, names, every):
         got = rows[: m * every: every, j]
         scale = np.max(np.abs(want))
         out[name] = float(np.max(np.abs(got - want)) / scale) if scale > 0 else float(np.max(np.abs(got)))
+    return out
+
+
+def build_presets(folder, *options) -> dict:
+    """The two presets built into ``folder`` through the command line (``sgcmg fmu`` with ``options``)."""
+    out = {}
+    for name in ("seed-harmonic", "seed-direct"):
+        path = folder / f"{name}.fmu"
+        assert main(["fmu", *options, "--preset", name, "--out", str(path)]) == 0
+        out[name] = path
     return out

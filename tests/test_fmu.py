@@ -27,7 +27,7 @@ from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
 import sgcmg  # noqa: E402
-from fmu_helpers import MAIN, PLANT, Session, compare, drive  # noqa: E402
+from fmu_helpers import MAIN, PLANT, Session, build_presets, compare, drive  # noqa: E402
 from sgcmg.cli import main  # noqa: E402
 from sgcmg.fmu.variables import LEFT_OUT, parameter_variables  # noqa: E402
 from sgcmg.params import SECTIONS  # noqa: E402
@@ -40,13 +40,7 @@ RTOL = 1e-9
 @pytest.fixture(scope="module")
 def fmus(tmp_path_factory):
     """The two presets built through the command line."""
-    folder = tmp_path_factory.mktemp("fmus")
-    out = {}
-    for name in ("seed-harmonic", "seed-direct"):
-        path = folder / f"{name}.fmu"
-        assert main(["fmu", "--python", "--preset", name, "--out", str(path)]) == 0
-        out[name] = path
-    return out
+    return build_presets(tmp_path_factory.mktemp("fmus"), "--python")
 
 
 # ------------------------------------------------------------------ the model description

@@ -33,7 +33,7 @@ from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
 import sgcmg  # noqa: E402
-from fmu_helpers import MAIN, PLANT, Session, compare, drive  # noqa: E402
+from fmu_helpers import MAIN, PLANT, Session, build_presets, compare, drive  # noqa: E402
 from sgcmg.cli import main  # noqa: E402
 from sgcmg.fmu import cbuild  # noqa: E402
 from sgcmg.fmu.variables import native_input_variables, native_output_variables, parameter_variables  # noqa: E402
@@ -52,13 +52,7 @@ REACTION = [f"{w}_{a}" for w in ("unit_momentum", "reaction_torque", "unit_momen
 @pytest.fixture(scope="module")
 def units(tmp_path_factory):
     """The two presets built as native units through the command line."""
-    folder = tmp_path_factory.mktemp("native")
-    out = {}
-    for name in ("seed-harmonic", "seed-direct"):
-        path = folder / f"{name}.fmu"
-        assert main(["fmu", "--preset", name, "--out", str(path)]) == 0
-        out[name] = path
-    return out
+    return build_presets(tmp_path_factory.mktemp("units"))
 
 
 def _sine(p):

@@ -190,13 +190,19 @@ def cmd_run_array(args) -> int:
             _warn("run", text)
         kernel = result.stats["wall_time"]
         simulated = result.stats["simulated_time"]
-        p = metrics.get("pointing")
-        what = (f"attitude error APE max {math.degrees(p['ape']['max']):.4g} deg from {metrics['metrics_start']:g} s"
-                if p else f"momentum drift {metrics['momentum']['max_rel']:.3g} of n·h")
+        what = _array_summary(metrics)
         print(f"{ap.n_units}-unit array, {ap.array.servo_mode} servos, {ap.manoeuvre.kind}: {simulated:.4g} s "
               f"simulated in {kernel:.3g} s ({simulated / kernel:.0f}x real time; {wall:.1f} s with metrics and "
               f"files); {what} -> {args.out}/")
     return EXIT_OK
+
+
+def _array_summary(metrics: dict) -> str:
+    """An array run's headline: the largest attitude error after the metrics start, else the momentum drift."""
+    p = metrics.get("pointing")
+    if p:
+        return f"attitude error APE max {math.degrees(p['ape']['max']):.4g} deg from {metrics['metrics_start']:g} s"
+    return f"momentum drift {metrics['momentum']['max_rel']:.3g} of n·h"
 
 
 def cmd_basilisk(args) -> int:
@@ -217,9 +223,7 @@ def cmd_basilisk(args) -> int:
         raise InputError(f"basilisk: {exc}") from exc
     if not args.quiet:
         b = metrics["basilisk"]
-        p = metrics.get("pointing")
-        what = (f"attitude error APE max {math.degrees(p['ape']['max']):.4g} deg from {metrics['metrics_start']:g} s"
-                if p else f"momentum drift {metrics['momentum']['max_rel']:.3g} of n·h")
+        what = _array_summary(metrics)
         print(f"Basilisk: {ap.n_units}-unit array, {ap.manoeuvre.kind}: {run.stats['simulated_time']:.4g} s "
               f"simulated in {b['wall_time']:.3g} s ({b['real_time_factor']:.1f}x real time, task step "
               f"{b['task_step']:g} s); {what} -> {args.out}/")

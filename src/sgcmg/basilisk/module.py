@@ -324,6 +324,16 @@ def _dot3(a, j, w):
     return a[j] * w[0] + a[j + 1] * w[1] + a[j + 2] * w[2]
 
 
+@law
+def _hand_nothing(torque, wheel_torque, out_gimbal, out_wheel):
+    """Zero gimbal and wheel torques, in the module's buffers and its output message."""
+    for i in range(torque.shape[0]):
+        torque[i] = 0.0
+        wheel_torque[i] = 0.0
+        out_gimbal[i] = 0.0
+        out_wheel[i] = 0.0
+
+
 @block
 def _update(P, X, C, sig, axes, inert, periods, torque, wheel_torque, held, work_gimbal, work_wheel, status, log,
             memory,
@@ -340,11 +350,7 @@ def _update(P, X, C, sig, axes, inert, periods, torque, wheel_torque, held, work
     memory.last_ns = now
     if (first and memory.inverse == 0) or status[0] != 0:
         # At Basilisk's first call the hub does not move: the servo starts with the first step it integrates.
-        for i in range(n):
-            torque[i] = 0.0
-            wheel_torque[i] = 0.0
-            out_gimbal[i] = 0.0
-            out_wheel[i] = 0.0
+        _hand_nothing(torque, wheel_torque, out_gimbal, out_wheel)
         return
     row = -1
     if memory.log_every > 0 and memory.steps % memory.log_every == 0 and memory.log_row < log.shape[0]:
@@ -389,11 +395,7 @@ def _update(P, X, C, sig, axes, inert, periods, torque, wheel_torque, held, work
                     break
                 t_gw += C[i, CTRL.t_gw]
             if status[0] != 0:
-                for u in range(n):
-                    torque[u] = 0.0
-                    wheel_torque[u] = 0.0
-                    out_gimbal[u] = 0.0
-                    out_wheel[u] = 0.0
+                _hand_nothing(torque, wheel_torque, out_gimbal, out_wheel)
                 return
             if row >= 0:
                 log[row, i, 0], log[row, i, 1], log[row, i, 2] = sig[i, SIG.i_d], sig[i, SIG.i_q], sig[i, SIG.twist]

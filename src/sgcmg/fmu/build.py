@@ -15,7 +15,7 @@ from ..params import Params, to_toml
 from .checks import check_servo
 from .variables import input_variables, output_variables, parameter_variables
 
-__all__ = ["BUILD_FILE", "PARAMS_FILE", "SLAVE_SCRIPT", "FmuUnavailable", "build_fmu"]
+__all__ = ["BUILD_FILE", "PARAMS_FILE", "SLAVE_SCRIPT", "FmuUnavailable", "build_fmu", "checked_fmu_path"]
 
 #: Files the FMU carries in its resources folder: the complete parameter set and the build record.
 PARAMS_FILE, BUILD_FILE = "params.toml", "build.json"
@@ -33,6 +33,19 @@ def _build_record(p: Params) -> dict:
     names = [v.name for v in parameter_variables() + input_variables() + output_variables()]
     return {"sgcmg": __version__, "python": platform.python_version(), "system": platform.system(),
             "machine": platform.machine(), "source": p.source, "variables": names}
+
+
+def checked_fmu_path(out: str | Path, overwrite: bool) -> Path:
+    """``out`` as the path of a new ``.fmu`` file; :class:`InputError` for another suffix, a folder, or an
+    existing file without ``overwrite``."""
+    out = Path(out)
+    if out.suffix != ".fmu":
+        raise InputError(f"--out {out}: an FMU file name ends in .fmu, e.g. --out servo.fmu")
+    if out.is_dir():
+        raise InputError(f"--out {out}: is a folder; give the FMU's file name, e.g. --out {out / 'servo.fmu'}")
+    if out.exists() and not overwrite:
+        raise InputError(f"--out {out}: file exists; pass --overwrite to replace it")
+    return out
 
 
 def build_fmu(p: Params, out: str | Path, *, overwrite: bool = False) -> tuple[Path, dict[str, str]]:
@@ -63,13 +76,7 @@ def build_fmu(p: Params, out: str | Path, *, overwrite: bool = False) -> tuple[P
     FmuUnavailable
         When pythonfmu is not installed.
     """
-    out = Path(out)
-    if out.suffix != ".fmu":
-        raise InputError(f"--out {out}: an FMU file name ends in .fmu, e.g. --out servo.fmu")
-    if out.is_dir():
-        raise InputError(f"--out {out}: is a folder; give the FMU's file name, e.g. --out {out / 'servo.fmu'}")
-    if out.exists() and not overwrite:
-        raise InputError(f"--out {out}: file exists; pass --overwrite to replace it")
+    out = checked_fmu_path(out, overwrite)
     warnings = check_servo(p)
     try:
         # Deferred: pythonfmu (the optional 'fmu' extra) is needed to build an FMU, not to run sgcmg.

@@ -38,7 +38,7 @@ from ..params import Params, to_toml
 from ..params.schema import ScenarioParams, field_info
 from ..sim.layout import NC, NP, NX, PARAM, SIGNAL_NAMES, STATE_NAMES
 from ..sim.pack import initial_controller, initial_state, pack_params
-from .build import BUILD_FILE, PARAMS_FILE
+from .build import BUILD_FILE, PARAMS_FILE, checked_fmu_path
 from .cbuild import CompilerMissing, compile_library
 from .cgen import NATIVE_DIR, write_sources
 from .checks import check_servo
@@ -311,13 +311,7 @@ def build_native_fmu(p: Params, out: str | Path, *, overwrite: bool = False,
     NativeUnavailable
         Without a C compiler, or on a platform FMI 2.0 names no binary folder for.
     """
-    out = Path(out)
-    if out.suffix != ".fmu":
-        raise InputError(f"--out {out}: an FMU file name ends in .fmu, e.g. --out servo.fmu")
-    if out.is_dir():
-        raise InputError(f"--out {out}: is a folder; give the FMU's file name, e.g. --out {out / 'servo.fmu'}")
-    if out.exists() and not overwrite:
-        raise InputError(f"--out {out}: file exists; pass --overwrite to replace it")
+    out = checked_fmu_path(out, overwrite)
     warnings = check_servo(p)
     target = None if sources_only else binary_platform()
     if not sources_only and target is None:

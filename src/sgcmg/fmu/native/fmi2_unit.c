@@ -355,24 +355,22 @@ FMI2_EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[
     return fmi2OK;
 }
 
-FMI2_EXPORT fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer value[]) {
-    unit *u = (unit *)c;
+/* Integer and Boolean variables are compiled-in parameters: their value is the table's. */
+static fmi2Status get_integer(unit *u, const fmi2ValueReference vr[], size_t n, int value[], sgcmg_type type) {
     for (size_t k = 0; k < n; k++) {
-        const sgcmg_variable *v = variable(u, vr[k], T_INTEGER);
+        const sgcmg_variable *v = variable(u, vr[k], type);
         if (v == NULL) return fmi2Error;
         value[k] = v->integer;
     }
     return fmi2OK;
 }
 
+FMI2_EXPORT fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer value[]) {
+    return get_integer((unit *)c, vr, n, value, T_INTEGER);
+}
+
 FMI2_EXPORT fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean value[]) {
-    unit *u = (unit *)c;
-    for (size_t k = 0; k < n; k++) {
-        const sgcmg_variable *v = variable(u, vr[k], T_BOOLEAN);
-        if (v == NULL) return fmi2Error;
-        value[k] = v->integer;
-    }
-    return fmi2OK;
+    return get_integer((unit *)c, vr, n, value, T_BOOLEAN);
 }
 
 FMI2_EXPORT fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String value[]) {

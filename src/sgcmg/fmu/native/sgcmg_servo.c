@@ -360,12 +360,9 @@ static cog_ref cogging_reference(const double *x, const double *p)
 static cog_ref advance_reference(cog_ref ref, const double *x, const double *p)
 {
     cog_ref r;
+    if (p[P_COG_AMP] == 0.0)
+        return cogging_reference(x, p);
     r.theta = x[X_MOTOR_ANGLE];
-    if (p[P_COG_AMP] == 0.0) {
-        r.s = 0.0;
-        r.c = 1.0;
-        return r;
-    }
     cogging_phase(x[X_MOTOR_ANGLE], ref.theta, ref.s, ref.c, p[P_COG_PERIODS], &r.s, &r.c);
     return r;
 }
