@@ -77,16 +77,21 @@ def test_steps_of_any_whole_number_of_ticks_give_the_run(step_ticks):
     assert _max_rel(got, run["torque_em"][rows]) < 1e-12
 
 
+def _assert_states_are_the_runs(seen, run):
+    """Every plant signal the stepper showed at a saved tick (every 20 ticks) is the run's, to the bit."""
+    rows = sorted(seen)[: len(run.t)]
+    for name in STATE_SIGNALS:
+        got = np.array([seen[k][SIG._fields.index(name)] for k in rows])
+        assert np.array_equal(got, run[name][[k // 20 for k in rows]]), name
+
+
 @pytest.mark.parametrize("preset", ["seed-harmonic", "seed-direct"])
 def test_a_sine_stepped_at_the_speed_period_gives_the_run(preset):
     # Each step holds the command the run samples at that speed sample: the same inputs, the same bits.
     p = _params(preset, **{"scenario.name": "sine"})
     run = sgcmg.simulate(p, 1.0)
     seen = _stepped(p, 1.0, 10)
-    rows = sorted(seen)[: len(run.t)]
-    for name in STATE_SIGNALS:
-        got = np.array([seen[k][SIG._fields.index(name)] for k in rows])
-        assert np.array_equal(got, run[name][[k // 20 for k in rows]]), name
+    _assert_states_are_the_runs(seen, run)
 
 
 def test_controller_signals_are_those_held_over_the_last_tick():
@@ -108,10 +113,7 @@ def test_the_base_rate_input_gives_the_run_with_a_base_rate():
     p = _params(**{"scenario.name": "sine", "scenario.base_rate": w})
     run = sgcmg.simulate(p, 0.5)
     seen = _stepped(p, 0.5, 10)
-    rows = sorted(seen)[: len(run.t)]
-    for name in STATE_SIGNALS:
-        got = np.array([seen[k][SIG._fields.index(name)] for k in rows])
-        assert np.array_equal(got, run[name][[k // 20 for k in rows]]), name
+    _assert_states_are_the_runs(seen, run)
     # the inputs taken ahead of the first step give the run's first sample, base-coupling torque included
     assert seen[0][SIG.base_torque] == run["base_torque"][0] != 0.0
     assert seen[0][SIG.output_torque] == run["output_torque"][0] == pytest.approx(p.derived().angular_momentum * w[2])

@@ -47,17 +47,8 @@ def as_run(result: SimulationResult) -> Run:
 
 
 def simulate(params: Params | str | None = None, duration: float | None = None, **kwargs) -> Run:
-    """Simulate one gimbal servo: :func:`sgcmg.sim.engine.simulate`, returned as a :class:`Run`.
-
-    Parameters
-    ----------
-    params : Params, str or None
-        A parameter set, a preset name or a parameter-file path (default ``seed-harmonic``).
-    duration : float, optional
-        Simulated time, s (default ``scenario.duration``).
-    **kwargs
-        ``progress``, ``check`` and the options of :func:`sgcmg.sim.engine.simulate_batch`.
-    """
+    """Simulate one gimbal servo: :func:`sgcmg.sim.engine.simulate` (its parameters: a set, preset name or file
+    path, the duration in s, ``progress``, ``check`` and the batch options), returned as a :class:`Run`."""
     return as_run(engine.simulate(params, duration, **kwargs))
 
 

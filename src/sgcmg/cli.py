@@ -177,9 +177,7 @@ def cmd_run_array(args) -> int:
         raise InputError("--check-convergence: not available for an array file; rerun with "
                          "--set servo.solver.substeps=N to compare plant steps")
     ap = _array_from_args(args)
-    for key, text in check_array_run(ap).items():
-        if not args.quiet:
-            _warn(key, text)
+    _warn_unless_quiet(check_array_run(ap), args.quiet)
     t0 = time.perf_counter()
     result, metrics = write_array_run(ap, Path(args.out), overwrite=args.overwrite, plots=not args.no_plots,
                                       progress=not args.quiet and sys.stderr.isatty(),
@@ -195,6 +193,13 @@ def cmd_run_array(args) -> int:
               f"simulated in {kernel:.3g} s ({simulated / kernel:.0f}x real time; {wall:.1f} s with metrics and "
               f"files); {what} -> {args.out}/")
     return EXIT_OK
+
+
+def _warn_unless_quiet(warnings: dict, quiet: bool) -> None:
+    """Print the pre-run warnings ``{key: text}``, one line each, unless ``--quiet``."""
+    if not quiet:
+        for key, text in warnings.items():
+            _warn(key, text)
 
 
 def _array_summary(metrics: dict) -> str:
@@ -240,9 +245,7 @@ def cmd_run(args) -> int:
     if _is_array(args):
         return cmd_run_array(args)
     p = _params_from_args(args)
-    for key, text in check_run(p).items():
-        if not args.quiet:
-            _warn(key, text)
+    _warn_unless_quiet(check_run(p), args.quiet)
     t0 = time.perf_counter()
     result, metrics = write_run(p, Path(args.out), overwrite=args.overwrite, plots=not args.no_plots,
                                 check_convergence=args.check_convergence,

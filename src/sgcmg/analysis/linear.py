@@ -73,15 +73,8 @@ def _two_inertia_matrices(J_m, J_L, K, N, c_m, c_L, c_tw):
         require_nonnegative_finite("c_tw", c_tw))
 
 
-def two_inertia_plant(
-    J_m: float,
-    J_L: float,
-    K: float,
-    N: float,
-    c_m: float = 0.0,
-    c_L: float = 0.0,
-    c_tw: float = 0.0,
-) -> control.StateSpace:
+def two_inertia_plant(J_m: float, J_L: float, K: float, N: float, c_m: float = 0.0, c_L: float = 0.0,
+                      c_tw: float = 0.0) -> control.StateSpace:
     """Two-inertia model of motor, harmonic drive and gimbal (:mod:`sgcmg.models.two_inertia`).
 
     Parameters
@@ -143,15 +136,8 @@ def rigid_plant(J: float, c: float = 0.0) -> control.StateSpace:
     )
 
 
-def modal_damping(
-    J_m: float,
-    J_L: float,
-    K: float,
-    N: float,
-    c_m: float = 0.0,
-    c_L: float = 0.0,
-    c_tw: float = 0.0,
-) -> float:
+def modal_damping(J_m: float, J_L: float, K: float, N: float, c_m: float = 0.0, c_L: float = 0.0,
+                  c_tw: float = 0.0) -> float:
     """Damping ratio of the resonance from the plant eigenvalues.
 
     ``zeta = -Re(lambda) / |lambda|`` of the eigenvalue with the largest

@@ -13,7 +13,7 @@ import math
 import numpy as np
 from scipy import signal
 
-from sgcmg.analysis.spectrum import amplitude_spectrum, find_peak
+from sgcmg.analysis.spectrum import amplitude_spectrum, checked_pair, find_peak
 
 __all__ = ["compute_metrics", "rate_error_split", "zero_crossings", "METRIC_INFO"]
 
@@ -169,15 +169,7 @@ def zero_crossings(t, x):
         If ``t`` and ``x`` are not 1-D arrays of the same length, contain
         non-finite values, or ``t`` is not strictly increasing.
     """
-    t = np.asarray(t, dtype=float)
-    x = np.asarray(x, dtype=float)
-    if t.ndim != 1 or t.shape != x.shape:
-        raise ValueError(
-            "t and x must be 1-D arrays of the same length, got shapes "
-            f"{t.shape} and {x.shape}"
-        )
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(x))):
-        raise ValueError("t and x must contain only finite values")
+    t, x = checked_pair(t, x, ("t", "x"))
     if np.any(np.diff(t) <= 0.0):
         raise ValueError("t must be strictly increasing")
 

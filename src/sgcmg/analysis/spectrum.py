@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.signal import welch, windows
 
-__all__ = ["amplitude_spectrum", "power_spectral_density", "find_peak"]
+__all__ = ["amplitude_spectrum", "power_spectral_density", "find_peak", "checked_pair"]
 
 
 
@@ -26,6 +26,18 @@ def _checked_signal(x, fs) -> tuple[np.ndarray, float]:
     if not (np.isfinite(fs) and fs > 0.0):
         raise ValueError(f"fs = {fs} Hz is not allowed; fs must be finite and > 0")
     return x, fs
+
+def checked_pair(a, b, names: tuple[str, str]) -> tuple[np.ndarray, np.ndarray]:
+    """Two 1-D float arrays of the same length with only finite values, or ValueError naming them."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    if a.ndim != 1 or a.shape != b.shape:
+        raise ValueError(f"{names[0]} and {names[1]} must be 1-D arrays of the same length, got shapes "
+                         f"{a.shape} and {b.shape}")
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        raise ValueError(f"{names[0]} and {names[1]} must contain only finite values")
+    return a, b
+
 
 def amplitude_spectrum(x, fs):
     """One-sided amplitude spectrum of a real, uniformly sampled signal.
@@ -202,15 +214,7 @@ def find_peak(freq, amp, f_min, f_max=None, prominence=6.0):
     resolution by parabolic and Gaussian spectrum interpolation", AIP Conf.
     Proc. 732, 276 (2004).
     """
-    freq = np.asarray(freq, dtype=float)
-    amp = np.asarray(amp, dtype=float)
-    if freq.ndim != 1 or freq.shape != amp.shape:
-        raise ValueError(
-            "freq and amp must be 1-D arrays of the same length, got shapes "
-            f"{freq.shape} and {amp.shape}"
-        )
-    if not (np.all(np.isfinite(freq)) and np.all(np.isfinite(amp))):
-        raise ValueError("freq and amp must contain only finite values")
+    freq, amp = checked_pair(freq, amp, ("freq", "amp"))
     if np.any(amp < 0.0):
         raise ValueError("amp must be >= 0 (it is an amplitude spectrum)")
     f_min = float(f_min)

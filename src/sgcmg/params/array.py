@@ -422,17 +422,11 @@ def is_array_file(path) -> bool:
 
 
 def load_array(path) -> ArrayParams:
-    """Read and validate an array file.
-
-    Raises
-    ------
-    ParameterError
-        With the file, the key, the value and what is allowed.
-    """
+    """Read and validate an array file; a :class:`ParameterError` names the file, the key, the value and what
+    is allowed."""
     path = Path(path)
-    where = str(path)
     doc = read_toml(path, "array file")
-    return array_from_document(_resolve_paths(doc, path.parent), where)
+    return array_from_document(_resolve_paths(doc, path.parent), str(path))
 
 
 def _resolve_paths(doc: dict, base: Path) -> dict:

@@ -54,27 +54,22 @@ DEG = 180.0 / math.pi
 SPACECRAFT = {"inertia": [[8000.0, 0.0, 0.0], [0.0, 8000.0, 0.0], [0.0, 0.0, 5000.0]]}
 ATTITUDE = {"law": "pid", "bandwidth": 0.1, "damping": 0.8, "integral_bandwidth": 0.02, "sample_rate": 20.0}
 
+def _plan(angle_deg: float, slew_time: float, slew_duration: float, hold_duration: float) -> dict:
+    """The two manoeuvres: a slew of ``angle_deg`` in ``slew_time`` s (run for ``slew_duration`` s), and fine
+    pointing under the benchmark's disturbance for ``hold_duration`` s, measured from 20 s."""
+    return {
+        "slew": {"manoeuvre": {"kind": "slew", "axis": [1.0, 1.0, 0.5], "angle_deg": angle_deg, "time": slew_time,
+                               "duration": slew_duration, "save_rate": 100.0},
+                 "pointing": {"rpe_window": 1.0}},
+        "fine_pointing": {"manoeuvre": {"kind": "hold", "duration": hold_duration, "save_rate": 100.0},
+                          "disturbance": {"constant": [0.02, -0.01, 0.01], "periodic_amplitude": [0.1, 0.05, 0.0],
+                                          "periodic_frequency": 0.05},
+                          "pointing": {"start": 20.0, "rpe_window": 1.0}},
+    }
+
+
 #: The two manoeuvres, full study and --quick.  The slew keeps its peak rate (1 deg/s) in the quick study.
-PLAN = {
-    "full": {
-        "slew": {"manoeuvre": {"kind": "slew", "axis": [1.0, 1.0, 0.5], "angle_deg": 30.0, "time": 60.0,
-                               "duration": 90.0, "save_rate": 100.0},
-                 "pointing": {"rpe_window": 1.0}},
-        "fine_pointing": {"manoeuvre": {"kind": "hold", "duration": 80.0, "save_rate": 100.0},
-                          "disturbance": {"constant": [0.02, -0.01, 0.01], "periodic_amplitude": [0.1, 0.05, 0.0],
-                                          "periodic_frequency": 0.05},
-                          "pointing": {"start": 20.0, "rpe_window": 1.0}},
-    },
-    "quick": {
-        "slew": {"manoeuvre": {"kind": "slew", "axis": [1.0, 1.0, 0.5], "angle_deg": 20.0, "time": 40.0,
-                               "duration": 60.0, "save_rate": 100.0},
-                 "pointing": {"rpe_window": 1.0}},
-        "fine_pointing": {"manoeuvre": {"kind": "hold", "duration": 50.0, "save_rate": 100.0},
-                          "disturbance": {"constant": [0.02, -0.01, 0.01], "periodic_amplitude": [0.1, 0.05, 0.0],
-                                          "periodic_frequency": 0.05},
-                          "pointing": {"start": 20.0, "rpe_window": 1.0}},
-    },
-}
+PLAN = {"full": _plan(30.0, 60.0, 90.0, 80.0), "quick": _plan(20.0, 40.0, 60.0, 50.0)}
 
 #: The metrics attributed to the geared servo's factors on each manoeuvre (dotted keys of metrics.json).
 ATTRIBUTED = {"slew": ["slew.tracking_error_max", "pointing.ape.max"],

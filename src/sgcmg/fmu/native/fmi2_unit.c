@@ -206,6 +206,21 @@ static const char *stop_cause(int64_t code) {
     return code == SGCMG_STATUS_BOUND ? "a current beyond its bound" : "a state that is no longer finite";
 }
 
+/* The unit as instantiated: the compiled-in state at t = 0, the inputs and the mounting at their starts. */
+static void start(unit *u, double t0) {
+    memset(&u->s, 0, sizeof u->s);
+    u->s.magic = STATE_MAGIC;
+    u->s.phase = PHASE_INSTANTIATED;
+    u->s.t0 = t0;
+    u->s.last_successful_time = t0;
+    memcpy(u->s.x, SGCMG_UNIT.x0, sizeof u->s.x);
+    memcpy(u->s.c, SGCMG_UNIT.c0, sizeof u->s.c);
+    memcpy(u->s.inputs, SGCMG_UNIT.input_start, sizeof u->s.inputs);
+    memcpy(u->s.held, SGCMG_UNIT.input_start, sizeof u->s.held);
+    memcpy(u->s.mounting, SGCMG_UNIT.mounting_start, sizeof u->s.mounting);
+    publish(u);
+}
+
 /* ---- life cycle ------------------------------------------------------------------------------------------ */
 
 FMI2_EXPORT const char *fmi2GetTypesPlatform(void) { return "default"; }
@@ -242,14 +257,7 @@ FMI2_EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2St
     u->logging = logging;
     u->dt = SGCMG_UNIT.p[P_DT];
     u->speed_div = (int64_t)SGCMG_UNIT.p[P_SPEED_DIV];
-    u->s.magic = STATE_MAGIC;
-    u->s.phase = PHASE_INSTANTIATED;
-    memcpy(u->s.x, SGCMG_UNIT.x0, sizeof u->s.x);
-    memcpy(u->s.c, SGCMG_UNIT.c0, sizeof u->s.c);
-    memcpy(u->s.inputs, SGCMG_UNIT.input_start, sizeof u->s.inputs);
-    memcpy(u->s.held, SGCMG_UNIT.input_start, sizeof u->s.held);
-    memcpy(u->s.mounting, SGCMG_UNIT.mounting_start, sizeof u->s.mounting);
-    publish(u);
+    start(u, 0.0);
     return u;
 }
 
@@ -267,10 +275,7 @@ FMI2_EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size
 
 FMI2_EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolerance_defined, fmi2Real tolerance,
                                            fmi2Real start, fmi2Boolean stop_defined, fmi2Real stop) {
-    (void)tolerance_defined;
-    (void)tolerance;
-    (void)stop_defined;
-    (void)stop;
+    (void)tolerance_defined, (void)tolerance, (void)stop_defined, (void)stop;
     unit *u = (unit *)c;
     if (u->s.phase != PHASE_INSTANTIATED) return refuse(u, "fmi2SetupExperiment after initialisation began");
     u->s.t0 = start;
@@ -307,17 +312,7 @@ FMI2_EXPORT fmi2Status fmi2Terminate(fmi2Component c) {
 
 FMI2_EXPORT fmi2Status fmi2Reset(fmi2Component c) {
     unit *u = (unit *)c;
-    double t0 = u->s.t0;
-    memset(&u->s, 0, sizeof u->s);
-    u->s.magic = STATE_MAGIC;
-    u->s.t0 = t0;
-    u->s.last_successful_time = t0;
-    memcpy(u->s.x, SGCMG_UNIT.x0, sizeof u->s.x);
-    memcpy(u->s.c, SGCMG_UNIT.c0, sizeof u->s.c);
-    memcpy(u->s.inputs, SGCMG_UNIT.input_start, sizeof u->s.inputs);
-    memcpy(u->s.held, SGCMG_UNIT.input_start, sizeof u->s.held);
-    memcpy(u->s.mounting, SGCMG_UNIT.mounting_start, sizeof u->s.mounting);
-    publish(u);
+    start(u, u->s.t0);
     return fmi2OK;
 }
 
@@ -532,10 +527,9 @@ FMI2_EXPORT fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k
     return fmi2OK;
 }
 
+/* No integer or string status is defined for a synchronous co-simulation unit. */
 FMI2_EXPORT fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Integer *value) {
-    (void)c;
-    (void)kind;
-    (void)value;
+    (void)c, (void)kind, (void)value;
     return fmi2Discard;
 }
 
@@ -547,40 +541,27 @@ FMI2_EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKin
 }
 
 FMI2_EXPORT fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind kind, fmi2String *value) {
-    (void)c;
-    (void)kind;
-    (void)value;
+    (void)c, (void)kind, (void)value;
     return fmi2Discard;
 }
 
 FMI2_EXPORT fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                                    const fmi2Integer order[], const fmi2Real value[]) {
-    (void)vr;
-    (void)n;
-    (void)order;
-    (void)value;
+    (void)vr, (void)n, (void)order, (void)value;
     return refuse((unit *)c, "fmi2SetRealInputDerivatives: this unit holds its inputs over a step "
                              "(canInterpolateInputs is false)");
 }
 
 FMI2_EXPORT fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                                     const fmi2Integer order[], fmi2Real value[]) {
-    (void)vr;
-    (void)n;
-    (void)order;
-    (void)value;
+    (void)vr, (void)n, (void)order, (void)value;
     return refuse((unit *)c, "fmi2GetRealOutputDerivatives: not provided (maxOutputDerivativeOrder is 0)");
 }
 
 FMI2_EXPORT fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference unknown[], size_t nu,
                                                     const fmi2ValueReference known[], size_t nk, const fmi2Real dv[],
                                                     fmi2Real df[]) {
-    (void)unknown;
-    (void)nu;
-    (void)known;
-    (void)nk;
-    (void)dv;
-    (void)df;
+    (void)unknown, (void)nu, (void)known, (void)nk, (void)dv, (void)df;
     return refuse((unit *)c, "fmi2GetDirectionalDerivative: not provided (providesDirectionalDerivative is false)");
 }
 
