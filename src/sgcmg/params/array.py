@@ -39,7 +39,7 @@ from .io import load_file, read_toml, toml_value
 from .io import to_toml as servo_to_toml
 from .overrides import dotted_keys, suggest, with_overrides
 from .presets import PRESETS, preset
-from .schema import FieldInfo, ParameterError, _check_number
+from .schema import FieldInfo, ParameterError, Section
 
 __all__ = [
     "ArrayParams", "ArraySection", "UnitSection", "SpacecraftSection", "AttitudeControlSection", "SteeringSection",
@@ -62,68 +62,8 @@ def _f(default, unit, doc, kind="number", *, lo=None, hi=None, lo_open=False, ch
     return field(default=default, metadata={"info": info, "kind": kind})
 
 
-def _is_number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
-class _Section:
-    """Checks of every array-file section: numbers, choices, strings, vectors and matrices, from metadata."""
-
-    SECTION = ""
-
-    def __post_init__(self):
-        for f in dataclasses.fields(self):
-            info: FieldInfo = f.metadata["info"]
-            kind = f.metadata["kind"]
-            key = f"{self.SECTION}.{f.name}"
-            value = getattr(self, f.name)
-            if value is None and info.optional:
-                continue
-            object.__setattr__(self, f.name, _checked(key, value, info, kind))
-
-
-def _checked(key: str, value, info: FieldInfo, kind: str):
-    section, name = key.split(".", 1)
-    if kind == "choice":
-        if not isinstance(value, str) or value not in info.choices:
-            hint = suggest(value, info.choices) if isinstance(value, str) else ""
-            raise ParameterError(f"key '{key}' = {value!r}: allowed {info.allowed()}{hint}")
-        return value
-    if kind == "string":
-        if not isinstance(value, str):
-            raise ParameterError(f"key '{key}' = {value!r}: expected a string")
-        return value
-    if kind == "number":
-        _check_number(section, name, value, info)
-        return float(value)
-    if kind == "vector":
-        if not isinstance(value, (list, tuple)) or len(value) != info.length or not all(_is_number(v) for v in value):
-            raise ParameterError(f"key '{key}' = {value!r}: expected a list of {info.length} numbers [{info.unit}]")
-        for v in value:
-            _check_number(section, name, v, info)
-        return tuple(float(v) for v in value)
-    if kind == "numbers":
-        if not isinstance(value, (list, tuple)) or not value or not all(_is_number(v) for v in value):
-            raise ParameterError(f"key '{key}' = {value!r}: expected a non-empty list of numbers [{info.unit}]")
-        for v in value:
-            _check_number(section, name, v, info)
-        return tuple(float(v) for v in value)
-    if kind in ("vectors", "matrix"):
-        rows_ok = (isinstance(value, (list, tuple)) and value
-                   and all(isinstance(r, (list, tuple)) and len(r) == 3 and all(_is_number(v) for v in r)
-                           for r in value))
-        if not rows_ok or (kind == "matrix" and len(value) != 3):
-            what = "a 3×3 matrix [[.., .., ..], [..], [..]]" if kind == "matrix" else "a list of [x, y, z] vectors"
-            raise ParameterError(f"key '{key}' = {value!r}: expected {what} [{info.unit}]")
-        for r in value:
-            for v in r:
-                _check_number(section, name, v, info)
-        return tuple(tuple(float(v) for v in r) for r in value)
-    raise AssertionError(kind)
-
-
 @dataclass(frozen=True)
-class ArraySection(_Section):
+class ArraySection(Section):
     """The units: their axes, initial gimbal angles and servo."""
 
     SECTION = "array"
@@ -146,7 +86,7 @@ class ArraySection(_Section):
 
 
 @dataclass(frozen=True)
-class UnitSection(_Section):
+class UnitSection(Section):
     """One ``[[array.unit]]`` table: a unit's own servo overrides and mounting misalignment."""
 
     SECTION = "array.unit"
@@ -158,7 +98,7 @@ class UnitSection(_Section):
 
 
 @dataclass(frozen=True)
-class SpacecraftSection(_Section):
+class SpacecraftSection(Section):
     """The bus (without the units) and its initial state."""
 
     SECTION = "spacecraft"
@@ -172,7 +112,7 @@ class SpacecraftSection(_Section):
 
 
 @dataclass(frozen=True)
-class AttitudeControlSection(_Section):
+class AttitudeControlSection(Section):
     """Quaternion feedback (PID or PD) with feedforward and gyroscopic decoupling, run by the flight software."""
 
     SECTION = "attitude_control"
@@ -195,7 +135,7 @@ class AttitudeControlSection(_Section):
 
 
 @dataclass(frozen=True)
-class SteeringSection(_Section):
+class SteeringSection(Section):
     """The singularity-robust inverse and the gimbal-rate limit."""
 
     SECTION = "steering"
@@ -216,7 +156,7 @@ MANOEUVRE_KEYS = {"slew": ("axis", "angle_deg", "time", "start"), "hold": ("atti
 
 
 @dataclass(frozen=True)
-class ManoeuvreSection(_Section):
+class ManoeuvreSection(Section):
     """What the spacecraft does; the keys of other kinds must stay unset."""
 
     SECTION = "manoeuvre"
@@ -243,7 +183,7 @@ class ManoeuvreSection(_Section):
 
 
 @dataclass(frozen=True)
-class DisturbanceSection(_Section):
+class DisturbanceSection(Section):
     """External torque on the body, in {b}: τ_ext = constant + amplitude·sin(2π·f·t + φ)."""
 
     SECTION = "disturbance"
@@ -255,7 +195,7 @@ class DisturbanceSection(_Section):
 
 
 @dataclass(frozen=True)
-class PointingSection(_Section):
+class PointingSection(Section):
     """Windows and thresholds of the pointing metrics (ECSS-E-ST-60-10C; docs/array.md)."""
 
     SECTION = "pointing"

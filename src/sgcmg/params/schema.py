@@ -21,6 +21,8 @@ from typing import Any
 __all__ = [
     "ParameterError",
     "FieldInfo",
+    "Section",
+    "checked_value",
     "DriveParams",
     "HarmonicDriveParams",
     "MotorParams",
@@ -103,8 +105,83 @@ def _check_number(section: str, name: str, value: Any, info: FieldInfo) -> None:
         raise ParameterError(f"key '{key}' = {value!r}: out of range; allowed {info.allowed()} [{info.unit}]")
 
 
-class _Section:
-    """Validation shared by every section: types, ranges and choices from metadata."""
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _kind(f: dataclasses.Field) -> str:
+    """What a field holds: the metadata's ``kind`` where given, else read from its info and annotation."""
+    kind = f.metadata.get("kind")
+    if kind is not None:
+        return kind
+    info: FieldInfo = f.metadata["info"]
+    if info.choices is not None:
+        return "choice"
+    if info.length is not None:
+        return "vector"
+    if f.type in ("str", "str | None"):
+        return "string"
+    if f.type == "bool":
+        return "bool"
+    return "integer" if f.type.startswith("int") else "number"
+
+
+def checked_value(key: str, value: Any, info: FieldInfo, kind: str) -> Any:
+    """``value`` of the dotted ``key`` checked against ``info`` and returned in its stored form (floats, ints,
+    tuples); :class:`ParameterError` naming the key, the value and what is allowed.
+
+    ``kind`` is one of ``number``, ``integer``, ``bool``, ``string``, ``choice``, ``vector`` (``info.length``
+    numbers), ``numbers`` (a non-empty list), ``vectors`` (a list of [x, y, z]) and ``matrix`` (3×3).
+    """
+    section, name = key.split(".", 1)
+    if kind == "choice":
+        if not isinstance(value, str) or value not in info.choices:
+            close = difflib.get_close_matches(value.lower(), info.choices, n=1, cutoff=0.6) \
+                if isinstance(value, str) else []
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            raise ParameterError(f"key '{key}' = {value!r}: allowed {info.allowed()}{hint}")
+        return value
+    if kind == "string":
+        if not isinstance(value, str):
+            raise ParameterError(f"key '{key}' = {value!r}: expected a string")
+        return value
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise ParameterError(f"key '{key}' = {value!r}: expected true or false")
+        return value
+    if kind in ("number", "integer"):
+        _check_number(section, name, value, info)
+        if kind == "number":
+            return float(value)
+        if float(value) != int(value):
+            raise ParameterError(f"key '{key}' = {value!r}: expected an integer, {info.allowed()}")
+        return int(value)
+    if kind in ("vector", "numbers"):
+        fixed = kind == "vector"
+        if (not isinstance(value, (list, tuple)) or (len(value) != info.length if fixed else not value)
+                or not all(_is_number(v) for v in value)):
+            what = info.allowed() if fixed else "a non-empty list of numbers"
+            raise ParameterError(f"key '{key}' = {value!r}: expected {what} [{info.unit}]")
+        for v in value:
+            _check_number(section, name, v, info)
+        return tuple(float(v) for v in value)
+    if kind in ("vectors", "matrix"):
+        rows_ok = (isinstance(value, (list, tuple)) and value
+                   and all(isinstance(r, (list, tuple)) and len(r) == 3 and all(_is_number(v) for v in r)
+                           for r in value))
+        if not rows_ok or (kind == "matrix" and len(value) != 3):
+            what = "a 3×3 matrix [[.., .., ..], [..], [..]]" if kind == "matrix" else "a list of [x, y, z] vectors"
+            raise ParameterError(f"key '{key}' = {value!r}: expected {what} [{info.unit}]")
+        for r in value:
+            for v in r:
+                _check_number(section, name, v, info)
+        return tuple(tuple(float(v) for v in r) for r in value)
+    raise AssertionError(kind)
+
+
+class Section:
+    """Validation shared by every section of a servo set and of an array file: each field checked by
+    :func:`checked_value` (types, ranges, choices) from its metadata, and stored in its checked form."""
 
     SECTION = ""
 
@@ -112,35 +189,10 @@ class _Section:
         for f in dataclasses.fields(self):
             info: FieldInfo = f.metadata["info"]
             value = getattr(self, f.name)
-            key = f"{self.SECTION}.{f.name}"
             if value is None and info.optional:
                 continue
-            if info.choices is not None:
-                if not isinstance(value, str) or value not in info.choices:
-                    close = difflib.get_close_matches(value.lower(), info.choices, n=1, cutoff=0.6) \
-                        if isinstance(value, str) else []
-                    hint = f" (did you mean '{close[0]}'?)" if close else ""
-                    raise ParameterError(f"key '{key}' = {value!r}: allowed {info.allowed()}{hint}")
-            elif info.length is not None:
-                if not isinstance(value, (list, tuple)) or len(value) != info.length:
-                    raise ParameterError(f"key '{key}' = {value!r}: expected {info.allowed()} [{info.unit}]")
-                for v in value:
-                    _check_number(self.SECTION, f.name, v, info)
-                object.__setattr__(self, f.name, tuple(float(v) for v in value))
-            elif f.type in ("str", "str | None"):
-                if not isinstance(value, str):
-                    raise ParameterError(f"key '{key}' = {value!r}: expected a string")
-            elif f.type == "bool":
-                if not isinstance(value, bool):
-                    raise ParameterError(f"key '{key}' = {value!r}: expected true or false")
-            else:
-                _check_number(self.SECTION, f.name, value, info)
-                if f.type.startswith("int"):
-                    if float(value) != int(value):
-                        raise ParameterError(f"key '{key}' = {value!r}: expected an integer, {info.allowed()}")
-                    object.__setattr__(self, f.name, int(value))
-                else:
-                    object.__setattr__(self, f.name, float(value))
+            object.__setattr__(self, f.name, checked_value(f"{self.SECTION}.{f.name}", value, info, _kind(f)))
+
 
 
 SEED = "seed"
@@ -153,7 +205,7 @@ E_3S = "E: docs/parameters.md §1c (three-slope law; K2 = K3 = the seed's K1: a 
 
 
 @dataclass(frozen=True, slots=True)
-class DriveParams(_Section):
+class DriveParams(Section):
     """Which transmission sits between the gimbal motor and the gimbal."""
 
     SECTION = "drive"
@@ -163,7 +215,7 @@ class DriveParams(_Section):
 
 
 @dataclass(frozen=True, slots=True)
-class HarmonicDriveParams(_Section):
+class HarmonicDriveParams(Section):
     """Harmonic drive: ratio, flexspline compliance, mesh friction, wave-generator inertia."""
 
     SECTION = "harmonic_drive"
@@ -203,7 +255,7 @@ class HarmonicDriveParams(_Section):
 
 
 @dataclass(frozen=True, slots=True)
-class MotorParams(_Section):
+class MotorParams(Section):
     """PMSM in the dq frame (i_d = 0 control), friction and torque ripple."""
 
     SECTION = "motor"
@@ -228,7 +280,7 @@ class MotorParams(_Section):
 
 
 @dataclass(frozen=True, slots=True)
-class GimbalParams(_Section):
+class GimbalParams(Section):
     """Rotor and gimbal: inertias, rotor spin; the gimbal axis is the third axis."""
 
     SECTION = "gimbal"
@@ -240,7 +292,7 @@ class GimbalParams(_Section):
 
 
 @dataclass(frozen=True, slots=True)
-class BearingParams(_Section):
+class BearingParams(Section):
     """Gimbal support bearings: Coulomb + viscous + Dahl."""
 
     SECTION = "bearing"
@@ -261,7 +313,7 @@ OUTER_BANDWIDTH_FRACTION = 0.1
 
 
 @dataclass(frozen=True, slots=True)
-class ControlParams(_Section):
+class ControlParams(Section):
     """Cascade i_d = 0 vector control: PI current loops, PI speed loop."""
 
     SECTION = "control"
@@ -287,7 +339,7 @@ class ControlParams(_Section):
 
 
 @dataclass(frozen=True, slots=True)
-class SensorParams(_Section):
+class SensorParams(Section):
     """Angle encoders and the rate estimate made from them."""
 
     SECTION = "sensors"
@@ -318,7 +370,7 @@ class SensorParams(_Section):
 
 
 @dataclass(frozen=True, slots=True)
-class FilterParams(_Section):
+class FilterParams(Section):
     """Filters in the speed loop (a notch on the current reference)."""
 
     SECTION = "filters"
@@ -339,7 +391,7 @@ E_RES = "E: docs/resonance.md"
 
 
 @dataclass(frozen=True, slots=True)
-class CompensationParams(_Section):
+class CompensationParams(Section):
     """Resonance compensation beyond the notch: the motor-side disturbance observer."""
 
     SECTION = "compensation"
@@ -398,7 +450,7 @@ class CompensationParams(_Section):
 
 
 @dataclass(frozen=True, slots=True)
-class SetupParams(_Section):
+class SetupParams(Section):
     """The test set-up: how the servo is held and driven (a flight servo, or a bench test)."""
 
     SECTION = "setup"
@@ -412,7 +464,7 @@ class SetupParams(_Section):
 
 
 @dataclass(frozen=True, slots=True)
-class SolverParams(_Section):
+class SolverParams(Section):
     """Integration and saving; regularisation of the sign functions at zero speed."""
 
     SECTION = "solver"
@@ -426,7 +478,7 @@ class SolverParams(_Section):
 
 
 @dataclass(frozen=True, slots=True)
-class ScenarioParams(_Section):
+class ScenarioParams(Section):
     """Gimbal-rate command, base motion and duration."""
 
     SECTION = "scenario"
@@ -462,7 +514,7 @@ SEED_RATE_DEG_S = {"constant": 2.0, "step": 2.0, "sine": 10.0, "table": 0.0}
 
 
 @dataclass(frozen=True, slots=True)
-class MetricsParams(_Section):
+class MetricsParams(Section):
     """Where and how the metrics are computed."""
 
     SECTION = "metrics"
