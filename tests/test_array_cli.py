@@ -21,15 +21,8 @@ from scipy.spatial.transform import Rotation
 
 from sgcmg.cli import main
 from sgcmg.params import ParameterError
-from sgcmg.params.array import (
-    array_dotted_keys,
-    array_from_document,
-    array_to_toml,
-    is_array_file,
-    load_array,
-    servo_file_text,
-    with_array_overrides,
-)
+from sgcmg.params.array import array_dotted_keys, array_from_document, is_array_file, load_array, with_array_overrides
+from sgcmg.params.array_toml import array_to_toml, servo_file_text
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 SPEC_COLUMNS = (["t", "body_rate_x", "body_rate_y", "body_rate_z", "q_0", "q_1", "q_2", "q_3"]

@@ -16,7 +16,8 @@ from .analysis.feasibility import band_step_warnings, check_case_limits
 from .api import ArrayRun, Run, simulate, simulate_array
 from .output import staged_output, write_json
 from .params import ParameterError, Params, dotted_keys, sanity_warnings, to_toml
-from .params.array import ArrayParams, array_dotted_keys, array_to_toml, is_array_file, load_array, servo_file_text
+from .params.array import ArrayParams, array_dotted_keys, is_array_file, load_array
+from .params.array_toml import array_to_toml, servo_file_text
 from .report.attribution_plots import plot_attribution
 from .report.html import build_report
 from .report.paper_plots import make_figures

@@ -18,7 +18,8 @@ from pathlib import Path
 
 from .output import InputError
 from .params import ParameterError, load, parameter_table, to_toml, with_overrides
-from .params.array import array_table, array_to_toml, is_array_file, load_array, with_array_overrides
+from .params.array import is_array_file, load_array, with_array_overrides
+from .params.array_toml import array_table, array_to_toml
 from .params.schema import ScenarioParams, field_info
 
 EXIT_OK, EXIT_FAILURE, EXIT_INPUT = 0, 1, 2

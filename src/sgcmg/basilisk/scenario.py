@@ -26,7 +26,8 @@ from Basilisk.utilities import RigidBodyKinematics, SimulationBaseClass
 from ..api import ArrayRun
 from ..models.rotation import sym_mul
 from ..output import staged_output, write_json
-from ..params.array import ArrayParams, array_to_toml, with_array_overrides
+from ..params.array import ArrayParams, with_array_overrides
+from ..params.array_toml import array_to_toml
 from ..sim import array_kernel
 from ..sim.array_engine import array_schedule, fsw_references, pack_array, servo_stats, unit_inertias
 from ..sim.array_layout import AST, GEO, column_names

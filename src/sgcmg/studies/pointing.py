@@ -39,7 +39,8 @@ from ..analysis.pointing import magnitude
 from ..analysis.spectrum import amplitude_spectrum
 from ..control.attitude import error_loop_response
 from ..params import Params, dotted_keys, preset, with_overrides
-from ..params.array import array_from_document, array_to_toml
+from ..params.array import array_from_document
+from ..params.array_toml import array_to_toml
 from ..sim.array_engine import simulate_array
 from . import tuning_rule
 from .attribution import attribute
