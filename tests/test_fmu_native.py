@@ -472,14 +472,30 @@ def test_without_a_c_compiler_the_command_exits_2_and_offers_the_source_fmu(tmp_
     assert main(["fmu", "--preset", "seed-harmonic", "--sources-only", "--out", str(tmp_path / "x.fmu")]) == 0
 
 
-def test_fmpys_own_master_runs_a_whole_sine_period(units):
-    # 20 s of the seed sine at the 0.5 ms speed period, as a user would run it: a sanity check of the outputs
-    # over the long horizon (the conformance test pins the metrics), and the outputs stay finite.
-    p = _sine(sgcmg.preset("seed-direct"))
-    k = np.arange(40001)
-    table = np.array(list(zip(k * 0.0005, _commands(p, len(k)))), dtype=[("time", float), ("gimbal_rate_cmd", float)])
-    res = simulate_fmu(str(units["seed-direct"]), stop_time=20.0, output_interval=0.0005, input=table,
-                       output=["gimbal_rate"])
-    err = res["gimbal_rate"][2:] - table["gimbal_rate_cmd"][:-2]
-    assert np.all(np.isfinite(res["gimbal_rate"]))
-    assert np.sqrt(np.mean(err**2)) < 0.05 * np.max(np.abs(table["gimbal_rate_cmd"]))
+def test_fmpys_own_master_gives_the_runs_metrics_over_the_whole_sine(units):
+    # 20 s of the seed sine through FMPy's simulate_fmu at the 0.5 ms speed period, as a user would run it:
+    # the seed's metrics (rate-error RMS, its LF/HF split, the zero-crossing peak) of the unit's outputs at the
+    # run's saved ticks are the run's within 1e-6, though stick-slip has amplified rounding for 20 s.
+    from sgcmg.analysis.metrics import compute_metrics
+
+    for name in ("seed-harmonic", "seed-direct"):
+        p = _sine(sgcmg.preset(name))
+        k = np.arange(40001)
+        table = np.array(list(zip(k * 0.0005, _commands(p, len(k)))),
+                         dtype=[("time", float), ("gimbal_rate_cmd", float)])
+        res = simulate_fmu(str(units[name]), stop_time=20.0, output_interval=0.0005, input=table,
+                           output=["gimbal_rate", "output_torque"])
+        run = sgcmg.simulate(p)
+        n = len(run.t)
+
+        def metrics(t, cmd, rate, torque, p=p):
+            return compute_metrics(t, cmd, rate, torque, p.derived().angular_momentum, drive=p.drive.kind,
+                                   scenario="sine", metrics_start=p.metrics.start,
+                                   split_frequency=p.metrics.split_frequency,
+                                   zero_crossing_window=p.metrics.zero_crossing_window)
+
+        got = metrics(run.t, run["gimbal_rate_cmd"], res["gimbal_rate"][: 2 * n: 2], res["output_torque"][: 2 * n: 2])
+        want = metrics(run.t, run["gimbal_rate_cmd"], run["gimbal_rate"], run["output_torque"])
+        for key in ("rate_error_rms", "rate_error_lowfreq_rms", "rate_error_highfreq_rms", "zero_crossing_error_max"):
+            assert got[key] == pytest.approx(want[key], rel=1e-6), (name, key)
+        assert want["rate_error_rms"] > 0.0

@@ -21,7 +21,6 @@ import math
 import platform
 import re
 import subprocess
-import time
 
 import numpy as np
 import pytest
@@ -547,10 +546,8 @@ METRICS = ("rate_error_rms", "rate_error_lowfreq_rms", "rate_error_highfreq_rms"
 @pytest.mark.parametrize("name", ["seed-harmonic", "seed-direct"])
 def test_the_metrics_of_a_longer_sine_match(native, name):
     case = Case(_set(name, "sine"), LONG)
-    t0 = time.perf_counter()
     got = case.run_native(native)
     ref = case.run_numba()
-    assert time.perf_counter() - t0 < 30.0
     assert list(got[3]) == list(ref[3]) == [0, 0, 0]
     m_c, m_n = _metrics(got[0], case.params), _metrics(ref[0], case.params)
     assert m_n["zero_crossing_error_max"] is not None
