@@ -1,11 +1,12 @@
 """``sgcmg bench`` figures of the native FMU: the cost of a communication step, and a whole run in FMPy.
 
 * ``fmu_step_us``: one ``fmi2DoStep`` of 0.5 ms (10 ticks of the geared seed servo, the seed sine's
-  command set before each step), called through ctypes on the unit's binary with no importer
-  around it, each call timed; median, 99th percentile and worst over 20 s (40 000 steps).  Beside
-  it the kernel's own 10 ticks (a 20 s :func:`sgcmg.simulate`'s kernel loop per tick, times 10),
-  the ctypes overhead of a call that does nothing, and one ``fmi2GetReal`` of every output after a
-  step (the unit computes its outputs on that first read).
+  command set before each step), called directly from C (``fmu_step_timer.c``, compiled here, the
+  monotonic clock around each call); median, 99th percentile and worst over 20 s (40 000 steps).
+  Beside it the kernel's own 10 ticks (a 20 s :func:`sgcmg.simulate`'s kernel loop per tick, times
+  10), the same step called through ctypes from Python, the ctypes overhead of a call that does
+  nothing, and one ``fmi2GetReal`` of every output after a step (the unit computes its outputs on
+  that first read).
 * ``fmu_step_ratio``: the step's median over the kernel's 10 ticks.
 * ``fmu_fmpy_20s_s``: 20 s of the seed sine in FMPy's ``simulate_fmu`` at 0.5 ms (the command as an
   input table), the native unit; with FMPy's own per-step overhead (the wall less the unit's
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import ctypes
 import statistics
+import subprocess
 import tempfile
 import time
 import zipfile
@@ -25,10 +27,14 @@ import numpy as np
 
 from ..api import simulate
 from ..fmu import build_fmu, build_native_fmu
+from ..fmu.cbuild import find_compiler
 from ..params import preset, with_overrides
 from ..sim.scenarios import Scenario
 
 __all__ = ["bench_fmu"]
+
+#: The C loop that times the unit's step (the seed sine's command, as :func:`_commands`).
+_TIMER_SOURCE = Path(__file__).with_name("fmu_step_timer.c")
 
 _LOGGER = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p)
 _ALLOC = ctypes.CFUNCTYPE(ctypes.c_void_p, ctypes.c_size_t, ctypes.c_size_t)
@@ -99,6 +105,18 @@ def _step_times(binary: Path, guid: str, vr_cmd: int, outputs: list[int], comman
     return times, reads, (clock() - t0) / 10000
 
 
+def _c_step_times(binary: Path, guid: str, vr_cmd: int, n_steps: int, step: float, tmp: Path) -> np.ndarray:
+    """Seconds of each fmi2DoStep timed from C (``fmu_step_timer.c``, built here with the system compiler)."""
+    timer = tmp / "fmu_step_timer"
+    if not timer.exists():
+        subprocess.run([find_compiler(), "-std=c99", "-O2", f"-I{binary.parents[2] / 'sources'}", "-o", str(timer),
+                        str(_TIMER_SOURCE), "-ldl", "-lm"], check=True, capture_output=True)
+    out = tmp / "steps.bin"
+    subprocess.run([str(timer), str(binary), guid, str(vr_cmd), repr(step), str(n_steps), str(out)], check=True,
+                   capture_output=True)
+    return np.fromfile(out)
+
+
 def bench_fmu(s: dict, figure) -> dict:
     """The native unit's step cost against the kernel's, and 20 s of the seed sine in FMPy (see the module)."""
     from fmpy import read_model_description, simulate_fmu  # deferred: FMPy is a dev dependency
@@ -124,15 +142,17 @@ def bench_fmu(s: dict, figure) -> dict:
             times, read, overhead = _step_times(binary, md.guid, vr_cmd, outputs, commands[:n], step)
             steps.append(times)
             reads.append(read)
-        per_rep = [statistics.median(t) for t in steps]
-        every = np.concatenate(steps)
+        c_steps = [_c_step_times(binary, md.guid, vr_cmd, n, step, Path(tmp)) for _ in range(s.get("fmu_reps", 3))]
+        per_rep = [float(np.median(t)) for t in c_steps]
+        every = np.concatenate(c_steps)
         out["fmu_step_us"] = figure([m * 1e6 for m in per_rep], "µs", step_s=step, ticks_per_step=10,
                                     p99_us=float(np.percentile(every, 99)) * 1e6, worst_us=float(every.max()) * 1e6,
-                                    steps_per_rep=n, ctypes_call_us=overhead * 1e6,
+                                    steps_per_rep=n, kernel_10_ticks_us=kernel_10_ticks * 1e6,
+                                    through_ctypes_us=statistics.median(statistics.median(t) for t in steps) * 1e6,
+                                    ctypes_call_us=overhead * 1e6,
                                     read_all_outputs_us=statistics.median(np.concatenate(reads)) * 1e6,
                                     outputs=len(outputs),
-                                    kernel_10_ticks_us=kernel_10_ticks * 1e6,
-                                    timed="each fmi2DoStep through ctypes on the binary, no importer")
+                                    timed="each fmi2DoStep called from C, the monotonic clock around it")
         out["fmu_step_ratio"] = figure([m / kernel_10_ticks for m in per_rep], "x",
                                        against="the kernel's 10 ticks (20 s simulate(), kernel loop per tick × 10)")
         def fmpy_wall(path):
@@ -146,7 +166,7 @@ def bench_fmu(s: dict, figure) -> dict:
             return time.perf_counter() - t0
 
         walls = [fmpy_wall(native) for _ in range(s.get("fmu_reps", 3))]
-        unit_s = statistics.median([sum(t) for t in steps])
+        unit_s = statistics.median([float(np.sum(t)) for t in c_steps])
         detail = {"duration_s": duration, "step_s": step, "native_steps_s": unit_s,
                   "fmpy_overhead_us_per_step": (statistics.median(walls) - unit_s) / n * 1e6}
         try:
