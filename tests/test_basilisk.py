@@ -1,8 +1,15 @@
 """sgcmg's servos in Basilisk, checked against Basilisk itself: its own gimbal servo module, its integrator's
 conservation of momentum and energy, and sgcmg's own array run of the same manoeuvre."""
 
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
+from scipy.linalg import expm
 
 pytest.importorskip("Basilisk")
 
@@ -16,6 +23,7 @@ from sgcmg.api import simulate_array  # noqa: E402
 from sgcmg.basilisk import BasiliskSetupError, SgcmgGimbalServos, effector_config  # noqa: E402
 from sgcmg.basilisk.errors import BasiliskRunError  # noqa: E402
 from sgcmg.basilisk.scenario import simulate_array_basilisk  # noqa: E402
+from sgcmg.params import preset  # noqa: E402
 from sgcmg.params.array import load_array, with_array_overrides  # noqa: E402
 
 pytestmark = pytest.mark.basilisk
@@ -201,3 +209,74 @@ def test_a_diverging_servo_stops_the_run_with_sgcmgs_message():
     with pytest.raises(BasiliskRunError, match=r"unit 1's servo: simulation stopped at t = .*likely cause: "
                                                r"control.current_kp = 200"):
         simulate_array_basilisk(ap)
+
+
+def _pyramid_example():
+    spec = importlib.util.spec_from_file_location("basilisk_pyramid", EXAMPLES / "basilisk_pyramid.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def pyramid_run():
+    """examples/basilisk_pyramid.py for 20 s: Basilisk's guidance, control and steering, sgcmg servos."""
+    example = _pyramid_example()
+    return example, example.run_scenario(duration=20.0)
+
+
+def test_pyramid_example_follows_the_linear_closed_loop(pyramid_run):
+    """The 20° step through inertial3D, attTrackingError, mrpFeedback and vscmgVelocitySteering with sgcmg
+    servos: the error at 20 s is the linear closed loop's, J_j·θ̈ + P·θ̇ + (K/4)·θ = 0 per body axis, within
+    5 % of the initial error (measured: 0.16 %; the small-angle MRP, the 20 Hz hold and the servo's lag
+    account for it), and has fallen by more than a factor 3 (wheel accelerations exactly zero)."""
+    example, r = pyramid_run
+    err = r["att_err"]
+    assert np.isclose(np.linalg.norm(err[0]), np.radians(20.0), rtol=1e-9)
+    k, p = r["gains"]["K"], r["gains"]["P"]
+    t_end = r["t"][-1]
+    want = np.zeros(3)
+    for j, jj in enumerate(np.diag(example.HUB_INERTIA)):
+        a = np.array([[0.0, 1.0], [-k / (4.0 * jj), -p / jj]])
+        want[j] = (expm(a * t_end) @ np.array([err[0, j], 0.0]))[0]
+    assert np.linalg.norm(err[-1] - want) < 0.05 * np.linalg.norm(err[0])
+    assert np.linalg.norm(err[-1]) < np.linalg.norm(err[0]) / 3.0
+    assert np.all(r["wheel_accel_ref"] == 0.0)
+
+
+def test_pyramid_example_conserves_inertial_momentum(pyramid_run):
+    """No external torque: the hub's totRotAngMomPntC_N stays within 1e-10 of n·h (measured 5e-15 over
+    20 s) while the units exchange up to 120 N·m·s with the bus."""
+    example, r = pyramid_run
+    h = r["H_N"]
+    assert np.max(np.linalg.norm(h - h[0], axis=1)) < 1e-10 * 4.0 * r["h"]
+    j = np.diag(example.HUB_INERTIA)
+    assert np.max(np.linalg.norm(r["omega"] * j, axis=1)) > 50.0   # the bus did turn: the check is not of zeros
+
+
+def test_pyramid_example_gimbal_torque_comes_from_the_servos_drive(pyramid_run):
+    """The gimbal torque the module hands the effector is the servo's drive torque: over the run its mean
+    matches the mean flexspline torque within the bearing's Coulomb torque (u = J·δ̈ + T_fs − T_bearing; the
+    mean of J·δ̈ is J·Δδ̇/T ≈ 1e-3 N·m), for means of up to 10 N·m (measured difference ≤ 0.04 N·m).  In
+    ``inverse-dynamics`` mode the drive torque is zero and this fails."""
+    _, r = pyramid_run
+    u, drive = r["gimbal_torque"], r["drive_torque"]
+    keep = ~np.any(np.isnan(drive), axis=1)
+    mean_u, mean_drive = u[keep].mean(0), drive[keep].mean(0)
+    assert np.max(np.abs(mean_u)) > 5.0
+    coulomb = preset("seed-harmonic").bearing.coulomb_torque
+    assert np.all(np.abs(mean_u - mean_drive) < coulomb)
+
+
+def test_pyramid_example_runs_from_the_command_line(tmp_path):
+    """`python examples/basilisk_pyramid.py --out DIR --duration 2` exits 0 and writes the figure and
+    metrics.json."""
+    env = dict(os.environ, PYTHONPATH=str(EXAMPLES.parent / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = tmp_path / "bsk-pyramid"
+    proc = subprocess.run([sys.executable, str(EXAMPLES / "basilisk_pyramid.py"), "--out", str(out), "--duration",
+                           "2"], capture_output=True, text=True, env=env, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert (out / "basilisk_pyramid.png").stat().st_size > 10_000
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["momentum_drift_rel"] < 1e-10
+    assert "inertial angular momentum" in proc.stdout
