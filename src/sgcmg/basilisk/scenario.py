@@ -6,10 +6,10 @@ axes); :class:`~sgcmg.basilisk.module.SgcmgGimbalServos` drives the gimbals.  Th
 Basilisk module at the file's sample rate that runs sgcmg's own attitude law and steering
 (:func:`sgcmg.sim.array_kernel` flight-software sample: the PD or PID tracking law, the singularity-robust
 steering inverse, the rate limit; or the gimbal table): Basilisk's VSCMG steering
-(``vscmgVelocitySteering``) distributes the torque between wheel accelerations and gimbal rates, which
-units spinning at constant speed cannot follow.  The result has the columns and the metrics of
-``sgcmg run`` on the same file (:class:`~sgcmg.api.ArrayRun`); the columns Basilisk does not provide are
-NaN and named in ``metrics.json`` (``basilisk.columns_not_provided``).
+(``vscmgVelocitySteering``), with its wheel mode off for units spinning at constant speed, is a plain
+minimum-norm gimbal-rate inverse without either (``examples/basilisk_pyramid.py`` uses it).  The result
+has the columns and the metrics of ``sgcmg run`` on the same file (:class:`~sgcmg.api.ArrayRun`); the
+columns Basilisk does not provide are NaN and named in ``metrics.json`` (``basilisk.columns_not_provided``).
 """
 
 from __future__ import annotations
