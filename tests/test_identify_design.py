@@ -15,7 +15,7 @@ from sgcmg.cli import main
 from sgcmg.sim.records import read_columns
 from sgcmg.studies.identify import load_spec
 from sgcmg.studies.identify.design import PlanInformation
-from sgcmg.studies.identify.fit import KeyInfo
+from sgcmg.studies.identify.estimation import KeyInfo
 from sgcmg.studies.identify.optimise import apply_settings, campaign_limits, design_criterion, free_settings
 from sgcmg.studies.identify.synthetic import experiment_duration
 

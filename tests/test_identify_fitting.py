@@ -16,7 +16,7 @@ from sgcmg.analysis.fitting import (
     rate_from_angle,
     select_identifiable,
 )
-from sgcmg.studies.identify.fit import consider
+from sgcmg.studies.identify.estimation import consider
 
 
 @pytest.mark.parametrize("cutoff, differentiate", [(5.0, False), (80.0, False), (5.0, True), (80.0, True)])

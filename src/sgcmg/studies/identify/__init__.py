@@ -16,9 +16,10 @@
 """
 
 from .design import design_plan
-from .fit import IdentificationResult, identify_spec
+from .fit import identify_spec
 from .kinds import KINDS
 from .optimise import optimise_plan
+from .result import IdentificationResult
 from .spec import IdentifySpec, load_spec
 from .synthetic import OPTIONS, check_options, synthesize
 

@@ -29,7 +29,16 @@ import numpy as np
 
 from ...analysis.fitting import UNDETERMINED_SE, correlated_covariance, correlation, select_identifiable
 from ...params import with_overrides
-from .fit import ANALYSIS_STEP, Z95, Problem, _candidate_keys, _reason, consider, priority_order, structural_confounding
+from .estimation import (
+    ANALYSIS_STEP,
+    Z95,
+    Problem,
+    candidate_keys,
+    consider,
+    held_reason,
+    priority_order,
+    structural_confounding,
+)
 from .model import ExperimentModel, bench_params
 from .records import load_record
 from .spec import IdentifySpec
@@ -136,7 +145,7 @@ def plan_information(spec: IdentifySpec, *, say: Callable[[str], None] | None = 
             models.append(ExperimentModel(planned, load_record(planned, p_bench, Path(tmp)), spec.base,
                                           exact_quantisation=spec.options["exact_quantisation"],
                                           model_error=spec.options["model_error"]))
-        keys = _candidate_keys(spec, models)
+        keys = candidate_keys(spec, models)
         names = [k.key for k in keys]
         problem = Problem(models, keys, threads, step=spec.options["jacobian_step"])
         z = np.zeros(len(keys))
@@ -197,7 +206,7 @@ def design_plan(spec: IdentifySpec, *, say: Callable[[str], None] | None = None,
                 entry["reason"] = (f"determined only to ±{100 * s / k.scale:.0f} % of its prior once the keys held at "
                                    f"their prior are taken as uncertain (±{held:.0f} %)")
         else:
-            entry["reason"] = _reason(dropped[k.key], k.key)
+            entry["reason"] = held_reason(dropped[k.key], k.key)
         out_keys[k.key] = entry
     cov = cov_z * np.outer(scales, scales)
     return {
