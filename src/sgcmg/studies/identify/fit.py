@@ -36,7 +36,9 @@
    identified set.
 
 This module is the procedure: :func:`identify_spec` reads the records and
-runs the steps above.  What it runs on is :mod:`~sgcmg.studies.identify.estimation`
+runs the steps above, each a function of its own (the starting values, the
+key selection, the fit passes, the uncertainty, the report's replays and the
+validation).  What it runs on is :mod:`~sgcmg.studies.identify.estimation`
 (the keys and their order, the joint problem through the kernel, the
 covariance and consider terms, the structural-confounding check); what it
 returns is :mod:`~sgcmg.studies.identify.result`'s
@@ -60,6 +62,7 @@ from .diagnostics import residual_diagnostics
 from .estimation import (
     ANALYSIS_STEP,
     Z95,
+    KeyInfo,
     Problem,
     candidate_keys,
     consider,
@@ -115,14 +118,74 @@ def _identify(spec: IdentifySpec, models: list, say, threads, t_start) -> Identi
     """Steps 2–6 of the module's procedure on the experiments' models (holdouts among them)."""
     fitted = [m for m in models if not m.exp.holdout]
     keys = candidate_keys(spec, fitted)
+    timing: dict = {}
+    problem = Problem(fitted, keys, threads, step=spec.options["jacobian_step"])
+    first, start = _starting_values(problem, fitted, keys, timing, say)
+
+    z = problem.z_of(start)
+    problem.residual_at(z)
+    problem.reweight(z)   # first weights: each signal at its own scale at the start (never below its noise)
+
+    z, order, kept, dropped = _select_keys(problem, fitted, keys, z, spec.options["model_error"], timing, say)
+    z, J, kept, dropped, passes = _fit_passes(problem, keys, z, order, kept, dropped, spec.options, timing, say)
+    iterations, nfev, converged, message = passes
+
+    z, r, noise, cov, cols, s2, parameters = _uncertainty(problem, spec, keys, z, J, kept, dropped, timing)
+    cost = 0.5 * float(r @ r)
+    values = problem.values(z)
+    diagnostics, warnings = residual_diagnostics(fitted, r)
+    for line in warnings:
+        say(f"warning: {line}")
+    noise_json = {"method": "per-signal residual variance on n - leverage degrees of freedom, autoregressive "
+                            "correlation in a sandwich covariance; Student t quantile at the effective sample size",
+                  "dof": noise.dof, "quantile": noise.quantile,
+                  "signals": {f"{m.label}/{c.channel.name}": g for (m, c), g in zip(problem.channel_list(),
+                                                                                    noise.groups)}}
+    unidentifiable = {k: held_reason(v, k) for k, v in dropped.items()}
+
+    plant_values = {k.key: values[k.key] for k in keys if not k.offset and k.key in kept}
+    source = f"identified from {spec.path.name}"
+    identified = with_overrides(spec.base, plant_values, origin=source) if plant_values else spec.base
+    identified = identified.replace(source=source) if plant_values else identified
+
+    residuals, weights, arrays, validation = _replays(models, keys, values, spec.base, identified, threads, timing)
+    jt = problem.jacobian_times
+    timing.update({"total_s": time.perf_counter() - t_start, "jacobians": len(jt),
+                   "jacobian_s_median": float(np.median(jt)) if jt else None, "cases": problem.cases,
+                   "function_evaluations": nfev})
+    derived = {}
+    for label, p in (("prior", spec.base), ("identified", identified)):
+        d = p.derived()
+        derived[label] = {"resonance_frequency_hz": d.resonance_frequency,
+                          "antiresonance_frequency_hz": d.antiresonance_frequency,
+                          "motor_side_inertia": d.motor_side_inertia,
+                          "total_inertia_at_motor": d.total_inertia_at_motor}
+    derived["residual_variance"] = s2
+    return IdentificationResult(
+        spec=spec, prior=spec.base, identified=identified, parameters=parameters, noise_model=noise_json,
+        diagnostics={"alpha": DIAGNOSTIC_ALPHA, "records": diagnostics, "warnings": warnings,
+                     "passed": not warnings},
+        correlation={"keys": kept, "matrix": correlation(cov).tolist() if cols else []},
+        residuals=residuals, cost=cost, iterations=int(iterations), converged=bool(converged), message=str(message),
+        unidentifiable=unidentifiable, validation=validation, first_stage=first, weights=weights, timing=timing,
+        arrays=arrays, derived=derived)
+
+
+def _starting_values(problem: Problem, fitted: list, keys: list[KeyInfo], timing: dict, say) -> tuple[dict, dict]:
+    """Step 3, the first stage: starting values where a closed form exists.
+
+    Each experiment's estimates (clipped to the keys' bounds) are taken only where they make the replay
+    match the records better than the values before them.  Sets each key's ``start``; returns the
+    first-stage entries ``{experiment: {"estimates", "used", "detail"}}`` and the start (key → value).
+
+    Raises
+    ------
+    RuntimeError
+        The replay of an experiment with the prior stops.
+    """
     names = [k.key for k in keys]
     free_set = set(names)
-    timing: dict = {}
-
-    # First stage: starting values where a closed form exists.  Each experiment's estimates are taken
-    # only where they make the replay match the records better than the values before them.
     t0 = time.perf_counter()
-    problem = Problem(fitted, keys, threads, step=spec.options["jacobian_step"])
     start = {k.key: k.prior for k in keys}
     r = problem.residual_at(problem.z_of(start))
     if problem.failures:
@@ -148,30 +211,54 @@ def _identify(spec: IdentifySpec, models: list, say, threads, t_start) -> Identi
     timing["first_stage_s"] = time.perf_counter() - t0
     used = {k: v for m in first.values() if m["used"] for k, v in m["estimates"].items() if "@" not in k}
     say(f"first stage: {', '.join(f'{k}={v:.4g}' for k, v in used.items()) or 'none used'}")
+    return first, start
 
-    z = problem.z_of(start)
-    problem.residual_at(z)
-    problem.reweight(z)   # first weights: each signal at its own scale at the start (never below its noise)
 
-    # Identifiability at the start, requested keys first, then the offsets, then the plant nuisances.
+def _select_keys(problem: Problem, fitted: list, keys: list[KeyInfo], z: np.ndarray, model_error: float,
+                 timing: dict, say) -> tuple[np.ndarray, list[int], list[str], dict]:
+    """Step 4, the keys to fit: identifiability at the start, requested keys first, then the offsets, then
+    the plant nuisances (:func:`~sgcmg.studies.identify.estimation.priority_order`).
+
+    Keys the simulation sees only in combination
+    (:func:`~sgcmg.studies.identify.estimation.structural_confounding`) are held first; of the others only
+    confounding decides here, at the weights floored at ``model_error`` (the weights still hold the prior's
+    misfit); whether a key is determined well enough is judged at the optimum (:func:`_fit_passes`).
+    Returns (z with the held keys at their prior, the judging order of the keys' indices without the
+    structural ones, the kept key names, ``{held key: selection entry}``).
+    """
+    names = [k.key for k in keys]
     t0 = time.perf_counter()
     all_idx = list(range(len(keys)))
     order = priority_order(keys)
     structural = structural_confounding(fitted, keys, order)
     order = [i for i in order if names[i] not in structural]
     J = problem.jacobian(z, all_idx, ANALYSIS_STEP)
-    # At the start only confounding decides (the weights still hold the prior's misfit); whether a key is
-    # determined well enough is judged at the optimum, with the weights the fit settles on.
-    floor = problem.floor_rows(spec.options["model_error"])
+    floor = problem.floor_rows(model_error)
     kept, dropped = select_identifiable((J * floor[:, None])[:, order], [names[i] for i in order],
                                         undetermined_se=math.inf)
     dropped = {**structural, **dropped}
     timing["identifiability_s"] = time.perf_counter() - t0
+    z = z.copy()
     for name in dropped:
         z[names.index(name)] = 0.0   # at its prior
-    free = [names.index(k) for k in kept]
-    say(f"fitting {len(free)} keys ({', '.join(kept)}); left at the prior: {', '.join(dropped) or 'none'}")
+    say(f"fitting {len(kept)} keys ({', '.join(kept)}); left at the prior: {', '.join(dropped) or 'none'}")
+    return z, order, kept, dropped
 
+
+def _fit_passes(problem: Problem, keys: list[KeyInfo], z: np.ndarray, order: list[int], kept: list[str],
+                dropped: dict, options: dict, timing: dict, say):
+    """Step 5, the fit: passes of least squares over the kept keys and reweighting (at most
+    :data:`MAX_PASSES`, until no weight changes by more than :data:`WEIGHT_SETTLED`, or one pass without
+    ``options.reweight``), then the identifiability judged again at the optimum; a key these records cannot
+    determine there goes back to its prior and the fit is run once more.
+
+    Returns (z, the central-difference Jacobian of every key at z, the kept key names, the held keys with
+    their entries, (iterations, function evaluations, converged, message)).
+    """
+    names = [k.key for k in keys]
+    all_idx = list(range(len(keys)))
+    dropped = dict(dropped)
+    free = [names.index(k) for k in kept]
     t0 = time.perf_counter()
     iterations, nfev, sol = 0, 0, None
     converged, message = False, ""
@@ -179,16 +266,16 @@ def _identify(spec: IdentifySpec, models: list, say, threads, t_start) -> Identi
         for _ in range(MAX_PASSES):
             if not free:
                 break
-            z, sol = problem.solve(z, free, spec.options["max_evaluations"])
+            z, sol = problem.solve(z, free, options["max_evaluations"])
             iterations += sol.njev or 0
             nfev += sol.nfev
             converged, message = sol.status > 0, sol.message
             say(f"pass: cost {sol.cost:.6g} after {sol.nfev} evaluations ({message})")
-            if not spec.options["reweight"] or problem.reweight(z) < WEIGHT_SETTLED:
+            if not options["reweight"] or problem.reweight(z) < WEIGHT_SETTLED:
                 break
         # Identifiability again at the optimum: a key that these records cannot determine there goes back.
         J = problem.jacobian(z, all_idx, ANALYSIS_STEP)
-        floor = problem.floor_rows(spec.options["model_error"])
+        floor = problem.floor_rows(options["model_error"])
         kept2, dropped2 = select_identifiable((J * floor[:, None])[:, order], [names[i] for i in order])
         newly = [k for k in kept if k in dropped2]
         if not newly or attempt == 1:
@@ -201,16 +288,30 @@ def _identify(spec: IdentifySpec, models: list, say, threads, t_start) -> Identi
     timing["fit_s"] = time.perf_counter() - t0
     if not free:
         converged, message = True, "no key these records determine: the prior is kept"
+    return z, J, kept, dropped, (iterations, nfev, converged, message)
 
+
+def _uncertainty(problem: Problem, spec: IdentifySpec, keys: list[KeyInfo], z: np.ndarray, J: np.ndarray,
+                 kept: list[str], dropped: dict, timing: dict):
+    """Step 6, the estimates' uncertainty at the optimum, after the last Gauss–Newton steps
+    (:func:`~sgcmg.studies.identify.estimation.polish`).
+
+    The statistical covariance from each signal's noise in its own residuals (an autoregressive process in
+    a sandwich: :func:`~sgcmg.analysis.fitting.noise_model`; the fit's weights only balance the signals);
+    the total adds the model-error term and the consider terms of the keys held at their prior (other than
+    those without effect and the ``[consider]`` ones), of the friction sign bands (``numerics_uncertainty``
+    above 1) and of the ``[consider]`` keys.  Returns (z, the weighted residuals at z, the noise model,
+    the total covariance of the kept keys in their units, the kept keys' indices, the residual variance,
+    ``{key: entry}`` of fit.json's ``parameters``).
+    """
+    names = [k.key for k in keys]
+    all_idx = list(range(len(keys)))
     r = problem.residual_at(z)
     cols = [names.index(k) for k in kept]
     Jk = J[:, [all_idx.index(i) for i in cols]] if cols else np.zeros((r.size, 0))
-    # The statistical part: each signal's noise from its own residuals, an autoregressive process (the
-    # fit's weights only balance the signals; the sandwich holds whatever they were).
     noise = noise_model(Jk, r, problem.groups())
     z, r, J, Jk, noise, polished = polish(problem, z, r, J, Jk, noise, cols, all_idx)
     timing["polish_steps"] = polished
-    cost = 0.5 * float(r @ r)
     values = problem.values(z)
     _, s2 = covariance(Jk, r, at_least_weights=True) if cols else (None, 0.0)
     cov_stat = noise.covariance
@@ -249,22 +350,18 @@ def _identify(spec: IdentifySpec, models: list, say, threads, t_start) -> Identi
                 "uncertainty_parts": {"statistical": float(se_stat[j]),
                                       **{name: float(v[j]) for name, v in part_se.items()}}})
         parameters[k.key] = entry
-    diagnostics, warnings = residual_diagnostics(fitted, r)
-    for line in warnings:
-        say(f"warning: {line}")
-    noise_json = {"method": "per-signal residual variance on n - leverage degrees of freedom, autoregressive "
-                            "correlation in a sandwich covariance; Student t quantile at the effective sample size",
-                  "dof": noise.dof, "quantile": noise.quantile,
-                  "signals": {f"{m.label}/{c.channel.name}": g for (m, c), g in zip(problem.channel_list(),
-                                                                                    noise.groups)}}
-    unidentifiable = {k: held_reason(v, k) for k, v in dropped.items()}
+    return z, r, noise, cov, cols, s2, parameters
 
-    plant_values = {k.key: values[k.key] for k in keys if not k.offset and k.key in kept}
-    source = f"identified from {spec.path.name}"
-    identified = with_overrides(spec.base, plant_values, origin=source) if plant_values else spec.base
-    identified = identified.replace(source=source) if plant_values else identified
 
-    # What the report shows: every experiment replayed by the prior and by the identified set.
+def _replays(models: list, keys: list[KeyInfo], values: dict, prior: Params, identified: Params, threads,
+             timing: dict):
+    """Step 6, what the report shows and the validation: every experiment replayed by the prior and by the
+    identified set.
+
+    Returns (``{experiment: {signal: RMS}}`` of the fitted experiments' residuals at the identified set,
+    their weights, the report's arrays per experiment, ``{holdout: {recorded, prior, identified}}``
+    gimbal-rate-error RMS).
+    """
     t0 = time.perf_counter()
     prior_values = {k.key: k.prior for k in keys}
     report_problem = Problem(models, keys, threads)
@@ -272,7 +369,7 @@ def _identify(spec: IdentifySpec, models: list, say, threads, t_start) -> Identi
     residuals, weights, arrays, validation = {}, {}, {}, {}
     for j, m in enumerate(models):
         prior_sim, ident_sim = sims[0][j], sims[1][j]
-        arrays[m.label] = report_arrays(m, prior_sim, ident_sim, spec.base, identified, values)
+        arrays[m.label] = report_arrays(m, prior_sim, ident_sim, prior, identified, values)
         if m.exp.holdout:
             p_id = m.params(values)
             validation[m.label] = {
@@ -291,27 +388,7 @@ def _identify(spec: IdentifySpec, models: list, say, threads, t_start) -> Identi
                                              "noise_source": c.noise_source, "unit": c.channel.unit}
                             for c in m.channels}
     timing["report_runs_s"] = time.perf_counter() - t0
-    jt = problem.jacobian_times
-    timing.update({"total_s": time.perf_counter() - t_start, "jacobians": len(jt),
-                   "jacobian_s_median": float(np.median(jt)) if jt else None, "cases": problem.cases,
-                   "function_evaluations": nfev})
-    derived = {}
-    for label, p in (("prior", spec.base), ("identified", identified)):
-        d = p.derived()
-        derived[label] = {"resonance_frequency_hz": d.resonance_frequency,
-                          "antiresonance_frequency_hz": d.antiresonance_frequency,
-                          "motor_side_inertia": d.motor_side_inertia,
-                          "total_inertia_at_motor": d.total_inertia_at_motor}
-    derived["residual_variance"] = s2
-    return IdentificationResult(
-        spec=spec, prior=spec.base, identified=identified, parameters=parameters, noise_model=noise_json,
-        diagnostics={"alpha": DIAGNOSTIC_ALPHA, "records": diagnostics, "warnings": warnings,
-                     "passed": not warnings},
-        correlation={"keys": kept, "matrix": correlation(cov).tolist() if cols else []},
-        residuals=residuals, cost=cost, iterations=int(iterations), converged=bool(converged), message=str(message),
-        unidentifiable=unidentifiable, validation=validation, first_stage=first, weights=weights, timing=timing,
-        arrays=arrays, derived=derived)
-
+    return residuals, weights, arrays, validation
 
 
 def _holdout_metric(model: ExperimentModel, gimbal_angle: np.ndarray, p: Params) -> float | None:
