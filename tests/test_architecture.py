@@ -154,6 +154,43 @@ def test_imports_inside_functions_say_why():
     assert not silent, "imports inside functions without a reason:\n" + "\n".join(silent)
 
 
+def _private_names_imported(source: str, package: str) -> list[tuple[int, str]]:
+    """(line, name) of every private name (one leading underscore) that ``source``, a module of ``package``,
+    imports from another sgcmg module; importing a private module itself (``from ... import _jit``) is not one."""
+    out = []
+    for node in ast.walk(ast.parse(source)):
+        if not isinstance(node, ast.ImportFrom):
+            continue
+        if node.level:
+            stem = ".".join(package.split(".")[: len(package.split(".")) - node.level + 1]
+                            + ([node.module] if node.module else []))
+        else:
+            stem = node.module or ""
+        if not (stem == "sgcmg" or stem.startswith("sgcmg.")):
+            continue
+        out += [(node.lineno, a.name) for a in node.names if a.name.startswith("_") and not a.name.startswith("__")
+                and f"{stem}.{a.name}" not in MODULES]
+    return out
+
+
+def test_no_module_imports_another_modules_private_names():
+    """What one module uses of another is that module's public API: a private name stays in its module."""
+    found = []
+    for module, path in MODULES.items():
+        package = module if path.name == "__init__.py" else module.rsplit(".", 1)[0]
+        found += [f"{module}:{line} imports {name}"
+                  for line, name in _private_names_imported(path.read_text(encoding="utf-8"), package)]
+    assert not found, "private names imported across modules:\n" + "\n".join(found)
+
+
+def test_the_private_import_walk_sees_what_it_checks():
+    # An anti-test: a relative and an absolute import of a private name are flagged; a private module, a
+    # public name, a dunder and an outside package are not.
+    source = ("from .fit import _reason, consider\nfrom sgcmg.params import _private\nfrom ... import _jit\n"
+              "from .x import __version__\nfrom numpy import _core\n")
+    assert _private_names_imported(source, "sgcmg.studies.identify") == [(1, "_reason"), (2, "_private")]
+
+
 @pytest.mark.parametrize("folder", ["src", "docs", "README.md", "examples", "benchmarks"])
 def test_no_reference_points_outside_the_repository(folder):
     """Every document the package or its docs cite lives in the repository (no paths to the project's

@@ -23,7 +23,7 @@ from ..params import ParameterError, Params
 from ..params.array import ArrayParams
 from ..sim.array_engine import unit_inertias
 from ..sim.manoeuvres import Manoeuvre
-from .feasibility import _BAND_LIMIT, PEAK_OVER_STEADY, band_rates, band_step_warnings, check_step
+from .feasibility import BAND_LIMIT, PEAK_OVER_STEADY, band_rates, band_step_warnings, check_step
 
 __all__ = ["check_array", "servo_torque_capacity", "servo_max_gimbal_rate", "substeps_for_load", "gimbal_load",
            "ENVELOPE_WARN", "CAPACITY_WARN"]
@@ -58,7 +58,7 @@ def substeps_for_load(p: Params, load_torque: float) -> int:
     stability limit with ``load_torque`` (N·m) on the gimbal (the flexspline carries it): the rule of
     :func:`sgcmg.analysis.feasibility.band_step_warnings`, as a number (at least ``solver.substeps``)."""
     h = 1.0 / (p.control.current_loop_rate * p.solver.substeps)
-    limit = _BAND_LIMIT[p.solver.method]
+    limit = BAND_LIMIT[p.solver.method]
     worst = max((lam for lam, _ in band_rates(p, PEAK_OVER_STEADY * load_torque).values()), default=0.0)
     return max(p.solver.substeps, math.ceil(p.solver.substeps * h * worst / limit))
 

@@ -24,7 +24,7 @@ from .steady import scenario_demand
 
 __all__ = [
     "check_feasible", "check_step", "band_rates", "band_step_warnings", "check_case_limits",
-    "SWEEP_MAX_DURATION", "MAX_SAVED_VALUES",
+    "SWEEP_MAX_DURATION", "MAX_SAVED_VALUES", "BAND_LIMIT",
 ]
 
 #: Longest simulated duration of one sweep case, s (a guard against a typo such as 36000 for 3600).
@@ -170,7 +170,7 @@ def check_step(p: Params) -> None:
 
 
 #: Real-axis stability limits h·λ of the plant integrators (RK4 2.785, Heun 2).
-_BAND_LIMIT = {"rk4": 2.785, "rk2": 2.0}
+BAND_LIMIT = {"rk4": 2.785, "rk2": 2.0}
 #: Peak over steady flexspline torque assumed for the twist-rate band (measured 19 against 12.6 N·m
 #: on the seed sine with a 0.01 rad/s base rate).
 PEAK_OVER_STEADY = 1.5
@@ -222,7 +222,7 @@ def band_step_warnings(p: Params, demand: dict) -> dict[str, str]:
     (:func:`scenario_demand`).
     """
     h = 1.0 / (p.control.current_loop_rate * p.solver.substeps)
-    limit = _BAND_LIMIT[p.solver.method]
+    limit = BAND_LIMIT[p.solver.method]
     worst = None
     for key, (lam, what) in band_rates(p, PEAK_OVER_STEADY * demand.get("load_torque", 0.0)).items():
         if h * lam > limit and (worst is None or lam > worst[1]):

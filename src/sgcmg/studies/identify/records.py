@@ -27,7 +27,7 @@ from ...sim.records import INPUT_COLUMNS, INPUT_UNITS, check_times_increase, hol
 from .kinds import Kind
 from .spec import ExperimentSpec
 
-__all__ = ["Record", "load_record", "UNIFORM_TOLERANCE"]
+__all__ = ["Record", "load_record", "check_time", "UNIFORM_TOLERANCE"]
 
 #: Largest relative deviation of a sample step from the record's median step.
 UNIFORM_TOLERANCE = 0.01
@@ -74,7 +74,13 @@ class Record:
         return name in self.columns and bool(np.any(np.isfinite(self.columns[name])))
 
 
-def _check_time(cols, path: Path, allow_resample: bool) -> tuple[np.ndarray, float, bool]:
+def check_time(cols, path: Path, allow_resample: bool) -> tuple[np.ndarray, float, bool]:
+    """The time column ``t`` of a record's columns, checked: present, at least three rows, none empty,
+    increasing, and uniform within :data:`UNIFORM_TOLERANCE` of the median step unless ``allow_resample``.
+
+    Returns (t in s, the sample rate 1/median step in Hz, whether any step is off the median).  Raises
+    :class:`~sgcmg.params.ParameterError` naming ``path`` and the line.
+    """
     if "t" not in cols.data:
         raise ParameterError(f"{path}: no 't' column; a record needs 't' (s) and its input and signal columns")
     t = cols.data["t"]
@@ -217,7 +223,7 @@ def load_record(exp: ExperimentSpec, p: Params, folder: Path) -> Record:
             # A bench logs more than the model knows (temperatures, flags); left out, with a word in case of a typo.
             warnings.warn(f"{source}: column '{name}' is not a signal or input of the model{suggest(name, known)}; "
                           f"left out", stacklevel=2)
-    t, fs, jitter = _check_time(cols, source, exp.resample)
+    t, fs, jitter = check_time(cols, source, exp.resample)
     data = {n: v for n, v in cols.data.items() if n in known and n != "t"}
     other = {"gimbal_rate_cmd": "i_q_cmd", "i_q_cmd": "gimbal_rate_cmd"}[kind.inputs[0]]
     if other in data:

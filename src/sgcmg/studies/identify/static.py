@@ -47,7 +47,7 @@ from ...analysis.fitting import correlation, noise_model, select_identifiable
 from ...models.harmonic_drive import dahl_hysteresis_path, flexspline_torque, three_slope_torque
 from ...params import ParameterError, Params, with_overrides
 from ...sim.records import read_columns
-from .records import PLAUSIBLE_FACTOR, _check_time
+from .records import PLAUSIBLE_FACTOR, check_time
 from .spec import ExperimentSpec, IdentifySpec
 
 __all__ = ["Law", "LAWS", "StaticRecord", "StaticResult", "load_static_record", "play", "fit_law",
@@ -283,7 +283,7 @@ def load_static_record(exp: ExperimentSpec, p: Params) -> StaticRecord:
     """
     path = Path(exp.file)
     cols = read_columns(path)
-    t, fs, jitter = _check_time(cols, path, exp.resample)
+    t, fs, jitter = check_time(cols, path, exp.resample)
     lines = np.asarray(cols.lines)
     d = p.derived()
     source = exp.torque_source
