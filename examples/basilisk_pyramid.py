@@ -185,10 +185,7 @@ def run_scenario(duration: float = 90.0, slew_deg: float = 20.0, axis=(1.0, 1.0,
     steer.attNavInMsg.subscribeTo(nav.attOutMsg)
     steer.attGuideInMsg.subscribeTo(track.attGuidOutMsg)
     steer.speedsInMsg.subscribeTo(eff.speedOutMsg)
-    servo_mod.vscmgRefStatesInMsg.subscribeTo(steer.vscmgRefStatesOutMsg)
-    servo_mod.speedsInMsg.subscribeTo(eff.speedOutMsg)
-    servo_mod.scStateInMsg.subscribeTo(sc.scStateOutMsg)
-    eff.cmdsInMsg.subscribeTo(servo_mod.cmdsOutMsg)
+    servo_mod.connect(steer.vscmgRefStatesOutMsg, sc)  # references, effector and hub in; torques to the effector
 
     # --- recorders
     rec = {"guid": track.attGuidOutMsg.recorder(rec_ns), "cmd": control.cmdTorqueOutMsg.recorder(rec_ns),

@@ -180,6 +180,15 @@ class SgcmgGimbalServos(NumbaModel):
         # code it calls: a field named after the servo kernel's sources gives an edited kernel a fresh compile.
         setattr(m, f"kernel_{_kernel_fingerprint()}", np.int64(0))
 
+    def connect(self, references_msg, hub) -> None:
+        """Wire the module between Basilisk's messages: the gimbal-rate references (a ``VSCMGRefStatesMsg``
+        output, e.g. a steering module's ``vscmgRefStatesOutMsg``), the effector's ``speedOutMsg`` and the
+        hub's ``scStateOutMsg`` in; the torques out to the effector's ``cmdsInMsg``."""
+        self.vscmgRefStatesInMsg.subscribeTo(references_msg)
+        self.speedsInMsg.subscribeTo(self.effector.speedOutMsg)
+        self.scStateInMsg.subscribeTo(hub.scStateOutMsg)
+        self.effector.cmdsInMsg.subscribeTo(self.cmdsOutMsg)
+
     # ----- checks ---------------------------------------------------------------------------------------------
 
     def step_nanos(self) -> int:

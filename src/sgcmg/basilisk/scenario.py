@@ -198,10 +198,7 @@ def build_array(ap: ArrayParams, task_step: float | None = None, mode: str = "fu
     fsw.ModelTag = "sgcmgFlightSoftware"
     fsw.scStateInMsg.subscribeTo(sc.scStateOutMsg)
     fsw.speedsInMsg.subscribeTo(eff.speedOutMsg)
-    servos.vscmgRefStatesInMsg.subscribeTo(fsw.vscmgRefStatesOutMsg)
-    servos.speedsInMsg.subscribeTo(eff.speedOutMsg)
-    servos.scStateInMsg.subscribeTo(sc.scStateOutMsg)
-    eff.cmdsInMsg.subscribeTo(servos.cmdsOutMsg)
+    servos.connect(fsw.vscmgRefStatesOutMsg, sc)
     sim.AddModelToTask("fsw", fsw, 10)
     # The servo module first, then the effector (which reads its torques), then the hub's integration.
     sim.AddModelToTask("dynamics", servos, 30)
