@@ -160,16 +160,22 @@ def test_criterion_is_the_schur_complement_of_the_requested_keys():
     assert design_criterion(info, "D") > -np.linalg.slogdet(Jr.T @ Jr)[1] + 0.1
 
 
+def _plan_box(tmp_path, text: str):
+    """(spec, limits, free settings) of the plan file ``text`` written into ``tmp_path``."""
+    plan = tmp_path / "plan.toml"
+    plan.write_text(text)
+    spec = load_spec(plan, plan=True)
+    limits = campaign_limits(spec)
+    return spec, limits, free_settings(spec, limits)
+
+
 def test_campaign_longer_than_duration_max_is_scaled_into_it(tmp_path):
     """Two records whose settings ask for 2 × 30 s within duration_max = 24 s are shortened together to 24 s, each
     at most record_duration_max, the currents at most current_max: no kernel run needed to see it."""
-    plan = tmp_path / "plan.toml"
-    plan.write_text('base = "seed-harmonic"\n[limits]\ncurrent_max = 1.0\nduration_max = 24.0\n'
-                    'record_duration_max = 15.0\n[[experiment]]\nkind = "torque_twist"\nperiod = 8.0\ncycles = 2\n'
-                    '[[experiment]]\nkind = "frequency_response"\nduration = 20.0\n')
-    spec = load_spec(plan, plan=True)
-    limits = campaign_limits(spec)
-    settings = free_settings(spec, limits)
+    spec, limits, settings = _plan_box(
+        tmp_path, 'base = "seed-harmonic"\n[limits]\ncurrent_max = 1.0\nduration_max = 24.0\n'
+                  'record_duration_max = 15.0\n[[experiment]]\nkind = "torque_twist"\nperiod = 8.0\ncycles = 2\n'
+                  '[[experiment]]\nkind = "frequency_response"\nduration = 20.0\n')
     assert {s.name: s.high for s in settings if s.index == 1} == {"amplitude": 1.0, "period": 7.5}
     out = apply_settings(spec, settings, np.ones(len(settings)), limits)
     lengths = [experiment_duration(e.kind.name, e.options) for e in out.experiments]
@@ -222,13 +228,10 @@ def test_total_criterion_widens_by_the_keys_held_at_their_prior():
 def test_the_given_campaign_is_the_search_start(tmp_path):
     """Within its limits, the given campaign's own settings map to a point of the box that gives back the same
     options: the search starts from the campaign written, a staircase's uneven plateaus included."""
-    plan = tmp_path / "plan.toml"
-    plan.write_text('base = "seed-harmonic"\n[limits]\nrate_max_deg_s = 30.0\nduration_max = 100.0\n'
-                    '[[experiment]]\nkind = "friction"\nrates_deg_s = [0.05, 0.2, 1.0, 5.0, 20.0]\n'
-                    '[[experiment]]\nkind = "tracking"\nscenario = "sine"\nrate_deg_s = 5.0\nduration = 12.0\n')
-    spec = load_spec(plan, plan=True)
-    limits = campaign_limits(spec)
-    settings = free_settings(spec, limits)
+    spec, limits, settings = _plan_box(
+        tmp_path, 'base = "seed-harmonic"\n[limits]\nrate_max_deg_s = 30.0\nduration_max = 100.0\n'
+                  '[[experiment]]\nkind = "friction"\nrates_deg_s = [0.05, 0.2, 1.0, 5.0, 20.0]\n'
+                  '[[experiment]]\nkind = "tracking"\nscenario = "sine"\nrate_deg_s = 5.0\nduration = 12.0\n')
     given = {1: {"rate_low_deg_s": 0.05, "rate_high_deg_s": 20.0, "step_duration": 3.0},
              2: {"rate_deg_s": 5.0, "duration": 12.0, "period": 10.0}}
     x0 = np.array([s.coordinate(given[s.index][s.name]) for s in settings])
