@@ -39,7 +39,6 @@ typedef struct {
     double mounting[N_MOUNTING];
     double signals[SGCMG_NS];
     double derived[N_DERIVED];
-    double last_successful_time;
 } unit_state;
 
 typedef struct {
@@ -212,7 +211,6 @@ static void start(unit *u, double t0) {
     u->s.magic = STATE_MAGIC;
     u->s.phase = PHASE_INSTANTIATED;
     u->s.t0 = t0;
-    u->s.last_successful_time = t0;
     memcpy(u->s.x, SGCMG_UNIT.x0, sizeof u->s.x);
     memcpy(u->s.c, SGCMG_UNIT.c0, sizeof u->s.c);
     memcpy(u->s.inputs, SGCMG_UNIT.input_start, sizeof u->s.inputs);
@@ -279,7 +277,6 @@ FMI2_EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranc
     unit *u = (unit *)c;
     if (u->s.phase != PHASE_INSTANTIATED) return refuse(u, "fmi2SetupExperiment after initialisation began");
     u->s.t0 = start;
-    u->s.last_successful_time = start;
     return fmi2OK;
 }
 
@@ -495,7 +492,6 @@ FMI2_EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real current, fmi2Real si
             memcpy(s->x, x0, sizeof x0);
             memcpy(s->c, c0, sizeof c0);
             u->status[0] = u->status[1] = u->status[2] = 0;
-            s->last_successful_time = here;
             say(u, fmi2Discard, "logStatusDiscard",
                 "step from t = %.9g s: the servo diverged at t = %.9g s (%s); last finite state at t = %.9g s: %s. "
                 "The unit is back at t = %.9g s", current, t_stop, cause, t_state, state, here);
@@ -504,7 +500,6 @@ FMI2_EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real current, fmi2Real si
         done += k;
     }
     memcpy(s->held, s->inputs, sizeof s->held);
-    s->last_successful_time = s->t0 + (double)(tick0 + n) * u->dt;
     u->stale = 1;  /* the outputs follow on the first read: a master that reads none pays nothing for them */
     return fmi2OK;
 }
@@ -523,7 +518,7 @@ FMI2_EXPORT fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind kind,
 FMI2_EXPORT fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Real *value) {
     unit *u = (unit *)c;
     if (kind != fmi2LastSuccessfulTime) return fmi2Discard;
-    *value = u->s.last_successful_time;
+    *value = u->s.t0 + u->s.c[C_TICK] * u->dt;  /* a stopped step leaves the unit at its start */
     return fmi2OK;
 }
 
