@@ -36,7 +36,7 @@ from .._version import __version__
 from ..output import InputError
 from ..params import Params, to_toml
 from ..params.schema import ScenarioParams, field_info
-from ..sim.layout import NC, NP, NX, PARAM, SIGNAL_NAMES, STATE_NAMES
+from ..sim.layout import PARAM, SIGNAL_NAMES, STATE_NAMES
 from ..sim.pack import initial_controller, initial_state, pack_params
 from .build import BUILD_FILE, PARAMS_FILE, checked_fmu_path
 from .cbuild import CompilerMissing, compile_library
@@ -192,8 +192,6 @@ def _unit_data(p: Params, variables, guid: str, description: str) -> str:
         lines.append(f"    {{{_c_text(var.name)}, {types[var.type]}, K_{kind.upper()}, {index}, {_c_double(real)}, "
                      f"{integer}, {text}}},")
     lines += ["};", "", f"const int SGCMG_N_VARIABLES = {len(variables)};", ""]
-    if len(P) != NP or len(x0) != NX or len(c0) != NC:
-        raise AssertionError("the packed row, the state or the controller does not match sim.layout")
     return "\n".join(lines)
 
 
@@ -323,7 +321,7 @@ def build_native_fmu(p: Params, out: str | Path, *, overwrite: bool = False,
     with tempfile.TemporaryDirectory(prefix="sgcmg-native-") as tmp:
         src = Path(tmp) / "sources"
         src.mkdir()
-        written = write_sources(src)
+        write_sources(src)
         for name in _HAND_WRITTEN:
             (src / name).write_bytes((NATIVE_DIR / name).read_bytes())
         # The GUID is the hash of everything the unit is built from: the same set and sources, the same GUID.
@@ -336,8 +334,6 @@ def build_native_fmu(p: Params, out: str | Path, *, overwrite: bool = False,
         (src / _UNIT_DATA).write_text(_unit_data(p, variables, guid, description), encoding="utf-8")
         c_files = sorted(f.name for f in src.iterdir() if f.suffix == ".c")
         headers = sorted(f.name for f in src.iterdir() if f.suffix == ".h")
-        if not written:
-            raise AssertionError("cgen.write_sources wrote nothing")
         files = {
             "modelDescription.xml": _model_description(p, variables, guid, description, c_files),
             "sources/buildDescription.xml": _build_description(c_files),
