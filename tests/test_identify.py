@@ -144,6 +144,29 @@ def test_one_speed_cannot_tell_bearing_viscous_from_coulomb(tmp_path):
     assert "bearing.coulomb_torque" in why and "several speeds" in why
 
 
+def test_an_exact_encoder_channel_keeps_its_weight_from_a_start_off_the_optimum(tmp_path):
+    """A torque–twist record whose motor angle is exact to its counts (noise 1.3e-6 rad) and whose torque carries
+    AR(1) noise (0.3 N·m, τ = 0.5 s) and an offset, its first stage 0.3 % off in K1: the fit reaches the
+    encoder's optimum (K1 within 0.1 of the truth; its standard error is about 0.007) with the encoder weighted
+    near its noise.  Weighted at the start by the prior's misfit, the encoder channel took 4400 times its
+    noise, the optimiser stopped 0.1 % short and the weights settled there (K1 −8.3, weight 3500 times)."""
+    truth = {"harmonic_drive.stiffness": TRUTH["harmonic_drive.stiffness"],
+             "harmonic_drive.hysteresis_coeff": TRUTH["harmonic_drive.hysteresis_coeff"]}
+    path = record(tmp_path, "tw.csv", "torque_twist", truth_params(truth, sensors=False, seed=2), period=4.0,
+                  cycles=1)
+    t = np.loadtxt(path, delimiter=",", skiprows=1, usecols=0)
+    add_to_column(path, "flexspline_torque",
+                  ar1_series(np.random.default_rng(102), t.size, math.exp(-(t[1] - t[0]) / 0.5), 0.3) + 0.2)
+    spec = write_spec(tmp_path, [{"kind": "torque_twist", "file": "tw.csv", "noise": {"flexspline_torque": 0.3}}],
+                      fit=list(truth), options={"model_error": 0.0, "numerics_uncertainty": 1.0})
+    res = identify_file(spec)
+    start = res.parameters["harmonic_drive.stiffness"]["start"]
+    assert abs(start / truth["harmonic_drive.stiffness"] - 1.0) > 0.002   # the case: a start off the optimum
+    assert abs(res.parameters["harmonic_drive.stiffness"]["estimate"] - truth["harmonic_drive.stiffness"]) < 0.1
+    encoder = res.weights["tw.csv"]["motor_angle"]
+    assert encoder["sigma"] < 10.0 * encoder["noise"], encoder
+
+
 # ------------------------------------------------------------------ slow: default keys, everything moved
 
 KIND_RECORDS = {
@@ -282,9 +305,11 @@ def test_flexspline_keys_and_the_torque_offset_cover_under_white_and_coloured_no
     white noise the standardised errors' RMS stays below 2.  Measured over 40 records each: white 118/120
     (RMS 1.28, 1.15, 1.06), coloured 117/120 (1.03, 1.15, 1.66); before the staged fit and the noise model's
     projection correction and processing baseline, the offset alone 24/40 and 30/40.  With the coloured
-    noise the intervals of K1 and K_st are wider than they need be: over these 20 records their median
-    width is 12 and 17 times the estimates' spread (interquartile range over 1.349), against 1.1 for the
-    offset."""
+    noise, K1 and K_st come from the encoder channel, which is the same in every record (only the torque noise
+    differs): their estimates barely spread (interquartile range over 1.349: 6e-4 and 6e-5) and carry the same
+    error in every record, the replay's mean-of-count reading against the record's counts (standardised
+    errors +0.8…+1.2 and −0.9…−1.35), which their intervals cover; their widths are judged where every channel
+    is noisy (:func:`test_interval_widths_follow_the_estimates_spread_when_every_channel_is_noisy`)."""
     truth = {"harmonic_drive.stiffness": TRUTH["harmonic_drive.stiffness"],
              "harmonic_drive.hysteresis_coeff": TRUTH["harmonic_drive.hysteresis_coeff"]}
     sigma, offset = 0.3, 0.2
@@ -310,3 +335,40 @@ def test_flexspline_keys_and_the_torque_offset_cover_under_white_and_coloured_no
     assert inside >= 52, (inside, z)
     if not tau:
         assert all(math.sqrt(np.mean(np.square(v))) < 2.0 for v in z.values()), z
+
+
+@pytest.mark.slow
+def test_interval_widths_follow_the_estimates_spread_when_every_channel_is_noisy(tmp_path):
+    """20 torque–twist records as above, with white noise on the motor angle too (2e-4 rad, stated) and the
+    torque's 0.3 N·m: of the 60 statistical 95 % intervals of K1, K_st and the torque offset at least 52 hold
+    the truth, and each key's median standard error (half-width over its quantile) lies within 0.5-2 times the
+    spread of its estimates (interquartile range over 1.349).  Measured: 55/60; 0.87, 1.22 and 1.04."""
+    truth = {"harmonic_drive.stiffness": TRUTH["harmonic_drive.stiffness"],
+             "harmonic_drive.hysteresis_coeff": TRUTH["harmonic_drive.hysteresis_coeff"]}
+    sigma, angle_sigma, offset = 0.3, 2e-4, 0.2
+    inside, error, std_error = 0, {}, {}
+    for seed in range(20):
+        rng = np.random.default_rng(300 + seed)
+        path = record(tmp_path, f"tw{seed}.csv", "torque_twist", truth_params(truth, sensors=False, seed=seed),
+                      period=4.0, cycles=1)
+        n = np.loadtxt(path, delimiter=",", skiprows=1, usecols=0).size
+        add_to_column(path, "flexspline_torque", rng.normal(0.0, sigma, n) + offset)
+        add_to_column(path, "motor_angle", rng.normal(0.0, angle_sigma, n))
+        spec = write_spec(tmp_path, [{"kind": "torque_twist", "file": f"tw{seed}.csv",
+                                      "noise": {"flexspline_torque": sigma, "motor_angle": angle_sigma}}],
+                          fit=list(truth), options={"model_error": 0.0, "numerics_uncertainty": 1.0},
+                          name=f"tw{seed}.toml")
+        res = identify_file(spec)
+        for key, v in res.parameters.items():
+            true = truth.get(key, offset if key.startswith("sensors.torque_offset@") else None)
+            if true is None:
+                continue
+            inside += v["ci95"][0] <= true <= v["ci95"][1]
+            name = key.split("@")[0]
+            error.setdefault(name, []).append(v["estimate"] - true)
+            std_error.setdefault(name, []).append(v["std_error"])
+    assert inside >= 52, (inside, error, std_error)
+    for name in error:
+        q75, q25 = np.percentile(error[name], [75, 25])
+        ratio = float(np.median(std_error[name])) / ((q75 - q25) / 1.349)
+        assert 0.5 < ratio < 2.0, (name, ratio)

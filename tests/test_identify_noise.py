@@ -23,10 +23,13 @@ from sgcmg.analysis.fitting import (
     ljung_box,
     lowpass_decimate,
     noise_choice,
+    noise_gain,
     noise_model,
     processing_correlation,
     residual_trend,
     sample_autocovariance,
+    white_explains,
+    white_noise_level,
 )
 
 #: Seeds of the coverage Monte Carlo: with a 95 % interval the count inside is binomial(400, 0.95),
@@ -232,3 +235,35 @@ def test_noise_choice_takes_the_processing_for_white_noise_and_the_ar_for_slow_n
         slow += noise_choice(z - z.mean(), base)[1]
     assert white / SEEDS > 0.9 and slow / SEEDS < 0.1, (white, slow)
     assert abs(covered / SEEDS - 0.95) <= TOLERANCE, covered / SEEDS
+
+
+def _correlation_model(X, r, base, **white_level) -> str:
+    """Which correlation the noise model takes for a one-group residual r of the columns X."""
+    return noise_model(-X, r, [slice(0, r.size)], baselines=[base], **white_level).groups[0]["correlation"]
+
+
+def test_the_processing_baseline_is_refused_where_the_records_white_noise_cannot_explain_the_residual():
+    """Raw records of 4 s at 1 kHz, low-passed at 5 Hz (51 samples) and fitted with a mean and a slope: white
+    noise's residual is explained by the white level its raw samples show (all but the test's 0.1 %), a slow
+    AR(1) of the same raw variance (τ = 0.5 s), whose sample-to-sample level is 27 times smaller, is not; and
+    the noise model, given that level, then describes the slow noise by its AR even where the baseline's BIC
+    would be the lower (a residual that happens to look like processed white noise)."""
+    rng = np.random.default_rng(5)
+    base, gain = processing_correlation(1000.0, 5.0), noise_gain(1000.0, 5.0)
+    X = np.column_stack([np.ones(51), np.linspace(-1.0, 1.0, 51)])
+    white, slow, taken_without, taken_with = 0, 0, 0, 0
+    for _ in range(SEEDS):
+        raw = rng.normal(0.0, 1.0, 4001)
+        y = lowpass_decimate(raw, 1000.0, 5.0)
+        r = y - X @ np.linalg.lstsq(X, y, rcond=None)[0]
+        assert white_noise_level(raw) == pytest.approx(1.0, rel=0.1)
+        white += white_explains(r, 2.0, (white_noise_level(raw) * gain) ** 2, base)
+        raw = ar1_series(rng, 4001, math.exp(-1e-3 / 0.5), 1.0)
+        z = lowpass_decimate(raw, 1000.0, 5.0)
+        r = z - X @ np.linalg.lstsq(X, z, rcond=None)[0]
+        level = (white_noise_level(raw) * gain) ** 2
+        slow += white_explains(r, 2.0, level, base)
+        taken_without += _correlation_model(X, r, base) == "processing"
+        taken_with += _correlation_model(X, r, base, white_variances=[level]) == "processing"
+    assert white >= 0.99 * SEEDS and slow == 0, (white, slow)
+    assert taken_without > 0 and taken_with == 0, (taken_without, taken_with)

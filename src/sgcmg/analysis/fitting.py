@@ -16,7 +16,8 @@ is :mod:`sgcmg.studies.identify`.
 * :func:`noise_model`: the covariance of a weighted least-squares estimate with
   each group's noise (a signal of a record) estimated from its own residuals, as
   an autoregressive process or with the processing's known correlation of white
-  noise (:func:`processing_correlation`, :func:`noise_choice`), corrected for what
+  noise (:func:`processing_correlation`, :func:`noise_choice`) where the white noise the raw record shows
+  (:func:`white_noise_level`) accounts for the residual (:func:`white_explains`), corrected for what
   the fit's projection takes from the residual (:func:`projected_noise`), and the
   Student quantile of its effective sample size;
 * :func:`ljung_box` and :func:`residual_trend`: whether residuals are white and
@@ -31,9 +32,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal, stats
 
-__all__ = ["rate_from_angle", "lowpass_decimate", "decimation_factor", "noise_gain", "processing_correlation",
-           "plateaus", "select_identifiable", "covariance", "block_covariance", "correlation", "LOWPASS_ORDER",
-           "CONFOUNDED_SINE", "UNDETERMINED_SE", "NoiseModel", "noise_model", "projected_noise", "noise_choice",
+__all__ = ["rate_from_angle", "lowpass_decimate", "decimation_factor", "noise_gain", "white_noise_level",
+           "processing_correlation", "plateaus", "select_identifiable", "covariance", "block_covariance",
+           "correlation", "LOWPASS_ORDER", "CONFOUNDED_SINE", "UNDETERMINED_SE", "NoiseModel", "noise_model",
+           "projected_noise", "noise_choice", "white_explains", "WHITE_TEST_ALPHA",
            "expected_residual_autocovariance", "ARFit", "ar_fit", "ar_model", "sample_autocovariance",
            "correlated_gram", "toeplitz_apply", "ljung_box", "residual_trend", "MAX_AR_ORDER", "PROJECTION_ROUNDS",
            "BASELINE_ORDER"]
@@ -93,6 +95,17 @@ def noise_gain(fs: float, cutoff: float, differentiate: bool = False) -> float:
     """
     y = _processing_impulse(fs, cutoff, differentiate)
     return float(np.sqrt(np.sum(y * y)))
+
+
+def white_noise_level(x: np.ndarray) -> float:
+    """Per-sample white-noise level of a smooth signal sampled far above its band: the median absolute second
+    difference over 0.6745·√6 (a second difference of white noise σ has standard deviation σ·√6, and the median
+    of |N(0, s²)| is 0.6745·s), missing samples left out; 0 for fewer than 8 samples."""
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    if x.size < 8:
+        return 0.0
+    return float(np.median(np.abs(np.diff(x, 2))) / (0.6745 * math.sqrt(6.0)))
 
 
 def processing_correlation(fs: float, cutoff: float, differentiate: bool = False) -> np.ndarray:
@@ -310,11 +323,14 @@ class ARFit:
     variance_factor : float
         Long-run variance over the variance, 1 + 2Σρₖ = (σ_u²/γ₀)/(1 − Σaᵢ)²: how many samples
         count as one independent one.
+    processing : bool
+        The correlation is the processing's of white measurement noise (:func:`noise_choice`), not fitted.
     """
 
     coefficients: np.ndarray
     rho: np.ndarray
     variance_factor: float
+    processing: bool = False
 
     def innovations(self, x: np.ndarray) -> np.ndarray:
         """uₜ = xₜ − Σᵢ aᵢxₜ₋ᵢ for t ≥ p."""
@@ -418,14 +434,16 @@ class NoiseModel:
     covariance : float[p, p]
         Covariance of the parameters (the Jacobian's units).
     dof : float
-        Degrees of freedom of the variance estimates: the effective samples of all groups less p.
+        Degrees of freedom of the variance estimates: over the groups, the samples less their leverage, each
+        group's divided by its long-run variance factor (for white noise m − p).
     quantile : float
         Student-t quantile of the requested two-sided level at ``dof``.
     groups : list of dict
         Per group: ``n`` (samples), ``leverage`` (its share of the p parameters: the hat matrix's
         trace over its samples), ``variance`` (of its residual, the residual's units, ‖r‖²/(n −
         leverage)), ``ar_order``, ``ar`` (the coefficients), ``lag1`` (the model's lag-1
-        autocorrelation), ``n_eff`` (n over the long-run variance factor, at most n).
+        autocorrelation), ``n_eff`` (n over the long-run variance factor, at most n), ``correlation``
+        ('processing': the processing's of white noise; 'autoregressive': fitted to the residual).
     key_dof : float[p]
         Each parameter's degrees of freedom (Welch–Satterthwaite over the groups its variance comes
         from): a key that only one short, correlated signal determines has few, whatever the others.
@@ -443,7 +461,7 @@ class NoiseModel:
 
 
 def noise_model(J: np.ndarray, residual: np.ndarray, groups: list, level: float = 0.95,
-                baselines: list | None = None) -> NoiseModel:
+                baselines: list | None = None, white_variances: list | None = None) -> NoiseModel:
     """Covariance of a least-squares estimate with each group's noise estimated from its residuals.
 
     The estimate minimised ‖r‖² with r the residuals as weighted (any weights); its covariance is the
@@ -471,6 +489,10 @@ def noise_model(J: np.ndarray, residual: np.ndarray, groups: list, level: float 
     baselines : list of float arrays, optional
         Per group, the correlation its noise has when the measurement noise is white (the processing's,
         :func:`processing_correlation`); None where unknown.
+    white_variances : list of float, optional
+        Per group, the variance (the residual's units squared) of the white noise the raw record shows,
+        after the processing; the baseline is taken only where that can account for the residual
+        (:func:`white_explains`).  None (or a None entry): not checked.
 
     Notes
     -----
@@ -489,11 +511,12 @@ def noise_model(J: np.ndarray, residual: np.ndarray, groups: list, level: float 
     bread = _pinv_gram(J)
     leverage = np.sum((J @ bread) * J, axis=1)
     baselines = baselines if baselines is not None else [None] * len(groups)
-    kept = [(g, b) for g, b in zip(groups, baselines) if r[g].size]
-    groups, baselines = [g for g, _ in kept], [b for _, b in kept]
-    noise = projected_noise(J, r, groups, bread, baselines)
+    whites = white_variances if white_variances is not None else [None] * len(groups)
+    kept = [(g, b, w) for g, b, w in zip(groups, baselines, whites) if r[g].size]
+    groups, baselines, whites = [g for g, _, _ in kept], [b for _, b, _ in kept], [w for *_, w in kept]
+    noise = projected_noise(J, r, groups, bread, baselines, whites)
     meat = np.zeros((p, p))
-    out, n_eff_total = [], 0.0
+    out = []
     # Per group: its contribution to each parameter's variance and the degrees of freedom of its own variance.
     contribution, nu = [], []
     for g, (var, ar) in zip(groups, noise):
@@ -502,13 +525,12 @@ def noise_model(J: np.ndarray, residual: np.ndarray, groups: list, level: float 
         part = var * correlated_gram(J[g], ar.rho)
         meat += part
         n_eff = n * min(1.0, 1.0 / ar.variance_factor)
-        n_eff_total += n_eff
         contribution.append(np.diag(bread @ part @ bread))
         nu.append(max(n_eff * (1.0 - h / n), 1.0))
         out.append({"n": int(n), "leverage": h, "variance": var, "ar_order": int(ar.coefficients.size),
                     "ar": ar.coefficients.tolist(), "lag1": float(ar.rho[1]) if ar.rho.size > 1 else 0.0,
-                    "n_eff": n_eff})
-    dof = max(n_eff_total - p, 1.0)
+                    "n_eff": n_eff, "correlation": "processing" if ar.processing else "autoregressive"})
+    dof = max(float(sum(nu)), 1.0)
     key_dof = np.full(p, dof)
     if contribution:
         c, nu = np.array(contribution), np.array(nu)[:, None]
@@ -525,12 +547,13 @@ PROJECTION_ROUNDS = 8
 
 
 def projected_noise(J: np.ndarray, residual: np.ndarray, groups: list, bread: np.ndarray | None = None,
-                    baselines: list | None = None) -> list:
+                    baselines: list | None = None, white_variances: list | None = None) -> list:
     """Each group's noise (variance σ_g², :class:`ARFit`) whose projection r = (I − H)ε onto the residual
     has the residual's own autocovariances at lags 0..p_g.
 
     The correlation is the one :func:`noise_choice` picks on the residual: an AR of order p_g, or the
-    group's baseline (known, so only the variance is matched, p_g = 0).  For the linearised fit
+    group's baseline (known, so only the variance is matched, p_g = 0) where the group's white variance, if
+    given, can account for the residual (:func:`white_explains`).  For the linearised fit
     E[r_g r_gᵀ] = Σ_g − H_ggΣ_g − Σ_gH_gg + J_g·B·M·B·J_gᵀ (B = (JᵀJ)⁻¹, M = Σ_h J_hᵀΣ_hJ_h), so the
     expected sample autocovariance of the residual at lag k falls short of the noise's σ_g²ρ_k by a
     computable amount; the noise's autocovariances are the residual's plus that shortfall, found by
@@ -546,9 +569,13 @@ def projected_noise(J: np.ndarray, residual: np.ndarray, groups: list, bread: np
     bread = _pinv_gram(J) if bread is None else bread
     leverage = np.sum((J @ bread) * J, axis=1)
     baselines = baselines if baselines is not None else [None] * len(groups)
+    whites = white_variances if white_variances is not None else [None] * len(groups)
     models, observed, known = [], [], []
-    for g, baseline in zip(groups, baselines):
+    for g, baseline, white in zip(groups, baselines, whites):
         n = r[g].size
+        if white is not None and baseline is not None and not white_explains(r[g], float(np.sum(leverage[g])),
+                                                                             white, baseline):
+            baseline = None
         ar, is_baseline = noise_choice(r[g], baseline)
         order = 0 if is_baseline else ar.coefficients.size
         known.append(is_baseline)
@@ -568,6 +595,31 @@ def projected_noise(J: np.ndarray, residual: np.ndarray, groups: list, bread: np
                 updated.append((float(target[0]), ar_model(target / target[0], order, r[g].size)))
         models = updated
     return models
+
+
+#: Significance of the test of :func:`white_explains`: white noise of the level the raw record shows leaves a
+#: residual variance above the test's bound in 0.1 % of records.
+WHITE_TEST_ALPHA = 1e-3
+
+
+def white_explains(x: np.ndarray, leverage: float, white_variance: float, baseline: np.ndarray) -> bool:
+    """Whether white measurement noise of processed variance ``white_variance`` (the level the raw record's
+    sample-to-sample differences show) can account for a residual x: its variance ‖x‖²/(n − leverage) is
+    within the upper :data:`WHITE_TEST_ALPHA` quantile of σ²·χ²_ν/ν, ν the samples' effective number under
+    the ``baseline`` correlation less the leverage.
+
+    A residual well above it carries what white noise at that level cannot: noise correlated below the
+    processing's cutoff (drift, a coloured sensor), or a misfit of the model, for neither of which the
+    baseline's correlation holds.
+    """
+    x = np.asarray(x, dtype=float)
+    n = x.size
+    if n < 2 or not white_variance > 0.0:
+        return not float(x @ x) > 0.0
+    factor = max(float(1.0 + 2.0 * baseline[1:n].sum()), 1.0)
+    nu = max((n - leverage) / factor, 1.0)
+    variance = float(x @ x) / max(n - leverage, 1.0)
+    return variance <= white_variance * float(stats.chi2.ppf(1.0 - WHITE_TEST_ALPHA, nu)) / nu
 
 
 #: Highest order of the AR form of a baseline correlation that :func:`noise_choice` filters with.
@@ -600,7 +652,7 @@ def noise_choice(x: np.ndarray, baseline: np.ndarray | None = None) -> tuple[ARF
 
     if bic(a_base, 0) < bic(ar.coefficients, ar.coefficients.size):
         rho = baseline[:n]
-        return ARFit(a_base, rho, max(float(1.0 + 2.0 * rho[1:].sum()), 1e-12)), True
+        return ARFit(a_base, rho, max(float(1.0 + 2.0 * rho[1:].sum()), 1e-12), processing=True), True
     return ar, False
 
 

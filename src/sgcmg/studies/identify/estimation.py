@@ -411,6 +411,13 @@ class Problem:
                                                                                      c.channel.rate)
                 for m, c in self.channel_list()]
 
+    def white_variances(self) -> list:
+        """Per group of :meth:`groups`, the variance of its weighted residual were the measurement noise white
+        at the level the raw record shows (:attr:`~.model.ChannelData.white_noise`); None for an encoder weighted by
+        its quantisation."""
+        return [None if c.noise_source == "quantisation" else (c.white_noise / c.sigma) ** 2
+                for _, c in self.channel_list()]
+
     def channel_rms(self, z: np.ndarray) -> list[list[float]]:
         """RMS of each channel's weighted residual at z, per model."""
         r = self.residual_at(z)
@@ -423,6 +430,13 @@ class Problem:
             k += m.size
             out.append(row)
         return out
+
+    def weights_at_noise(self) -> None:
+        """Weight each channel by its noise alone (the weights before any reweighting)."""
+        for m in self.models:
+            for c in m.channels:
+                c.sigma = c.noise
+        self._cache = {}
 
     def reweight(self, z: np.ndarray) -> float:
         """Weight each channel by max(its noise, its residual RMS at z); returns the largest relative change."""
@@ -459,7 +473,8 @@ def polish(problem: Problem, z, r, J, Jk, noise, cols: list, all_idx: list):
         z, r, steps = trial, r_trial, steps + 1
         J = problem.jacobian(z, all_idx, ANALYSIS_STEP)
         Jk = J[:, [all_idx.index(i) for i in cols]]
-        noise = noise_model(Jk, r, problem.groups(), baselines=problem.processing_correlations())
+        noise = noise_model(Jk, r, problem.groups(), baselines=problem.processing_correlations(),
+                            white_variances=problem.white_variances())
     return z, r, J, Jk, noise, steps
 
 

@@ -124,9 +124,12 @@ def _identify(spec: IdentifySpec, models: list, say, threads, t_start) -> Identi
 
     z = problem.z_of(start)
     problem.residual_at(z)
-    problem.reweight(z)   # first weights: each signal at its own scale at the start (never below its noise)
+    problem.reweight(z)   # for the choice of keys: each signal at its own scale at the start (never below its noise)
 
     z, order, kept, dropped = _select_keys(problem, fitted, keys, z, spec.options["model_error"], timing, say)
+    # The fit starts from the noise's weights: weighted by the start's misfit, an exact channel is held so
+    # loosely that the optimiser stops short of its optimum and the reweighting settles there.
+    problem.weights_at_noise()
     z, J, kept, dropped, passes = _fit_passes(problem, keys, z, order, kept, dropped, spec.options, timing, say)
     iterations, nfev, converged, message = passes
 
@@ -323,7 +326,8 @@ def _uncertainty(problem: Problem, spec: IdentifySpec, keys: list[KeyInfo], z: n
     r = problem.residual_at(z)
     cols = [names.index(k) for k in kept]
     Jk = J[:, [all_idx.index(i) for i in cols]] if cols else np.zeros((r.size, 0))
-    noise = noise_model(Jk, r, problem.groups(), baselines=problem.processing_correlations())
+    noise = noise_model(Jk, r, problem.groups(), baselines=problem.processing_correlations(),
+                        white_variances=problem.white_variances())
     z, r, J, Jk, noise, polished = polish(problem, z, r, J, Jk, noise, cols, all_idx)
     timing["polish_steps"] = polished
     values = problem.values(z)

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...analysis.fitting import decimation_factor, lowpass_decimate, noise_gain, rate_from_angle
+from ...analysis.fitting import decimation_factor, lowpass_decimate, noise_gain, rate_from_angle, white_noise_level
 from ...models.sensors import encoder_lsb
 from ...params import ParameterError, Params, with_overrides
 from ...sim.records import bench_record
@@ -80,6 +80,9 @@ class ChannelData:
     sensor_noise : float
         The per-sample noise after the processing, without the model error's floor, SI: what the
         residual's RMS is judged against.
+    white_noise : float
+        The white noise the raw record shows (its robust sample-to-sample level) after the processing, SI:
+        what a residual of white measurement noise would be, whatever the stated noise.
     """
 
     channel: Channel
@@ -91,14 +94,7 @@ class ChannelData:
     sigma: float
     offset: str | None
     sensor_noise: float = 0.0
-
-
-def _robust_noise(x: np.ndarray) -> float:
-    """Per-sample white-noise level of a smooth signal: the median absolute second difference / (0.6745·√6)."""
-    x = x[np.isfinite(x)]
-    if x.size < 8:
-        return 0.0
-    return float(np.median(np.abs(np.diff(x, 2))) / (0.6745 * math.sqrt(6.0)))
+    white_noise: float = 0.0
 
 
 class ExperimentModel:
@@ -205,12 +201,14 @@ class ExperimentModel:
                     else self.bench.sensors.gimbal_encoder_bits)
             sigma, source = encoder_lsb(bits) / math.sqrt(12.0), "quantisation"
         else:
-            sigma, source = _robust_noise(raw), "estimated from the record"
-        sensor = sigma * noise_gain(fs, self.cutoff, differentiate=ch.rate)
+            sigma, source = white_noise_level(raw), "estimated from the record"
+        gain = noise_gain(fs, self.cutoff, differentiate=ch.rate)
+        sensor = sigma * gain
         rms = float(np.sqrt(np.mean(processed[mask] ** 2))) if mask.any() else 0.0
         noise = max(sensor, max(self.model_error, NOISE_FLOOR) * rms, 1e-300)
         offset = offset_key(ch.sensor, self.label) if ch.sensor else None
-        return ChannelData(ch, processed, mask, noise, sigma, source, noise, offset, sensor)
+        white = (sigma if source == "estimated from the record" else white_noise_level(raw)) * gain
+        return ChannelData(ch, processed, mask, noise, sigma, source, noise, offset, sensor, white)
 
     # -- candidates -----------------------------------------------------------------
 
