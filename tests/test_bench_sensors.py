@@ -4,6 +4,8 @@
   plant's i_q settles the offset below i_q*, so the motor torque is K_t·offset low (K_t·N·offset at the
   gimbal, 0.36 N·m per 10 mA for the geared seed); with it closed the speed PI puts the torque back and
   i_q* (and the logged current) carries the offset.  The record logs the loop's sensor.
+* The current sensor's white noise in the loop (``sensors.current_loop_noise``): the loop regulates the
+  reading, the plant follows the noise through the loop's complementary sensitivity.
 * The torque sensor's drift (``sensors.torque_drift``): in the record only, drift·(t − t_0).
 * The Earth's rate (:mod:`sgcmg.models.earth`) against its closed form, and its gyroscopic torque h·ω_t
   in the flexspline torque of a tracking record.
@@ -86,6 +88,41 @@ def test_an_in_loop_gain_scales_the_true_current_with_the_speed_loop_open(tmp_pa
     assert np.allclose(run["i_q"][end], true, atol=1e-9)
     assert np.allclose(run["torque_em"][end] - p.derived().torque_constant * true, 0.0, atol=1e-3 * 0.3 * true)
     assert np.allclose(bench_record(run, p, ["i_q"])["i_q"][end], 0.5, atol=1e-9)
+
+
+def _noisy_loop(tmp_path, sigma, seed):
+    table = tmp_path / "iq.csv"
+    table.write_text("t,i_q_cmd\n0.0,0.5\n")
+    p = with_overrides(preset("seed-harmonic"), {**SMOOTH, "setup.mode": "torque", "setup.locked_gimbal": True,
+                                                 "scenario.input_table": str(table), "solver.save_rate": 20000.0,
+                                                 "sensors.current_loop_noise": sigma, "sensors.noise_seed": seed})
+    return p, simulate(p, 0.3).signals
+
+
+def test_in_loop_current_noise_is_what_the_loop_regulates_and_the_plant_follows(tmp_path):
+    """i_q* = 0.5 A, locked gimbal, a q-current sensor of white noise σ = 20 mA read every tick: the loop's
+    integral holds the reading's mean at i_q*, and the true current follows the noise through the loop's
+    complementary sensitivity ω_c/(s + ω_c) (pole-zero cancellation, ω_c = 2π·1 kHz), whose output has the
+    standard deviation σ·√(ω_c·dt/2) = 0.396σ for white samples of period dt = 50 µs (within 15 %: the tick's
+    hold and delay); twice the noise moves the plant twice as far (a linear loop); another seed another
+    sequence; without noise the current is exact."""
+    p, one = _noisy_loop(tmp_path, 0.02, 1)
+    _, two = _noisy_loop(tmp_path, 0.04, 1)
+    _, other = _noisy_loop(tmp_path, 0.02, 2)
+    _, clean = _noisy_loop(tmp_path, 0.0, 1)
+    late = one["t"] > 0.1
+    deviation = one["i_q"][late] - 0.5
+    c = p.control
+    expected = 0.02 * math.sqrt(2 * math.pi * c.current_bandwidth / c.current_loop_rate / 2)
+    assert np.std(deviation) == pytest.approx(expected, rel=0.15)
+    # Linear to 5e-6 of the deviation (the motor's friction at rest is all that is not).
+    assert np.max(np.abs(two["i_q"][late] - 0.5 - 2.0 * deviation)) < 1e-4 * np.std(deviation)
+    assert abs(np.corrcoef(other["i_q"][late] - 0.5, deviation)[0, 1]) < 0.05
+    assert np.allclose(clean["i_q"][late], 0.5, atol=1e-9)
+    reading = bench_record(one, p, ["t", "i_q"])["i_q"][late]
+    # The reading's mean at i_q* (its samples are about white: 3 standard errors of their mean).
+    assert abs(np.mean(reading) - 0.5) < 3.0 * np.std(reading) / math.sqrt(reading.size)
+    assert np.std(reading) > np.std(deviation)
 
 
 def test_an_in_loop_offset_is_taken_up_by_the_speed_loop_when_it_is_closed():

@@ -148,8 +148,8 @@ def test_an_exact_encoder_channel_keeps_its_weight_from_a_start_off_the_optimum(
     """A torque–twist record whose motor angle is exact to its counts (noise 1.3e-6 rad) and whose torque carries
     AR(1) noise (0.3 N·m, τ = 0.5 s) and an offset, its first stage 0.3 % off in K1: the fit reaches the
     encoder's optimum (K1 within 0.1 of the truth; its standard error is about 0.007) with the encoder weighted
-    near its noise.  Weighted at the start by the prior's misfit, the encoder channel took 4400 times its
-    noise, the optimiser stopped 0.1 % short and the weights settled there (K1 −8.3, weight 3500 times)."""
+    near its noise.  Weighted by the start's misfit alone, the encoder channel took 4400 times its noise, the
+    optimiser stopped 0.1 % short and the weights settled there (K1 −8.3, weight 3500 times)."""
     truth = {"harmonic_drive.stiffness": TRUTH["harmonic_drive.stiffness"],
              "harmonic_drive.hysteresis_coeff": TRUTH["harmonic_drive.hysteresis_coeff"]}
     path = record(tmp_path, "tw.csv", "torque_twist", truth_params(truth, sensors=False, seed=2), period=4.0,

@@ -29,7 +29,7 @@ from sgcmg.analysis.metrics import compute_metrics
 from sgcmg.control.filters import notch_biquad
 from sgcmg.fmu.cbuild import CompilerMissing, compile_library, find_compiler
 from sgcmg.fmu.cgen import NATIVE_DIR, layout_header, write_sources
-from sgcmg.models import friction, gimbal, harmonic_drive, pmsm
+from sgcmg.models import friction, gimbal, harmonic_drive, pmsm, sensors
 from sgcmg.models.sensors import quantise
 from sgcmg.params import preset, with_overrides
 from sgcmg.sim import layout
@@ -331,6 +331,7 @@ OPTIONS = {
     "coupling": dict(base=True, gimbal__base_coupling=0.5),
     "current-loop-offset": dict(sensors__current_loop_offset=0.01),
     "current-loop-gain": dict(sensors__current_loop_gain=1.05, sensors__current_loop_offset=0.01),
+    "current-loop-noise": dict(sensors__current_loop_noise=0.02, sensors__noise_seed=3),
 }
 
 
@@ -370,6 +371,8 @@ def test_the_options_exercise_their_branches(torque_table):
     assert rows["bearing-dahl"][PARAM.coulomb_on] == 0.0 and rows["bearing-dahl"][PARAM.lam] == 1.5
     assert rows["current-loop-offset"][PARAM.i_q_sensor_offset] == 0.01
     assert rows["current-loop-gain"][PARAM.i_q_sensor_gain] == 1.05
+    assert rows["current-loop-noise"][PARAM.i_q_sensor_noise] == 0.02
+    assert rows["current-loop-noise"][PARAM.noise_key] == 3.0
 
 
 def test_injection_matches_the_numba_kernel(native):
@@ -497,6 +500,17 @@ def test_each_law_matches_its_python_twin(laws, name, law, n_out, draws, rtol, a
             got = tuple(o.value for o in outs)
         for g, w in zip(got, want):
             assert abs(g - w) <= rtol * abs(w) + atol, (name, args, g, w)
+
+
+def test_the_noise_stream_matches_its_python_twin(laws):
+    # The in-loop sensor's samples, by key and tick, to the last bits (the words are integers; only the
+    # logarithm and the cosine are the C library's).
+    laws.counter_normal.argtypes = [ctypes.c_double, ctypes.c_int64]
+    laws.counter_normal.restype = ctypes.c_double
+    for key in (0, 1, 3, 2**31 - 1):
+        for tick in (0, 1, 2, 999, 2**40 + 7):
+            want = sensors.counter_normal(float(key), tick)
+            assert abs(laws.counter_normal(float(key), tick) - want) <= 1e-14 * abs(want), (key, tick)
 
 
 # --- divergence --------------------------------------------------------------------------------------

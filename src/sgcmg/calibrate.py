@@ -181,7 +181,7 @@ def plan_toml(spec: IdentifySpec, optimised: IdentifySpec, limits: dict) -> str:
 #: Sensor keys that make a synthetic record but that the bench does not know, so an identification file's
 #: ``set`` leaves them out: the noise, offsets and drift of the sensors, the loop's current sensor among them.
 _SENSOR_FAULTS = ("sensors.current_noise", "sensors.current_offset", "sensors.current_loop_offset",
-                  "sensors.current_loop_gain",
+                  "sensors.current_loop_gain", "sensors.current_loop_noise",
                   "sensors.torque_noise", "sensors.torque_offset", "sensors.torque_drift", "sensors.noise_seed")
 
 

@@ -372,6 +372,11 @@ class SensorParams(Section):
                                   "gain of the q-current sensor the current loop reads, i_q,meas = gain·i_q + "
                                   "current_loop_offset: the plant's i_q settles at (i_q* − offset)/gain; the "
                                   "recorded i_q is that sensor's reading", lo=0.5, hi=2.0)
+    current_loop_noise: float = _p(0.0, "A", "", "E: off",
+                                   "1-sigma white noise of the q-current sensor the current loop reads, a fresh "
+                                   "sample every current-loop tick (the stream seeded by noise_seed, the same for "
+                                   "the same tick in every host); the recorded i_q is that sensor's reading",
+                                   lo=0.0, hi=1e3)
     torque_noise: float = _p(0.0, "N·m", "", "E: off (an ideal torque sensor)",
                              "1-sigma Gaussian noise on the recorded flexspline_torque (the in-line torque sensor "
                              "of a bench; records only)", lo=0.0, hi=1e5)
@@ -380,7 +385,8 @@ class SensorParams(Section):
     torque_drift: float = _p(0.0, "N·m/s", "", "E: off",
                              "linear drift of the recorded flexspline_torque, drift·(t − t_0) from the record's "
                              "first sample (records only)", lo=-1e5, hi=1e5)
-    noise_seed: int = _p(0, "-", "", "E", "seed of the recorded sensor noise (the same seed gives the same record)",
+    noise_seed: int = _p(0, "-", "", "E", "seed of the sensor noise, recorded and in the loop (the same seed gives "
+                         "the same record)",
                          lo=0, hi=2**31 - 1)
 
 

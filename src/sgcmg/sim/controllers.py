@@ -10,7 +10,7 @@ import math
 from .._jit import block, inline
 from ..control.filters import notch_biquad
 from ..models.friction import coulomb_viscous, stribeck_torque
-from ..models.sensors import quantise
+from ..models.sensors import counter_normal, quantise
 from .feedforward import adapt_cogging, dahl_at_command, feedforward_current, lost_motion_reference, start_lost_motion
 from .layout import CTRL, NS_POINTS
 
@@ -183,16 +183,19 @@ def speed_loop(c, x, q, cmd, inj):
 
 
 @inline
-def current_loop(c, x, q):
-    """One current-loop tick: dq PI with ω_e decoupling and the SVPWM voltage limit.
+def current_loop(c, x, q, tick):
+    """One current-loop tick (the run's ``tick``-th): dq PI with ω_e decoupling and the SVPWM voltage limit.
 
-    The loop reads the q current through its sensor, ``i_q,meas = gain·i_q + offset``
-    (``q.i_q_sensor_gain``, ``q.i_q_sensor_offset``): the PI and the decoupling act on the measured
-    current, the plant carries the true one, so at rest the true i_q settles at (i_q* − offset)/gain.
+    The loop reads the q current through its sensor, ``i_q,meas = gain·i_q + offset + noise``
+    (``q.i_q_sensor_gain``, ``q.i_q_sensor_offset``, and ``q.i_q_sensor_noise`` times the tick's sample of
+    the stream ``q.noise_key``): the PI and the decoupling act on the measured current, the plant carries
+    the true one, so at rest the true i_q settles at (i_q* − offset)/gain.
     """
     dt = q.dt
     w_e = q.p_n * x.motor_speed
     i_q = q.i_q_sensor_gain * x.i_q + q.i_q_sensor_offset
+    if q.i_q_sensor_noise != 0.0:
+        i_q += q.i_q_sensor_noise * counter_normal(q.noise_key, tick)
     e_d = -x.i_d
     e_q = c[CTRL.iq_ref] - i_q
     u_d = q.cur_kp * e_d + c[CTRL.int_d] - w_e * q.l_q * i_q

@@ -173,7 +173,7 @@ def servo_period(c, x, q, ref, tick, n, cmd, coupled, w_x, w_y, w_z, dw_z, inj, 
         speed_loop(c, x, q, cmd, inj)
     x_start = x
     for k in range(n):
-        current_loop(c, x, q)
+        current_loop(c, x, q, tick + k)
         if to_save == 0:
             to_save = save_div
             save_sample(out[n_saved], x, c, q, (tick + k) * q.dt, ref)

@@ -143,6 +143,8 @@ class Packed(NamedTuple):
     sigma_h: float           # initial stiffness σ of the flexspline's Dahl hysteresis, N·m/rad
     i_q_sensor_offset: float  # offset of the q-current sensor the current loop reads, A (0: ideal)
     i_q_sensor_gain: float   # gain of the q-current sensor the current loop reads (1: ideal)
+    i_q_sensor_noise: float  # 1-sigma white noise of that sensor, a sample per current-loop tick, A (0: none)
+    noise_key: float         # key of the sensor's noise stream (sensors.noise_seed, a whole number)
 
 
 class State(NamedTuple):

@@ -93,6 +93,8 @@ def pack_params(p: Params, cmd_row: int = 0, base_row: int = -1, inj_row: int = 
         "sigma_h": hd.dahl_stiffness,
         "i_q_sensor_offset": p.sensors.current_loop_offset,
         "i_q_sensor_gain": p.sensors.current_loop_gain,
+        "i_q_sensor_noise": p.sensors.current_loop_noise,
+        "noise_key": float(p.sensors.noise_seed),
         "inv_j_m": 1.0 / d.motor_side_inertia,
         "inv_j_l": 1.0 / d.load_inertia,
         "t_c": hd.coulomb_torque, "t_s": hd.stribeck_torque, "inv_w_s": 1.0 / hd.stribeck_speed,

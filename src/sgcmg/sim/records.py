@@ -21,8 +21,9 @@ What the loop sees and what the log sees.  The current loop reads the q
 current through its sensor, whose gain and offset ``sensors.current_loop_gain``
 and ``current_loop_offset`` are in the packed row
 (:func:`sgcmg.sim.controllers.current_loop`): the loop regulates the measured
-current and the plant carries the true one.  The record logs that same sensor,
-so its ``i_q`` is gain times the true current plus offset; ``current_offset``
+current and the plant carries the true one; ``current_loop_noise`` adds a white
+sample every tick (:func:`sgcmg.models.sensors.counter_normal`).  The record logs that same sensor,
+so its ``i_q`` is gain times the true current plus offset and that tick's noise; ``current_offset``
 and ``current_noise`` are the
 logging channel's own, which the loop does not see.  The torque sensor and
 the encoders' record are outside the loop (the encoders the loop reads are
@@ -38,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..models.sensors import encoder_lsb
+from ..models.sensors import counter_normal_array, encoder_lsb
 from ..params import ParameterError, Params
 from ..params.overrides import suggest
 from .layout import SIGNAL_NAMES
@@ -285,7 +286,8 @@ def bench_record(signals: dict, p: Params, names=None, *, noise: bool = True) ->
     dict of str to float[n]
         ``motor_angle`` and ``gimbal_angle`` floored to counts of
         ``sensors.motor_encoder_bits`` and ``gimbal_encoder_bits``; ``i_q``
-        times ``current_loop_gain`` plus ``current_loop_offset`` (the loop's sensor, always); ``i_d``,
+        times ``current_loop_gain`` plus ``current_loop_offset`` and the tick's sample of
+        ``current_loop_noise`` (the loop's sensor, always); ``i_d``,
         ``i_q`` plus ``current_offset`` and N(0, ``current_noise``²);
         ``flexspline_torque`` plus ``torque_offset``,
         ``torque_drift``·(t − t[0]) and N(0, ``torque_noise``²), drawn from
@@ -303,6 +305,10 @@ def bench_record(signals: dict, p: Params, names=None, *, noise: bool = True) ->
             x = quantise_angle(x, s.gimbal_encoder_bits)
         if name == "i_q" and (s.current_loop_offset != 0.0 or s.current_loop_gain != 1.0):
             x = s.current_loop_gain * x + s.current_loop_offset
+        if name == "i_q" and s.current_loop_noise != 0.0:
+            # The same sample the loop read at each saved tick (a run saves at whole ticks).
+            ticks = np.rint(np.asarray(signals["t"], dtype=float) * p.control.current_loop_rate)
+            x = x + s.current_loop_noise * counter_normal_array(float(s.noise_seed), ticks)
         if noise and name in CURRENT_SIGNALS:
             x = x + s.current_offset + (rng.normal(0.0, s.current_noise, x.size) if s.current_noise > 0 else 0.0)
         elif noise and name in TORQUE_SIGNALS:

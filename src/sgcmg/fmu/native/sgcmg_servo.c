@@ -769,12 +769,39 @@ static void speed_loop(double *c, const double *x, const double *p, double cmd, 
     c[C_STUCK] = stuck ? 1.0 : 0.0;
 }
 
+/* models.sensors: SplitMix64's finaliser (Steele, Lea & Flood, OOPSLA 2014), wrapping unsigned arithmetic */
+#define SPLITMIX_GOLDEN UINT64_C(0x9E3779B97F4A7C15)
+static uint64_t mix64(uint64_t z)
+{
+    z = (z ^ (z >> 30)) * UINT64_C(0xBF58476D1CE4E5B9);
+    z = (z ^ (z >> 27)) * UINT64_C(0x94D049BB133111EB);
+    return z ^ (z >> 31);
+}
+
+/* models.sensors._unit_uniform: the top 53 bits as a uniform number in (0, 1) */
+static double unit_uniform(uint64_t z)
+{
+    return ((double)(z >> 11) + 0.5) * (1.0 / 9007199254740992.0);
+}
+
+/* models.sensors.counter_normal: the counter-th standard normal sample of stream key (Box–Muller) */
+SGCMG_LAW double counter_normal(double key, int64_t counter)
+{
+    uint64_t start = mix64((uint64_t)key + SPLITMIX_GOLDEN);
+    uint64_t z = start + (uint64_t)(2 * counter + 1) * SPLITMIX_GOLDEN;
+    double u1 = unit_uniform(mix64(z));
+    double u2 = unit_uniform(mix64(z + SPLITMIX_GOLDEN));
+    return sqrt(-2.0 * log(u1)) * cos(2.0 * 3.141592653589793 * u2);
+}
+
 /* sim.controllers.current_loop: dq PI with decoupling and the SVPWM voltage limit, on the measured i_q */
-static void current_loop(double *c, const double *x, const double *p)
+static void current_loop(double *c, const double *x, const double *p, int64_t tick)
 {
     double dt = p[P_DT];
     double w_e = p[P_P_N] * x[X_MOTOR_SPEED];
     double i_q = p[P_I_Q_SENSOR_GAIN] * x[X_I_Q] + p[P_I_Q_SENSOR_OFFSET];  /* what the loop's sensor reads */
+    if (p[P_I_Q_SENSOR_NOISE] != 0.0)
+        i_q += p[P_I_Q_SENSOR_NOISE] * counter_normal(p[P_NOISE_KEY], tick);
     double e_d = -x[X_I_D];
     double e_q = c[C_IQ_REF] - i_q;
     double u_d = p[P_CUR_KP] * e_d + c[C_INT_D] - w_e * p[P_L_Q] * i_q;
@@ -866,7 +893,7 @@ static int servo_period(double *c, double *x, const double *p, cog_ref *ref, int
     }
     memcpy(x_start, x, sizeof x_start);
     for (k = 0; k < n; k++) {
-        current_loop(c, x, p);
+        current_loop(c, x, p, tick + k);
         if (*to_save == 0) {
             *to_save = save_div;
             save_sample(out + (*n_saved) * SGCMG_NS, x, c, p, (double)(tick + k) * p[P_DT], *ref);

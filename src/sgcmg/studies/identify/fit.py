@@ -124,12 +124,9 @@ def _identify(spec: IdentifySpec, models: list, say, threads, t_start) -> Identi
 
     z = problem.z_of(start)
     problem.residual_at(z)
-    problem.reweight(z)   # for the choice of keys: each signal at its own scale at the start (never below its noise)
+    problem.reweight(z)   # first weights: each signal at its own scale at the start (never below its noise)
 
     z, order, kept, dropped = _select_keys(problem, fitted, keys, z, spec.options["model_error"], timing, say)
-    # The fit starts from the noise's weights: weighted by the start's misfit, an exact channel is held so
-    # loosely that the optimiser stops short of its optimum and the reweighting settles there.
-    problem.weights_at_noise()
     z, J, kept, dropped, passes = _fit_passes(problem, keys, z, order, kept, dropped, spec.options, timing, say)
     iterations, nfev, converged, message = passes
 
@@ -253,7 +250,8 @@ def _fit_passes(problem: Problem, keys: list[KeyInfo], z: np.ndarray, order: lis
                 dropped: dict, options: dict, timing: dict, say):
     """Step 5, the fit: passes of least squares over the kept keys and reweighting (at most
     :data:`MAX_PASSES`, until no weight changes by more than :data:`WEIGHT_SETTLED`, or one pass without
-    ``options.reweight``), first without the plant nuisances and then with them from there; then the
+    ``options.reweight``), first without the plant nuisances (from the start's weights, then once more from
+    that optimum with the noise's weights) and then with them from there; then the
     identifiability judged again at the optimum; a key these records cannot determine there goes back to
     its prior and the fit is run once more.
 
@@ -286,8 +284,12 @@ def _fit_passes(problem: Problem, keys: list[KeyInfo], z: np.ndarray, order: lis
     # keys can trade an encoder channel's misfit against the torque's, and the reweighting then settles on
     # that trade as if it were the records' noise (a stationary point whose weighted cost is the samples').
     first = [i for i in free if keys[i].role != "nuisance"]
-    if len(first) < len(free):
-        z = passes(z, first)
+    # Weighted by the start's misfit, an exact channel is held so loosely that the optimiser can stop short of
+    # its optimum and the reweighting settle there; so the first stage is fitted once more from its optimum
+    # with the noise's weights.
+    z = passes(z, first)
+    problem.weights_at_noise()
+    z = passes(z, first)
     for attempt in range(2):
         z = passes(z, free)
         # Identifiability again at the optimum: a key that these records cannot determine there goes back.

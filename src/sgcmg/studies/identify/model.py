@@ -140,7 +140,10 @@ class ExperimentModel:
         # replay jump whenever a parameter moves a count's flip, in the loop and in the compared angle,
         # and the bench's flips are its own noise, which no replay reproduces sample by sample.
         self.exact = exact_quantisation
-        loop = {} if self.exact else {"sensors.motor_encoder_bits": 0, "sensors.gimbal_encoder_bits": 0}
+        # Nor does it draw the bench's in-loop current noise, whose realisation is the bench's own.
+        loop = {"sensors.current_loop_noise": 0.0}
+        if not self.exact:
+            loop.update({"sensors.motor_encoder_bits": 0, "sensors.gimbal_encoder_bits": 0})
         try:
             self.fixed = with_overrides(bench, {
                 **loop, "setup.mode": self.kind.mode, "setup.locked_gimbal": exp.locked_gimbal,
