@@ -157,11 +157,9 @@ def test_fmpy_runs_the_unit_with_sgcmg_numba_and_pythonfmu_out_of_reach(units, t
 
 
 @pytest.mark.slow
-def test_a_fresh_environment_with_fmpy_and_numpy_alone_runs_the_unit(units, tmp_path, request):
+def test_a_fresh_environment_with_fmpy_and_numpy_alone_runs_the_unit(units, tmp_path):
     # What a Simulink or Modelica user's machine has: no sgcmg, no numba.  Installs FMPy and NumPy from the
     # package index into a new virtual environment (about a minute): run with -m slow, as .ci/run does.
-    if "slow" not in (request.config.getoption("markexpr") or ""):
-        pytest.skip("installs FMPy and NumPy into a new environment: run with -m slow")
     env = tmp_path / "venv"
     venv.create(env, with_pip=True)
     python = env / "bin" / "python"

@@ -23,12 +23,6 @@ TWIST = {"harmonic_drive.stiffness": 7500.0,
 K1 = "harmonic_drive.stiffness"
 
 
-@pytest.fixture(autouse=True)
-def _long_fits_on_request(request):
-    if request.node.get_closest_marker("slow") and "slow" not in (request.config.getoption("markexpr") or ""):
-        pytest.skip("a long fit: run with -m slow")
-
-
 def _twist(folder, name, *, extra=None, consider=None, drift=0.0, noise=NOISE, sensors=True, seed=0, coloured=None,
            options=None, period=4.0, cycles=1):
     p = truth_params(TWIST, sensors=sensors, seed=seed)
