@@ -45,6 +45,15 @@ def test_the_identification_file_does_not_know_the_offset(tmp_path):
     assert "current_loop_offset" not in spec.read_text()
 
 
+def test_the_identification_file_does_not_know_the_in_loop_noise_and_the_truth_does(tmp_path):
+    over = {**SENSORS, "sensors.current_loop_noise": 0.02}
+    p = with_overrides(preset("seed-harmonic"), over)
+    paths = write_experiment("torque_twist", p, tmp_path / "tt", base="seed-harmonic", overrides=over,
+                             options={"period": 4.0, "cycles": 1})
+    assert "current_loop_noise" not in paths["identification"].read_text()
+    assert re.search(r"^current_loop_noise = 0\.02", paths["truth"].read_text(), flags=re.M)
+
+
 def test_closed_loop_friction_the_current_offset_key_takes_it_up(tmp_path):
     spec = _experiment(tmp_path / "fr", "friction", {"rates_deg_s": [0.2, 1.0, 5.0], "step_duration": 2.0})
     res = identify_file(spec)
