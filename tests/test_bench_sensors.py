@@ -31,12 +31,13 @@ SMOOTH = {"motor.cogging_torque": 0.0, "motor.ripple_fraction": 0.0}
 OFFSET = 0.01   # A
 
 
-def _torque_mode(tmp_path, offset, i_ref=0.5):
+def _torque_mode(tmp_path, offset, i_ref=0.5, **overrides):
+    """0.3 s of i_q* = i_ref (A) with the gimbal locked and an in-loop current offset (A), and ``overrides``."""
     table = tmp_path / "iq.csv"
     table.write_text(f"t,i_q_cmd\n0.0,{i_ref}\n")
     p = with_overrides(preset("seed-harmonic"), {**SMOOTH, "setup.mode": "torque", "setup.locked_gimbal": True,
                                                  "scenario.input_table": str(table),
-                                                 "sensors.current_loop_offset": offset})
+                                                 "sensors.current_loop_offset": offset, **overrides})
     return p, simulate(p, 0.3).signals
 
 
@@ -91,12 +92,8 @@ def test_an_in_loop_gain_scales_the_true_current_with_the_speed_loop_open(tmp_pa
 
 
 def _noisy_loop(tmp_path, sigma, seed):
-    table = tmp_path / "iq.csv"
-    table.write_text("t,i_q_cmd\n0.0,0.5\n")
-    p = with_overrides(preset("seed-harmonic"), {**SMOOTH, "setup.mode": "torque", "setup.locked_gimbal": True,
-                                                 "scenario.input_table": str(table), "solver.save_rate": 20000.0,
-                                                 "sensors.current_loop_noise": sigma, "sensors.noise_seed": seed})
-    return p, simulate(p, 0.3).signals
+    return _torque_mode(tmp_path, 0.0, **{"solver.save_rate": 20000.0, "sensors.current_loop_noise": sigma,
+                                          "sensors.noise_seed": seed})
 
 
 def test_in_loop_current_noise_is_what_the_loop_regulates_and_the_plant_follows(tmp_path):

@@ -136,26 +136,50 @@ def test_one_speed_cannot_tell_bearing_viscous_from_coulomb(tmp_path):
     assert "bearing.coulomb_torque" in why and "several speeds" in why
 
 
+#: The flexspline keys the torque–twist records below are fitted for, at their truth, and the torque offset
+#: (N·m) the records' torque sensor adds.
+FLEXSPLINE = {"harmonic_drive.stiffness": TRUTH["harmonic_drive.stiffness"],
+              "harmonic_drive.hysteresis_coeff": TRUTH["harmonic_drive.hysteresis_coeff"]}
+TORQUE_OFFSET = 0.2
+
+
+def _flexspline_fit(folder, seed, rng, noise, add_noise):
+    """A 4 s torque–twist cycle of the servo at FLEXSPLINE (sensors ideal, the noise seed ``seed``), its columns
+    made noisy by ``add_noise(path, t, rng)``, fitted for the flexspline keys with the default nuisances and the
+    replay's own numerics (model_error 0, numerics_uncertainty 1), ``noise`` the stated sensor noise."""
+    path = record(folder, f"tw{seed}.csv", "torque_twist", truth_params(FLEXSPLINE, sensors=False, seed=seed),
+                  period=4.0, cycles=1)
+    add_noise(path, np.loadtxt(path, delimiter=",", skiprows=1, usecols=0), rng)
+    spec = write_spec(folder, [{"kind": "torque_twist", "file": f"tw{seed}.csv", "noise": noise}],
+                      fit=list(FLEXSPLINE), options={"model_error": 0.0, "numerics_uncertainty": 1.0},
+                      name=f"tw{seed}.toml")
+    return identify_file(spec)
+
+
+def _flexspline_entries(res):
+    """(key without its record, fit.json entry, truth) of the flexspline keys and the torque offset of a fit."""
+    for key, v in res.parameters.items():
+        true = FLEXSPLINE.get(key, TORQUE_OFFSET if key.startswith("sensors.torque_offset@") else None)
+        if true is not None:
+            yield key.split("@")[0], v, true
+
+
 def test_an_exact_encoder_channel_keeps_its_weight_from_a_start_off_the_optimum(tmp_path):
     """A torque–twist record whose motor angle is exact to its counts (noise 1.3e-6 rad) and whose torque carries
     AR(1) noise (0.3 N·m, τ = 0.5 s) and an offset, its first stage 0.3 % off in K1: the fit reaches the
     encoder's optimum (K1 within 0.1 of the truth; its standard error is about 0.007) with the encoder weighted
     near its noise.  Weighted by the start's misfit alone, the encoder channel took 4400 times its noise, the
     optimiser stopped 0.1 % short and the weights settled there (K1 −8.3, weight 3500 times)."""
-    truth = {"harmonic_drive.stiffness": TRUTH["harmonic_drive.stiffness"],
-             "harmonic_drive.hysteresis_coeff": TRUTH["harmonic_drive.hysteresis_coeff"]}
-    path = record(tmp_path, "tw.csv", "torque_twist", truth_params(truth, sensors=False, seed=2), period=4.0,
-                  cycles=1)
-    t = np.loadtxt(path, delimiter=",", skiprows=1, usecols=0)
-    add_to_column(path, "flexspline_torque",
-                  ar1_series(np.random.default_rng(102), t.size, math.exp(-(t[1] - t[0]) / 0.5), 0.3) + 0.2)
-    spec = write_spec(tmp_path, [{"kind": "torque_twist", "file": "tw.csv", "noise": {"flexspline_torque": 0.3}}],
-                      fit=list(truth), options={"model_error": 0.0, "numerics_uncertainty": 1.0})
-    res = identify_file(spec)
+    def coloured_torque(path, t, rng):
+        phi = math.exp(-(t[1] - t[0]) / 0.5)
+        add_to_column(path, "flexspline_torque", ar1_series(rng, t.size, phi, 0.3) + TORQUE_OFFSET)
+
+    res = _flexspline_fit(tmp_path, 2, np.random.default_rng(102), {"flexspline_torque": 0.3}, coloured_torque)
+    k1 = FLEXSPLINE["harmonic_drive.stiffness"]
     start = res.parameters["harmonic_drive.stiffness"]["start"]
-    assert abs(start / truth["harmonic_drive.stiffness"] - 1.0) > 0.002   # the case: a start off the optimum
-    assert abs(res.parameters["harmonic_drive.stiffness"]["estimate"] - truth["harmonic_drive.stiffness"]) < 0.1
-    encoder = res.weights["tw.csv"]["motor_angle"]
+    assert abs(start / k1 - 1.0) > 0.002   # the case: a start off the optimum
+    assert abs(res.parameters["harmonic_drive.stiffness"]["estimate"] - k1) < 0.1
+    encoder = res.weights["tw2.csv"]["motor_angle"]
     assert encoder["sigma"] < 10.0 * encoder["noise"], encoder
 
 
@@ -302,28 +326,19 @@ def test_flexspline_keys_and_the_torque_offset_cover_under_white_and_coloured_no
     the replay's mean-of-count reading against the record's counts (standardised errors +0.8…+1.5 and
     −0.9…−1.35), which their intervals cover; their widths are judged where every channel is noisy
     (:func:`test_interval_widths_follow_the_estimates_spread_when_every_channel_is_noisy`)."""
-    truth = {"harmonic_drive.stiffness": TRUTH["harmonic_drive.stiffness"],
-             "harmonic_drive.hysteresis_coeff": TRUTH["harmonic_drive.hysteresis_coeff"]}
-    sigma, offset = 0.3, 0.2
+    sigma = 0.3
+
+    def torque_noise(path, t, rng):
+        phi = math.exp(-(t[1] - t[0]) / tau) if tau else 0.0
+        add_to_column(path, "flexspline_torque", ar1_series(rng, t.size, phi, sigma) + TORQUE_OFFSET)
+
     inside, z = 0, {}
     for seed in range(20):
-        rng = np.random.default_rng(100 + seed)
-        path = record(tmp_path, f"tw{seed}.csv", "torque_twist", truth_params(truth, sensors=False, seed=seed),
-                      period=4.0, cycles=1)
-        t = np.loadtxt(path, delimiter=",", skiprows=1, usecols=0)
-        phi = math.exp(-(t[1] - t[0]) / tau) if tau else 0.0
-        add_to_column(path, "flexspline_torque", ar1_series(rng, t.size, phi, sigma) + offset)
-        spec = write_spec(tmp_path, [{"kind": "torque_twist", "file": f"tw{seed}.csv",
-                                      "noise": {"flexspline_torque": sigma}}],
-                          fit=list(truth), options={"model_error": 0.0, "numerics_uncertainty": 1.0},
-                          name=f"tw{seed}.toml")
-        res = identify_file(spec)
-        for key, v in res.parameters.items():
-            true = truth.get(key, offset if key.startswith("sensors.torque_offset@") else None)
-            if true is None:
-                continue
+        res = _flexspline_fit(tmp_path, seed, np.random.default_rng(100 + seed), {"flexspline_torque": sigma},
+                              torque_noise)
+        for name, v, true in _flexspline_entries(res):
             inside += v["ci95"][0] <= true <= v["ci95"][1]
-            z.setdefault(key.split("@")[0], []).append((v["estimate"] - true) / v["std_error"])
+            z.setdefault(name, []).append((v["estimate"] - true) / v["std_error"])
     assert inside >= 52, (inside, z)
     if not tau:
         assert all(math.sqrt(np.mean(np.square(v))) < 2.0 for v in z.values()), z
@@ -335,28 +350,18 @@ def test_interval_widths_follow_the_estimates_spread_when_every_channel_is_noisy
     torque's 0.3 N·m: of the 60 statistical 95 % intervals of K1, K_st and the torque offset at least 52 hold
     the truth, and each key's median standard error (half-width over its quantile) lies within 0.5-2 times the
     spread of its estimates (interquartile range over 1.349).  Measured: 56/60; 1.02, 1.15 and 1.77."""
-    truth = {"harmonic_drive.stiffness": TRUTH["harmonic_drive.stiffness"],
-             "harmonic_drive.hysteresis_coeff": TRUTH["harmonic_drive.hysteresis_coeff"]}
-    sigma, angle_sigma, offset = 0.3, 2e-4, 0.2
+    sigma, angle_sigma = 0.3, 2e-4
+
+    def white_noise(path, t, rng):
+        add_to_column(path, "flexspline_torque", rng.normal(0.0, sigma, t.size) + TORQUE_OFFSET)
+        add_to_column(path, "motor_angle", rng.normal(0.0, angle_sigma, t.size))
+
     inside, error, std_error = 0, {}, {}
     for seed in range(20):
-        rng = np.random.default_rng(300 + seed)
-        path = record(tmp_path, f"tw{seed}.csv", "torque_twist", truth_params(truth, sensors=False, seed=seed),
-                      period=4.0, cycles=1)
-        n = np.loadtxt(path, delimiter=",", skiprows=1, usecols=0).size
-        add_to_column(path, "flexspline_torque", rng.normal(0.0, sigma, n) + offset)
-        add_to_column(path, "motor_angle", rng.normal(0.0, angle_sigma, n))
-        spec = write_spec(tmp_path, [{"kind": "torque_twist", "file": f"tw{seed}.csv",
-                                      "noise": {"flexspline_torque": sigma, "motor_angle": angle_sigma}}],
-                          fit=list(truth), options={"model_error": 0.0, "numerics_uncertainty": 1.0},
-                          name=f"tw{seed}.toml")
-        res = identify_file(spec)
-        for key, v in res.parameters.items():
-            true = truth.get(key, offset if key.startswith("sensors.torque_offset@") else None)
-            if true is None:
-                continue
+        res = _flexspline_fit(tmp_path, seed, np.random.default_rng(300 + seed),
+                              {"flexspline_torque": sigma, "motor_angle": angle_sigma}, white_noise)
+        for name, v, true in _flexspline_entries(res):
             inside += v["ci95"][0] <= true <= v["ci95"][1]
-            name = key.split("@")[0]
             error.setdefault(name, []).append(v["estimate"] - true)
             std_error.setdefault(name, []).append(v["std_error"])
     assert inside >= 52, (inside, error, std_error)
