@@ -47,3 +47,71 @@ def test_the_array_entry_point_of_a_law_is_a_compiled_ufunc_of_the_same_law():
     got = base_coupling_torque_array(delta, wx, 0.004, 0.0, 1.2, 0.4, 50.0)
     assert got.shape == (3, 20)
     assert got[2, 7] == base_coupling_torque(delta[7], wx[2, 0], 0.004, 0.0, 1.2, 0.4, 50.0)
+
+
+def _kernels():
+    """Every compiled function of the kernel packages (models, control, sim), by qualified name."""
+    import importlib
+    import pkgutil
+
+    import numba
+    from numba.core.registry import CPUDispatcher
+
+    import sgcmg
+
+    if numba.config.DISABLE_JIT:
+        import pytest
+        pytest.skip("NUMBA_DISABLE_JIT: no dispatchers")
+    found = {}
+    for info in pkgutil.walk_packages(sgcmg.__path__, "sgcmg."):
+        if info.name.split(".")[1] not in ("models", "control", "sim"):
+            continue
+        module = importlib.import_module(info.name)
+        for name, value in vars(module).items():
+            if isinstance(value, CPUDispatcher) and value.py_func.__module__ == info.name:
+                found[f"{info.name}.{name}"] = value
+    return found
+
+
+def test_every_kernel_states_whether_llvm_inlines_it():
+    # Numba hands an unstated forceinline down from the function it compiles to the functions compiled on
+    # the way: a block first compiled inside an inlined block would become inlined too, by the order of
+    # compilation.  Every kernel decorator of sgcmg._jit states it.
+    kernels = _kernels()
+    assert len(kernels) > 50
+    unstated = sorted(name for name, d in kernels.items() if "forceinline" not in d.targetoptions)
+    assert not unstated, unstated
+    inlined = sorted(name for name, d in kernels.items() if d.targetoptions["forceinline"])
+    assert inlined == ["sgcmg.sim.integrators.advance_tick", "sgcmg.sim.kernel.servo_period"]
+
+
+def test_a_block_compiled_inside_an_inlined_block_stays_a_called_block(tmp_path):
+    """The inlined block is inlined by LLVM (its declaration always-inline); the block it compiles on the way,
+    and a plain numba function compiled there, show what the explicit option prevents."""
+    (tmp_path / "nested.py").write_text(textwrap.dedent("""
+        import numba
+        from sgcmg._jit import block, inlined_block
+
+        @block
+        def stated(x):
+            return 2.0 * x
+
+        @numba.njit
+        def unstated(x):
+            return 3.0 * x
+
+        @inlined_block
+        def outer(x):
+            return stated(x) + unstated(x)
+    """), encoding="utf-8")
+    code = textwrap.dedent("""
+        from nested import outer, stated, unstated
+        assert outer(1.0) == 5.0
+        print(*(next(iter(f.overloads.values())).fndesc.inline for f in (outer, stated, unstated)))
+    """)
+    env = {"NUMBA_CACHE_DIR": str(tmp_path / "cache"),
+           "PYTHONPATH": os.pathsep.join(filter(None, [str(tmp_path), os.environ.get("PYTHONPATH")]))}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=tmp_path,
+                       env={**os.environ, **env})
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["True", "False", "True"]

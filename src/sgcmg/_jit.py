@@ -10,7 +10,7 @@
 * The compile target is chosen here, not left to the machine: see
   :data:`TARGET`.
 
-Four decorators, by role, and :func:`vectorized`, the array entry point of a law:
+Five decorators, by role, and :func:`vectorized`, the array entry point of a law:
 
 ``law``
     a small physical or control law on scalars (friction, PMSM, flexspline,
@@ -20,13 +20,28 @@ Four decorators, by role, and :func:`vectorized`, the array entry point of a law
     a composition over the packed parameter tuple (the plant's right-hand
     side, an integrator step).  Inlined at numba's IR level: a tuple of a
     hundred parameters passed by value to a call would cost more than the
-    work.  IR inlining is what makes compiling slow, so it is kept to the
-    plant path.
+    work.  IR inlining copies the callee's whole IR at each call site, and
+    again at each enclosing level that is inlined too, so it is kept below
+    the inlined blocks.
+``inlined_block``
+    a large composition over the packed tuple that hosts call (the servo
+    period, the plant over one tick).  Compiled once, as a block is, and
+    inlined by LLVM into each caller (numba's ``forceinline``): the packed
+    tuple costs nothing to pass, and the IR is built and typed once instead
+    of being copied into every caller.  With the servo period and the plant's
+    tick IR-inlined, a first compile of a run took 33-37 s on the project's
+    2-core machine; as inlined blocks, 17-20 s, with the same machine code's
+    results, bit for bit.
 ``block`` / ``batch_kernel``
     a block of the tick loop, called (a controller sample, a saved sample),
     and the entry points called from Python, which release the GIL so the
     engine can run slices of a batch on plain threads.  The two compile
     alike; the names say which role a function has.
+
+Every decorator states ``forceinline``: numba hands an unstated one down from
+the function being compiled to the functions it compiles on the way, so a
+block first compiled inside an inlined block would be inlined or not by the
+order of compilation.
 """
 
 from __future__ import annotations
@@ -45,8 +60,8 @@ import numpy as np
 from numba.core import caching
 from numba.core.registry import cpu_target
 
-__all__ = ["law", "inline", "block", "batch_kernel", "vectorized", "is_cached", "load_announced", "FASTMATH", "TARGET",
-           "target_info"]
+__all__ = ["law", "inline", "inlined_block", "block", "batch_kernel", "vectorized", "is_cached", "load_announced",
+           "FASTMATH", "TARGET", "target_info"]
 
 
 def _choose_target() -> dict:
@@ -158,10 +173,11 @@ FASTMATH = {"contract"}
 
 _OPTIONS = dict(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
 
-law = numba.njit(**_OPTIONS)
-inline = numba.njit(inline="always", **_OPTIONS)
-block = numba.njit(**_OPTIONS)
-batch_kernel = numba.njit(**_OPTIONS)
+law = numba.njit(forceinline=False, **_OPTIONS)
+inline = numba.njit(inline="always", forceinline=False, **_OPTIONS)
+inlined_block = numba.njit(forceinline=True, **_OPTIONS)
+block = numba.njit(forceinline=False, **_OPTIONS)
+batch_kernel = numba.njit(forceinline=False, **_OPTIONS)
 
 
 def vectorized(scalar_law):

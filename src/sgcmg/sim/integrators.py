@@ -8,7 +8,7 @@ in every stage; :func:`sgcmg.models.pmsm.cogging_phase` carries it to the
 stage's angle.
 """
 
-from .._jit import inline
+from .._jit import inline, inlined_block
 from .layout import State
 from .plant import advance_reference, plant_rhs
 
@@ -93,12 +93,14 @@ def heun_step(x, u_d, u_q, t_gw, q, h, ref):
                  x.hysteresis_torque + hh * (k1.hysteresis_torque + k2.hysteresis_torque))
 
 
-@inline
+@inlined_block
 def advance_tick(x, u_d, u_q, t_gw, q, ref):
     """The plant over one tick: ``q.substeps`` steps of ``q.method`` with the inputs held.
 
     Returns (state, cogging reference) at the tick's end; the reference is carried from
-    step to step by the series of :func:`sgcmg.models.pmsm.cogging_phase`.
+    step to step by the series of :func:`sgcmg.models.pmsm.cogging_phase`.  An inlined block
+    (:data:`sgcmg._jit.inlined_block`): its six copies of the right-hand side (four RK4 stages, two
+    Heun stages) are built and typed once, not again in the servo period and in each of its hosts.
     """
     substeps = int(q.substeps)
     h = q.dt / substeps

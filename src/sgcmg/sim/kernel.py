@@ -35,7 +35,7 @@ import numba
 import numpy as np
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
-from .._jit import batch_kernel, block, inline
+from .._jit import batch_kernel, block, inline, inlined_block
 from ..models.gimbal import base_coupling_torque, output_torque
 from .controllers import current_loop, speed_loop
 from .integrators import advance_tick
@@ -104,7 +104,7 @@ def hold_inputs(c, x, q, cmd, coupled, w_x, w_y, w_z, dw_z):
         c[CTRL.w_z] = w_z
 
 
-@inline
+@inlined_block
 def servo_period(c, x, q, ref, tick, n, cmd, coupled, w_x, w_y, w_z, dw_z, inj, save_div, to_save, out, n_saved,
                  status):
     """Advance one servo by one speed period, or by the part of it a chunk holds: the one definition of the
@@ -156,8 +156,10 @@ def servo_period(c, x, q, ref, tick, n, cmd, coupled, w_x, w_y, w_z, dw_z, inj, 
 
     Notes
     -----
-    Inlined into each host (``inline``): passed the packed tuple by value once a speed period, as a
-    called block, it costs a single run about 6 % of its time.
+    An inlined block (:data:`sgcmg._jit.inlined_block`): compiled once, with the plant's tick
+    (:func:`~sgcmg.sim.integrators.advance_tick`, inlined the same way) inside, and inlined by LLVM
+    into each host.  Called instead, with the packed tuple passed by value once a speed period, it
+    cost a single run 5-9 % of its speed; IR-inlined into each host, a first compile took twice as long.
     """
     speed_div = int(q.speed_div)
     if tick % speed_div == 0:
@@ -237,7 +239,7 @@ def run_case(p, xs, c, cmd, base, inj, n_ticks, out, status):
     # (θ_ref, sin, cos) of the cogging phase (see sim.plant.motor_torque), carried across chunks in c.
     ref = (c[CTRL.cog_ref_theta], c[CTRL.cog_ref_sin], c[CTRL.cog_ref_cos])
     to_save = -tick0 % save_div             # ticks until the next saved sample
-    n_saved = 0
+    n_saved = np.int64(0)             # typed as the count it becomes, not as the literal 0
     done = 0
     j = 0                                   # speed sample within the chunk
     while done < n_ticks:
