@@ -5,6 +5,8 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
+
 
 def test_is_cached_reads_the_cache_index(tmp_path):
     """False before the first compile, True in a later process, False again for other argument types."""
@@ -60,7 +62,6 @@ def _kernels():
     import sgcmg
 
     if numba.config.DISABLE_JIT:
-        import pytest
         pytest.skip("NUMBA_DISABLE_JIT: no dispatchers")
     found = {}
     for info in pkgutil.walk_packages(sgcmg.__path__, "sgcmg."):
@@ -115,3 +116,24 @@ def test_a_block_compiled_inside_an_inlined_block_stays_a_called_block(tmp_path)
                        env={**os.environ, **env})
     assert r.returncode == 0, r.stderr
     assert r.stdout.split() == ["True", "False", "True"]
+
+
+@pytest.mark.slow
+def test_a_run_and_an_array_share_one_compiled_servo_period(tmp_path):
+    """From an empty cache: a single run and an array compile the servo period once, for the same argument
+    types (a literal argument would type a second one), and only the inlined blocks are inlined by LLVM."""
+    code = textwrap.dedent("""
+        import sgcmg
+        from sgcmg.params.array import array_from_document
+        from sgcmg.sim import controllers, integrators, kernel
+        sgcmg.simulate("seed-harmonic", 0.05)
+        sgcmg.simulate_array(array_from_document({"array": {}, "manoeuvre": {"kind": "hold", "duration": 0.5}}))
+        print(len(kernel.servo_period.overloads))
+        for f in (kernel.servo_period, integrators.advance_tick, controllers.speed_loop, kernel.save_sample):
+            print(f.__name__, *(cres.fndesc.inline for cres in f.overloads.values()))
+    """)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, cwd=tmp_path,
+                       env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")})
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.splitlines() == ["1", "servo_period True", "advance_tick True", "speed_loop False",
+                                     "save_sample False"]

@@ -42,7 +42,8 @@ Adding a host of the servo period (a Basilisk module, another kernel)
        for a row of a table), its plant state (``plant.load_state``), its controller row
        ``c`` and the cogging reference carried in ``c``.
     2. Call ``kernel.servo_period`` once per speed sample (or for the ticks up to the next
-       one); never restate its sequence (the C port, ``fmu/native/sgcmg_servo.c``, is the one
+       one: an inlined block, so the call costs nothing and the period compiles once for
+       every host); never restate its sequence (the C port, ``fmu/native/sgcmg_servo.c``, is the one
        other statement of it, pinned to this one by ``tests/test_native_conformance.py``).
        Advance ``c[CTRL.tick]`` and write the state and reference back (``plant.store_state``)
        only when it returns ``ok``.

@@ -32,6 +32,7 @@ scheme and its error.
 import math
 
 import numba
+import numpy as np
 from numba import types
 from numba.extending import intrinsic
 
@@ -129,8 +130,9 @@ def unit_period(P, X, C, i, cmd, w_x, w_y, w_z, dw_z, save, sig, status):
     ref = (c[CTRL.cog_ref_theta], c[CTRL.cog_ref_sin], c[CTRL.cog_ref_cos])
     # With ``save`` one saved sample, the period's first, into row i of sig; without, none (to_save = speed_div
     # is not reached within the period).
-    ok, x, ref, _n, _t = servo_period(c, x, q, ref, tick0, speed_div, cmd, True, w_x, w_y, w_z, dw_z, 0.0,
-                                      speed_div, 0 if save else speed_div, sig, i, status)
+    # The base always moves (np.bool_: the literal True would type, and compile, a second servo period).
+    ok, x, ref, _n, _t = servo_period(c, x, q, ref, tick0, speed_div, cmd, np.bool_(True), w_x, w_y, w_z, dw_z,
+                                      0.0, speed_div, 0 if save else speed_div, sig, i, status)
     if not ok:
         return False
     store_state(X[i], x)
