@@ -29,9 +29,9 @@ Five decorators, by role, and :func:`vectorized`, the array entry point of a law
     inlined by LLVM into each caller (numba's ``forceinline``): the packed
     tuple costs nothing to pass, and the IR is built and typed once instead
     of being copied into every caller.  With the servo period and the plant's
-    tick IR-inlined, a first compile of a run took 33-37 s on the project's
-    2-core machine; as inlined blocks, 17-20 s, with the same machine code's
-    results, bit for bit.
+    tick IR-inlined, a first compile of a run took 33-47 s on the project's
+    2-core machine; as inlined blocks, 17-26 s, with results the same bit for
+    bit.
 ``block`` / ``batch_kernel``
     a block of the tick loop, called (a controller sample, a saved sample),
     and the entry points called from Python, which release the GIL so the
