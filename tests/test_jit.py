@@ -30,6 +30,24 @@ def test_is_cached_reads_the_cache_index(tmp_path):
     assert [r.stdout.split() for r in runs] == [["False", "False"], ["True", "False"]]
 
 
+def test_importing_sgcmg_compiles_nothing(tmp_path):
+    """A fresh process with an empty cache compiles nothing at import, the laws' ufuncs included (built at
+    their first call): a run that never calls them does not pay for them."""
+    code = textwrap.dedent("""
+        from numba.core import event
+        with event.install_recorder("numba:compile") as rec:
+            import sgcmg
+            import sgcmg.analysis.steady
+            import sgcmg.sim.records
+            import sgcmg.studies.identify
+        print(sorted({ev.data["dispatcher"].py_func.__qualname__ for _, ev in rec.buffer}))
+    """)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=tmp_path,
+                       env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")})
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["[]"]
+
+
 def test_the_array_entry_point_of_a_law_is_a_compiled_ufunc_of_the_same_law():
     # _jit.vectorized: numba's vectorize of the law's own source (a ufunc, its element loop compiled), not
     # NumPy's vectorize (a Python loop); element by element it is the scalar law to the bit, and it broadcasts.
@@ -120,8 +138,9 @@ def test_a_block_compiled_inside_an_inlined_block_stays_a_called_block(tmp_path)
 
 @pytest.mark.slow
 def test_a_run_and_an_array_share_one_compiled_servo_period(tmp_path):
-    """From an empty cache: a single run and an array compile the servo period once, for the same argument
-    types (a literal argument would type a second one), and only the inlined blocks are inlined by LLVM."""
+    """From an empty cache: a single run and an array compile the servo period, and every other kernel, once,
+    for the same argument types (a literal argument would type a second one), and only the inlined blocks
+    are inlined by LLVM."""
     code = textwrap.dedent("""
         import sgcmg
         from sgcmg.params.array import array_from_document
@@ -131,9 +150,18 @@ def test_a_run_and_an_array_share_one_compiled_servo_period(tmp_path):
         print(len(kernel.servo_period.overloads))
         for f in (kernel.servo_period, integrators.advance_tick, controllers.speed_loop, kernel.save_sample):
             print(f.__name__, *(cres.fndesc.inline for cres in f.overloads.values()))
+        import importlib, pkgutil
+        from numba.core.registry import CPUDispatcher
+        twice = set()
+        for info in pkgutil.walk_packages(sgcmg.__path__, "sgcmg."):
+            if info.name.split(".")[1] in ("models", "control", "sim"):
+                for name, f in vars(importlib.import_module(info.name)).items():
+                    if isinstance(f, CPUDispatcher) and len(f.overloads) > 1:
+                        twice.add(name)
+        print("compiled twice:", *sorted(twice))
     """)
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, cwd=tmp_path,
                        env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")})
     assert r.returncode == 0, r.stderr
     assert r.stdout.splitlines() == ["1", "servo_period True", "advance_tick True", "speed_loop False",
-                                     "save_sample False"]
+                                     "save_sample False", "compiled twice:"]

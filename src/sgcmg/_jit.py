@@ -180,20 +180,47 @@ block = numba.njit(forceinline=False, **_OPTIONS)
 batch_kernel = numba.njit(forceinline=False, **_OPTIONS)
 
 
+class _CompiledUfunc:
+    """A law's compiled float64 ufunc, built (compiled, or loaded from the disk cache) at its first use.
+
+    numba's ``vectorize`` with a signature compiles at once; built at import, the five ufuncs of the
+    laws cost a fresh process about 0.9 s of import (2-core machine, empty cache) that a run, which
+    calls the scalar laws only, never needs.
+    """
+
+    def __init__(self, py_func):
+        self._py_func = py_func
+        self._signature = numba.float64(*([numba.float64] * py_func.__code__.co_argcount))
+        self._built = None
+        self._lock = threading.Lock()
+        self.__name__ = py_func.__name__
+        self.__qualname__ = py_func.__qualname__
+        self.__doc__ = py_func.__doc__
+
+    @property
+    def ufunc(self) -> np.ufunc:
+        """The NumPy ufunc itself (built on first access)."""
+        if self._built is None:
+            with self._lock:
+                if self._built is None:
+                    self._built = numba.vectorize([self._signature], cache=True, fastmath=FASTMATH)(self._py_func)
+        return self._built.ufunc
+
+    def __call__(self, *args, **kwargs):
+        return self.ufunc(*args, **kwargs)
+
+
 def vectorized(scalar_law):
     """The array entry point of a scalar law: a compiled NumPy ufunc of the law (broadcasting, any shape).
 
     One law, two entry points: the kernel calls the scalar law, analysis calls this on arrays; both
-    compile the same source with the same options (numba's ``vectorize``, compiled for float64 at the
-    first call and cached like the kernels), so the loop over the elements is compiled too.  With the
-    JIT disabled it is NumPy's ``vectorize`` of the plain function.
+    compile the same source with the same options (numba's ``vectorize`` for float64, built at the first
+    call and cached like the kernels), so the loop over the elements is compiled too.  With the JIT
+    disabled it is NumPy's ``vectorize`` of the plain function.
     """
     if numba.config.DISABLE_JIT:
         return np.vectorize(scalar_law, otypes=[float])
-    py_func = getattr(scalar_law, "py_func", scalar_law)
-    n = py_func.__code__.co_argcount
-    signature = numba.float64(*([numba.float64] * n))
-    return numba.vectorize([signature], cache=True, fastmath=FASTMATH)(py_func)
+    return _CompiledUfunc(getattr(scalar_law, "py_func", scalar_law))
 
 
 def is_cached(kernel, args) -> bool | None:

@@ -381,28 +381,35 @@ def _save_row(o, P, G, B, S, sig, work, cmd, t, t_ext, m, w):
 
 
 @block
-def _unit_ends(X, G, work, start, carried):
-    """Spin axis and axial momentum L = J_g·δ̇ + J_m·θ̇_m of every unit into work, at the period's start
-    (with the output axis, δ and δ̇) or at its end.  With ``carried`` the start's spin axis is the last
-    period's end (the same gimbal angle), and its output axis t = g × s needs no sine."""
+def _unit_starts(X, G, work, carried):
+    """Spin and output axes, axial momentum L = J_g·δ̇ + J_m·θ̇_m, δ and δ̇ of every unit into work, at the
+    period's start.  With ``carried`` the spin axis is the last period's end (the same gimbal angle), and
+    the output axis t = g × s needs no sine."""
     for i in range(G.shape[0]):
         gi = G[i]
-        lax = gi[GEO.j_g] * X[i, STATE.gimbal_rate] + gi[GEO.j_m] * X[i, STATE.motor_speed]
-        if start:
-            if carried:
-                s = (work[i, WORK_S1], work[i, WORK_S1 + 1], work[i, WORK_S1 + 2])
-                t = cross(_v(gi, GEO.g_x), s)
-            else:
-                s, t = unit_axes(_v(gi, GEO.s0_x), _v(gi, GEO.t0_x), X[i, STATE.gimbal_angle])
-            work[i, WORK_S0], work[i, WORK_S0 + 1], work[i, WORK_S0 + 2] = s
-            work[i, WORK_T0], work[i, WORK_T0 + 1], work[i, WORK_T0 + 2] = t
-            work[i, WORK_L0] = lax
-            work[i, WORK_D0] = X[i, STATE.gimbal_angle]
-            work[i, WORK_R0] = X[i, STATE.gimbal_rate]
+        if carried:
+            s = (work[i, WORK_S1], work[i, WORK_S1 + 1], work[i, WORK_S1 + 2])
+            t = cross(_v(gi, GEO.g_x), s)
         else:
             s, t = unit_axes(_v(gi, GEO.s0_x), _v(gi, GEO.t0_x), X[i, STATE.gimbal_angle])
-            work[i, WORK_S1], work[i, WORK_S1 + 1], work[i, WORK_S1 + 2] = s
-            work[i, WORK_L1] = lax
+        work[i, WORK_S0], work[i, WORK_S0 + 1], work[i, WORK_S0 + 2] = s
+        work[i, WORK_T0], work[i, WORK_T0 + 1], work[i, WORK_T0 + 2] = t
+        work[i, WORK_L0] = gi[GEO.j_g] * X[i, STATE.gimbal_rate] + gi[GEO.j_m] * X[i, STATE.motor_speed]
+        work[i, WORK_D0] = X[i, STATE.gimbal_angle]
+        work[i, WORK_R0] = X[i, STATE.gimbal_rate]
+
+
+@block
+def _unit_ends(X, G, work):
+    """Spin axis and axial momentum L = J_g·δ̇ + J_m·θ̇_m of every unit into work, at the period's end.
+
+    Two functions, not one with a flag: numba types a literal flag by its value and would compile one
+    per call site."""
+    for i in range(G.shape[0]):
+        gi = G[i]
+        s, _t = unit_axes(_v(gi, GEO.s0_x), _v(gi, GEO.t0_x), X[i, STATE.gimbal_angle])
+        work[i, WORK_S1], work[i, WORK_S1 + 1], work[i, WORK_S1 + 2] = s
+        work[i, WORK_L1] = gi[GEO.j_g] * X[i, STATE.gimbal_rate] + gi[GEO.j_m] * X[i, STATE.motor_speed]
 
 
 @block
@@ -458,7 +465,7 @@ def run_array(P, X, C, G, B, S, cmd, ref, table, dist, n_periods, out, sig, work
     n_saved = 0
     for k in range(n_periods):
         kg = int(S[AST.period_index])
-        _unit_ends(X, G, work, True, k > 0)
+        _unit_starts(X, G, work, k > 0)
         if kg % fsw_div == 0:
             flight_software(X, G, B, S, ref[j_f] if ref.shape[0] > 0 else dist[0],
                              table[j_f] if table.shape[0] > 0 else dist[0], work, a_buf, rates, cmd)
@@ -467,7 +474,7 @@ def run_array(P, X, C, G, B, S, cmd, ref, table, dist, n_periods, out, sig, work
                 for i in range(n):
                     X[i, STATE.gimbal_rate] = cmd[i]
                     X[i, STATE.motor_speed] = G[i, GEO.ratio] * cmd[i]
-                _unit_ends(X, G, work, True, k > 0)
+                _unit_starts(X, G, work, k > 0)
         q = (S[AST.q0], S[AST.q1], S[AST.q2], S[AST.q3])
         h = (S[AST.h_x], S[AST.h_y], S[AST.h_z])
         m0, hr0 = body_stage(B, G, work, WORK_S0, WORK_L0, False)
@@ -478,7 +485,7 @@ def run_array(P, X, C, G, B, S, cmd, ref, table, dist, n_periods, out, sig, work
                 X[i, STATE.motor_angle] += G[i, GEO.ratio] * cmd[i] * T
         elif not _advance_units(P, X, C, G, S, cmd, w0, kg % save_div == 0, sig, status):
             return n_saved
-        _unit_ends(X, G, work, False, False)
+        _unit_ends(X, G, work)
         t_a = (dist[k, 0], dist[k, 1], dist[k, 2])
         t_b = (dist[k + 1, 0], dist[k + 1, 1], dist[k + 1, 2])
         if kg % save_div == 0:
