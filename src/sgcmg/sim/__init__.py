@@ -17,11 +17,11 @@ Adding a plant state
     1. ``layout.State``: the field, with its unit; ``NX``, ``STATE`` and ``STATE_NAMES``
        follow from it, and with them the rows of ``X`` (runs, arrays), the stepper's and
        the FMU's saved state and the divergence report (``failure``).
-    2. ``plant.plant_rhs``: its rate, in every ``State`` it returns (geared, direct, locked).
+    2. ``plant.plant_rates``: its rate, in every ``State`` it returns (geared, direct, locked).
     3. ``plant.state_is_finite``: the field in the divergence check.
     4. ``plant.load_state`` and ``plant.store_state``: the row ↔ ``State`` (the only
        code that indexes a state row by number).
-    5. ``integrators``: ``_axpy``, ``rk4_step`` and ``heun_step``, field by field.
+    5. ``integrators``: ``_axpy``, ``_rk4_sum`` and ``heun_step``, field by field.
     6. ``pack.initial_state``: its value at t = 0.
     7. A saved signal of the same name (below), so that runs, arrays and the FMU show it.
     8. The native port ``fmu/native/sgcmg_servo.c``: its rate in ``plant_rhs`` (its index macro

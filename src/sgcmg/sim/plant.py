@@ -24,8 +24,8 @@ from ..models.harmonic_drive import dahl_flexspline_torque, flexspline_torque, t
 from ..models.pmsm import cogging_phase, current_rates, electromagnetic_torque, ripple_torque
 from .layout import State
 
-__all__ = ["load_torques", "motor_torque", "cogging_reference", "advance_reference", "drive_accelerations", "plant_rhs",
-           "load_state", "store_state", "state_is_finite"]
+__all__ = ["load_torques", "motor_torque", "cogging_reference", "advance_reference", "drive_accelerations",
+           "plant_rates", "plant_rhs", "load_state", "store_state", "state_is_finite"]
 
 
 @inline
@@ -101,22 +101,27 @@ def drive_accelerations(t_e, t_fs, t_fh, t_fp, t_fg, t_gw, direct, inv_ratio, in
 
 
 @inline
-def plant_rhs(x, u_d, u_q, t_gw, q, ref):
-    """Time derivative of the plant state, as a :class:`~sgcmg.sim.layout.State` of rates.
+def plant_rates(x, q, held):
+    """Time derivative of the plant state, as a :class:`~sgcmg.sim.layout.State` of rates: the right-hand
+    side the integrators call, with the inputs held over a step in one tuple.
 
     Parameters
     ----------
     x : State
         (i_d A, i_q A, θ_m rad, ω_m rad/s, δ rad, δ̇ rad/s, T_dah N·m, z N·m).
-    u_d, u_q : float
-        Applied dq voltages, V.
-    t_gw : float
-        Base-coupling torque T_gw, N·m.
     q : Packed
         Packed parameters.
-    ref : tuple of 3 floats
-        (θ_ref rad, sin, cos of n·θ_ref): the cogging phase at a nearby rotor angle θ_ref.
+    held : (u_d, u_q, t_gw, ref)
+        Applied dq voltages u_d, u_q (V); the base-coupling torque T_gw (N·m); the cogging reference ref,
+        (θ_ref rad, sin, cos of n·θ_ref), the cogging phase at a nearby rotor angle θ_ref.
+
+    Notes
+    -----
+    The integrators' stages call this form, not :func:`plant_rhs`: numba's IR inlining copies the
+    right-hand side's whole IR again at each level, and each level fewer takes about 1 s off the first
+    compile of the plant's tick (:func:`sgcmg.sim.integrators.advance_tick`, 2-core machine).
     """
+    u_d, u_q, t_gw, ref = held
     w_m = x.motor_speed
     di_d, di_q = current_rates(x.i_d, x.i_q, u_d, u_q, q.p_n * w_m, q.r_s, q.l_d, q.l_q,
                                q.inv_ld, q.inv_lq, q.psi_f)
@@ -133,6 +138,12 @@ def plant_rhs(x, u_d, u_q, t_gw, q, ref):
     if q.locked != 0.0:
         return State(di_d, di_q, 0.0, 0.0, 0.0, 0.0, dt_dahl, dz)
     return State(di_d, di_q, x.gimbal_rate, dw_g, x.gimbal_rate, dw_g, dt_dahl, dz)
+
+
+@inline
+def plant_rhs(x, u_d, u_q, t_gw, q, ref):
+    """:func:`plant_rates` with the inputs one by one: u_d, u_q (V), T_gw (N·m), the cogging reference ref."""
+    return plant_rates(x, q, (u_d, u_q, t_gw, ref))
 
 
 @inline
