@@ -18,6 +18,8 @@ from sgcmg.analysis import fitting
 from sgcmg.analysis.fitting import (
     ARFit,
     ar_fit,
+    ar_model,
+    coefficient_dof,
     correlated_gram,
     expected_residual_autocovariance,
     ljung_box,
@@ -122,10 +124,11 @@ def test_trend_of_a_ramp_is_found_and_of_coloured_noise_is_not_overstated():
 def test_a_key_seen_by_one_short_correlated_signal_gets_that_signals_degrees_of_freedom():
     """Two signals, each determining one parameter: a long white one (2000 samples) for a, a short AR(1)
     one (40 samples, φ = 0.8, about 4 effective samples) for b.  The pooled degrees of freedom (about 2000)
-    give b the normal quantile; Welch–Satterthwaite gives it its own signal's few, and a wider interval.
-    Measured over 400 records: pooled 87.0 %, per key 89.0 % (82.5 % and 86.8 % without the projection
-    correction of the noise model).  What remains is the AR estimate's own small-sample bias and spread on
-    40 samples, which the projection correction does not reach."""
+    give b the normal quantile; Welch–Satterthwaite gives it its own signal's few, its AR coefficient's
+    uncertainty included (coefficient_dof), and a wider interval.  Measured over 400 records: pooled
+    87.0 %, per key 93.8 % (3.0 degrees of freedom, the floor; 94.5 % at the delta method's 2.0 without
+    it); 89.0 % (5.6) with the effective sample size alone, 82.5 % and 86.8 % without the projection
+    correction of the noise model."""
     rng = np.random.default_rng(5)
     n1, n2, phi = 2000, 40, 0.8
     X = np.zeros((n1 + n2, 2))
@@ -142,9 +145,34 @@ def test_a_key_seen_by_one_short_correlated_signal_gets_that_signals_degrees_of_
         covered_pooled += int(abs(b[1]) <= nm.quantile * se)
         dofs.append(nm.key_dof)
     dofs = np.array(dofs)
-    assert np.median(dofs[:, 0]) > 1000 and np.median(dofs[:, 1]) < 20, np.median(dofs, axis=0)
+    assert np.median(dofs[:, 0]) > 1000 and np.median(dofs[:, 1]) < 4.5, np.median(dofs, axis=0)
     assert covered_pooled / SEEDS < 0.95 - TOLERANCE, covered_pooled / SEEDS
-    assert covered - covered_pooled >= 0.02 * SEEDS and covered / SEEDS > 0.84, (covered, covered_pooled)
+    assert abs(covered / SEEDS - 0.95) <= TOLERANCE, (covered, covered_pooled)
+
+
+def test_coefficient_dof_of_a_mean_under_ar1_noise_is_the_delta_methods_closed_form():
+    """The mean of n samples of AR(1) noise: its variance is σ_u²/(1 − φ)²/n for n(1 − φ) large, so
+    Var(ln v) = 2/ν_u + (2/(1 − φ))²·(1 − φ²)/n, and the share's degrees of freedom are 2/Var(ln v).  A
+    parameter the group does not see keeps ν_u; white noise and a known correlation add nothing; no share
+    falls below MIN_COEFFICIENT_DOF unless its own ν_u does."""
+    n, phi, nu_u = 4000, 0.6, 500.0
+    ar = ar_model(np.array([1.0, phi]), 1, n)
+    J = np.column_stack([-np.ones(n), np.zeros(n)])
+    J[0, 1] = 1.0               # a second parameter that only the first sample sees, weakly
+    bread = np.diag([1.0 / n, 1.0])
+    want = 2.0 / (2.0 / nu_u + (2.0 / (1.0 - phi)) ** 2 * (1.0 - phi * phi) / n)
+    got = coefficient_dof(J, bread, ar, n, nu_u)
+    assert got[0] == pytest.approx(want, rel=2e-3), (got, want)
+    J[0, 1] = 0.0
+    assert coefficient_dof(J, bread, ar, n, nu_u)[1] == nu_u
+    white = ar_model(np.array([1.0, 0.0]), 0, n)
+    assert np.all(coefficient_dof(J, bread, white, n, nu_u) == nu_u)
+    known = ARFit(ar.coefficients, ar.rho, ar.variance_factor, processing=True)
+    assert np.all(coefficient_dof(J, bread, known, n, nu_u) == nu_u)
+    short = ar_model(np.array([1.0, 0.95]), 1, 30)
+    J = -np.ones((30, 1))
+    assert coefficient_dof(J, np.array([[1.0 / 30]]), short, 30, 8.0)[0] == fitting.MIN_COEFFICIENT_DOF
+    assert coefficient_dof(J, np.array([[1.0 / 30]]), short, 30, 2.0)[0] == 2.0
 
 
 def _toeplitz(rho, n):
@@ -188,7 +216,8 @@ def _offset_slope_branch_coverage(n, phi, seeds=SEEDS):
 def test_projection_correction_restores_coverage_on_short_correlated_records(monkeypatch):
     """100 samples of AR(1) noise (φ = 0.85, about 8 effective samples) under an offset, a slope and a square
     wave: the residual, projected off the columns, looks whiter and smaller than the noise.  Its AR model alone
-    covers the truth 81-85 % of the time; corrected for the projection (projected_noise), 91-93 %."""
+    covers the truth 86-89 % of the time; corrected for the projection (projected_noise), 93-95 % (80-85 % and
+    90-92 % with the effective sample size alone as the degrees of freedom, without coefficient_dof)."""
     corrected = _offset_slope_branch_coverage(100, 0.85)
     monkeypatch.setattr(fitting, "PROJECTION_ROUNDS", 0)
     raw = _offset_slope_branch_coverage(100, 0.85)

@@ -446,7 +446,8 @@ class NoiseModel:
         ('processing': the processing's of white noise; 'autoregressive': fitted to the residual).
     key_dof : float[p]
         Each parameter's degrees of freedom (Welch–Satterthwaite over the groups its variance comes
-        from): a key that only one short, correlated signal determines has few, whatever the others.
+        from, each group's share with the uncertainty of its AR coefficients, :func:`coefficient_dof`): a
+        key that only one short, correlated signal determines has few, whatever the others.
     key_quantile : float[p]
         Student-t quantile of the requested level at ``key_dof``: the interval's half-width over the
         standard error, key by key.
@@ -517,8 +518,9 @@ def noise_model(J: np.ndarray, residual: np.ndarray, groups: list, level: float 
     noise = projected_noise(J, r, groups, bread, baselines, whites)
     meat = np.zeros((p, p))
     out = []
-    # Per group: its contribution to each parameter's variance and the degrees of freedom of its own variance.
-    contribution, nu = [], []
+    # Per group: its contribution to each parameter's variance, the degrees of freedom of its own variance
+    # (nu_var) and of each contribution (nu, its AR coefficients' uncertainty included).
+    contribution, nu, nu_var = [], [], []
     for g, (var, ar) in zip(groups, noise):
         n = r[g].size
         h = float(np.sum(leverage[g]))
@@ -526,19 +528,79 @@ def noise_model(J: np.ndarray, residual: np.ndarray, groups: list, level: float 
         meat += part
         n_eff = n * min(1.0, 1.0 / ar.variance_factor)
         contribution.append(np.diag(bread @ part @ bread))
-        nu.append(max(n_eff * (1.0 - h / n), 1.0))
+        nu_var.append(max(n_eff * (1.0 - h / n), 1.0))
+        nu.append(coefficient_dof(J[g], bread, ar, n, nu_var[-1]))
         out.append({"n": int(n), "leverage": h, "variance": var, "ar_order": int(ar.coefficients.size),
                     "ar": ar.coefficients.tolist(), "lag1": float(ar.rho[1]) if ar.rho.size > 1 else 0.0,
                     "n_eff": n_eff, "correlation": "processing" if ar.processing else "autoregressive"})
-    dof = max(float(sum(nu)), 1.0)
+    dof = max(float(sum(nu_var)), 1.0)
     key_dof = np.full(p, dof)
     if contribution:
-        c, nu = np.array(contribution), np.array(nu)[:, None]
+        c, nu = np.array(contribution), np.array(nu)
         total, spread = c.sum(axis=0), np.sum(c * c / nu, axis=0)
         ok = spread > 0.0
         key_dof[ok] = np.clip(total[ok] ** 2 / spread[ok], 1.0, dof)
     quantile = lambda d: stats.t.ppf(0.5 + level / 2, d)  # noqa: E731
     return NoiseModel(bread @ meat @ bread, dof, float(quantile(dof)), out, key_dof, np.asarray(quantile(key_dof)))
+
+
+#: Fewest degrees of freedom :func:`coefficient_dof` takes a share down to (never below the share's own
+#: ``variance_dof``).  Near a unit root the delta method's linearisation of ln(1 − Σa) overstates how far a
+#: bounded, stationary AR estimate moves the variance, and the Student quantile's tails below 3 degrees
+#: (t₀.₉₇₅ = 4.3 at 2, 12.7 at 1) outgrow it: on 20 torque–twist records with AR(1) noise on both channels
+#: (50 samples, φ = 0.85) the torque offset's half-width was 4.7 times the estimates' spread (×1.96)
+#: without the floor, 2.0 with it, and its interval held the truth in 19 of 20 either way.
+MIN_COEFFICIENT_DOF = 3.0
+
+
+def coefficient_dof(J_g: np.ndarray, bread: np.ndarray, ar: ARFit, n: int, variance_dof: float) -> np.ndarray:
+    """Per parameter, the degrees of freedom of one group's share of its variance, the uncertainty of the
+    group's AR coefficients included: ``variance_dof`` for white noise or a known (processing) correlation.
+
+    The share is v(σ_u², a) = σ_u²·[B·J_gᵀ·S(a)·J_g·B]ₖₖ, S(a) the autocovariance of the AR process a of
+    unit innovations; σ̂_u² and â are independent to first order, Var(ln σ̂_u²) = 2/``variance_dof`` and
+    Cov(â) = (σ_u²/γ₀)·R_p⁻¹/n (Box & Jenkins 1976, §7.2; R_p the Toeplitz matrix of ρ₀..ρ_{p−1}), so by
+    the delta method Var(ln v) = 2/ν_u + gᵀ·Cov(â)·g with g = ∂ ln v/∂a (central differences), and the
+    share's degrees of freedom are 2/Var(ln v), the χ² whose log has that variance, but no fewer than
+    :data:`MIN_COEFFICIENT_DOF` (or ``variance_dof`` where that is fewer).  On 40 samples of AR(1) noise
+    (φ = 0.8) the share then counts 3 degrees of freedom, not the 5.6 of the effective sample size.
+    """
+    a = ar.coefficients
+    order = a.size
+    k = bread.shape[0]
+    if order == 0 or ar.processing or ar.rho.size <= order:
+        return np.full(k, variance_dof)
+    step = 1e-5
+    models = [a] + [a + sign * step * np.eye(order)[i] for i in range(order) for sign in (1.0, -1.0)]
+    rhos, innovations = [], []
+    for coefficients in models:
+        rho = _yule_walker_rho(coefficients, n)
+        innovation = 1.0 - float(coefficients @ rho[1:order + 1])   # σ_u²/γ₀ of this model
+        if not (innovation > 0.0 and np.all(np.isfinite(rho))):
+            return np.full(k, variance_dof)
+        rhos.append(rho)
+        innovations.append(innovation)
+    # [B·J_gᵀ·R·J_g·B]ₖₖ = Σ_lag ρ_lag·(lag product of column k of J_g·B), the lag products computed once.
+    C = J_g @ bread
+    lags = min(max(rho.size for rho in rhos), C.shape[0])
+    products = np.array([np.einsum("ij,ij->j", C[:C.shape[0] - m], C[m:]) for m in range(lags)])
+
+    def share(rho: np.ndarray, innovation: float) -> np.ndarray:
+        w = np.zeros(lags)
+        m = min(rho.size, lags)
+        w[:m] = 2.0 * rho[:m]
+        w[0] = 1.0
+        return (w @ products) / innovation
+
+    shares = np.array([share(rho, innovation) for rho, innovation in zip(rhos, innovations)])
+    # A parameter this group does not see (share 0) keeps variance_dof: its share weighs nothing.
+    seen = np.all(shares > 0.0, axis=0)
+    logs = np.log(np.where(seen, shares, 1.0))
+    G = np.array([(logs[1 + 2 * i] - logs[2 + 2 * i]) / (2.0 * step) for i in range(order)])
+    R = np.array([[ar.rho[abs(i - j)] for j in range(order)] for i in range(order)])
+    cov_a = innovations[0] * np.linalg.pinv(R) / max(n, 1)
+    var_log = 2.0 / variance_dof + np.einsum("ik,ij,jk->k", G, cov_a, G)
+    return np.clip(2.0 / var_log, min(variance_dof, MIN_COEFFICIENT_DOF), variance_dof)
 
 
 #: Rounds of the projection correction of :func:`projected_noise`, each a fixed-point step: on 50-sample
