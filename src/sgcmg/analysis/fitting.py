@@ -558,8 +558,10 @@ def coefficient_dof(J_g: np.ndarray, bread: np.ndarray, ar: ARFit, n: int, varia
     group's AR coefficients included: ``variance_dof`` for white noise or a known (processing) correlation.
 
     The share is v(σ_u², a) = σ_u²·[B·J_gᵀ·S(a)·J_g·B]ₖₖ, S(a) the autocovariance of the AR process a of
-    unit innovations; σ̂_u² and â are independent to first order, Var(ln σ̂_u²) = 2/``variance_dof`` and
-    Cov(â) = (σ_u²/γ₀)·R_p⁻¹/n (Box & Jenkins 1976, §7.2; R_p the Toeplitz matrix of ρ₀..ρ_{p−1}), so by
+    unit innovations; σ̂_u² and â are independent to first order, Var(ln σ̂_u²) is taken as
+    2/``variance_dof`` (the variance's own degrees of freedom, fewer than the innovations') and
+    Cov(â) = (σ_u²/γ₀)·R_p⁻¹/n, the Yule–Walker estimate's large-sample covariance (Brockwell & Davis
+    1991, Theorem 8.1.1; R_p the Toeplitz matrix of ρ₀..ρ_{p−1}), so by
     the delta method Var(ln v) = 2/ν_u + gᵀ·Cov(â)·g with g = ∂ ln v/∂a (central differences), and the
     share's degrees of freedom are 2/Var(ln v), the χ² whose log has that variance, but no fewer than
     :data:`MIN_COEFFICIENT_DOF` (or ``variance_dof`` where that is fewer).  On 40 samples of AR(1) noise
