@@ -184,8 +184,8 @@ class _CompiledUfunc:
     """A law's compiled float64 ufunc, built (compiled, or loaded from the disk cache) at its first use.
 
     numba's ``vectorize`` with a signature compiles at once; built at import, the five ufuncs of the
-    laws cost a fresh process about 0.9 s of import (2-core machine, empty cache) that a run, which
-    calls the scalar laws only, never needs.
+    laws made a fresh process's import with an empty cache 1.47 s instead of 0.24 s (2-core machine),
+    which a run, calling the scalar laws only, never needs.
     """
 
     def __init__(self, py_func):

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import signal, stats
+from scipy.linalg import toeplitz
 
 __all__ = ["rate_from_angle", "lowpass_decimate", "decimation_factor", "noise_gain", "white_noise_level",
            "processing_correlation", "plateaus", "select_identifiable", "covariance", "block_covariance",
@@ -573,15 +574,17 @@ def coefficient_dof(J_g: np.ndarray, bread: np.ndarray, ar: ARFit, n: int, varia
     if order == 0 or ar.processing or ar.rho.size <= order:
         return np.full(k, variance_dof)
     step = 1e-5
-    models = [a] + [a + sign * step * np.eye(order)[i] for i in range(order) for sign in (1.0, -1.0)]
     rhos, innovations = [], []
-    for coefficients in models:
-        rho = _yule_walker_rho(coefficients, n)
-        innovation = 1.0 - float(coefficients @ rho[1:order + 1])   # σ_u²/γ₀ of this model
-        if not (innovation > 0.0 and np.all(np.isfinite(rho))):
-            return np.full(k, variance_dof)
-        rhos.append(rho)
-        innovations.append(innovation)
+    for i in range(order):
+        for sign in (1.0, -1.0):
+            coefficients = a.copy()
+            coefficients[i] += sign * step
+            rho = _yule_walker_rho(coefficients, n)
+            innovation = 1.0 - float(coefficients @ rho[1:order + 1])   # σ_u²/γ₀ of this model
+            if not (innovation > 0.0 and np.all(np.isfinite(rho))):
+                return np.full(k, variance_dof)
+            rhos.append(rho)
+            innovations.append(innovation)
     # [B·J_gᵀ·R·J_g·B]ₖₖ = Σ_lag ρ_lag·(lag product of column k of J_g·B), the lag products computed once.
     C = J_g @ bread
     lags = min(max(rho.size for rho in rhos), C.shape[0])
@@ -598,9 +601,8 @@ def coefficient_dof(J_g: np.ndarray, bread: np.ndarray, ar: ARFit, n: int, varia
     # A parameter this group does not see (share 0) keeps variance_dof: its share weighs nothing.
     seen = np.all(shares > 0.0, axis=0)
     logs = np.log(np.where(seen, shares, 1.0))
-    G = np.array([(logs[1 + 2 * i] - logs[2 + 2 * i]) / (2.0 * step) for i in range(order)])
-    R = np.array([[ar.rho[abs(i - j)] for j in range(order)] for i in range(order)])
-    cov_a = innovations[0] * np.linalg.pinv(R) / max(n, 1)
+    G = (logs[0::2] - logs[1::2]) / (2.0 * step)            # order × parameters
+    cov_a = (1.0 - float(a @ ar.rho[1:order + 1])) * np.linalg.pinv(toeplitz(ar.rho[:order])) / max(n, 1)
     var_log = 2.0 / variance_dof + np.einsum("ik,ij,jk->k", G, cov_a, G)
     return np.clip(2.0 / var_log, min(variance_dof, MIN_COEFFICIENT_DOF), variance_dof)
 
