@@ -32,6 +32,7 @@ from sgcmg.analysis.fitting import (
     sample_autocovariance,
     white_explains,
     white_noise_level,
+    whiteness,
 )
 
 #: Seeds of the coverage Monte Carlo: with a 95 % interval the count inside is binomial(400, 0.95),
@@ -108,6 +109,38 @@ def test_white_noise_passes_ljung_box_and_ar1_fails_it():
     # The Q statistic of white noise is χ² with 10 dof: its mean over many series is 10.
     qs = [ljung_box(rng.normal(size=400), 10)[0] for _ in range(300)]
     assert 9.0 < np.mean(qs) < 11.0
+
+
+def _processed(rng, tau: float, fs: float = 1000.0, cutoff: float = 5.0, seconds: float = 16.0) -> np.ndarray:
+    """Unit AR(1) noise of time constant tau (s; 0: white) at fs, through the torque–twist processing."""
+    n = int(seconds * fs) + 1
+    x = ar1_series(rng, n, math.exp(-1.0 / (fs * tau)), 1.0) if tau else rng.normal(size=n)
+    e = lowpass_decimate(x, fs, cutoff)
+    return e - e.mean()
+
+
+@pytest.mark.parametrize("tau", [0.0, 0.5, 2.0])
+def test_whiteness_of_processed_noise_rejects_at_about_its_level(tau):
+    """White or coloured measurement noise through the low-pass and decimation is what an AR describes once the
+    processing's own correlation is filtered out: at p < 1e-3 the test rejects at most 2 % of 200 records (the
+    AR's innovations alone, without that filter, reject 3 % of white and 28 % of τ = 2 s records of 16 s)."""
+    rng = np.random.default_rng(11)
+    baseline = processing_correlation(1000.0, 5.0)
+    p = np.array([whiteness(_processed(rng, tau), baseline)["p_value"] for _ in range(200)])
+    assert np.mean(p < 1e-3) <= 0.02
+    # The p-values spread over (0, 1), not piled at 1 as a filter that took the correlation itself would leave.
+    assert 0.2 < np.median(p) < 0.8
+
+
+def test_whiteness_without_the_processing_filter_overstates_correlation_and_an_echo_is_found():
+    rng = np.random.default_rng(12)
+    baseline = processing_correlation(1000.0, 5.0)
+    slow = [_processed(rng, 2.0) for _ in range(100)]
+    assert np.mean([whiteness(e)["p_value"] < 1e-3 for e in slow]) >= 0.1
+    # A correlation at lag 7 (an echo of the residual, as an unmodelled delay would leave) no AR of order
+    # MAX_AR_ORDER takes up: found in nearly every record.
+    echo = [e[7:] + 0.6 * e[:-7] for e in (_processed(rng, 0.0) for _ in range(50))]
+    assert np.mean([whiteness(e, baseline)["p_value"] < 1e-3 for e in echo]) >= 0.9
 
 
 def test_trend_of_a_ramp_is_found_and_of_coloured_noise_is_not_overstated():

@@ -20,8 +20,8 @@ is :mod:`sgcmg.studies.identify`.
   (:func:`white_noise_level`) accounts for the residual (:func:`white_explains`), corrected for what
   the fit's projection takes from the residual (:func:`projected_noise`), and the
   Student quantile of its effective sample size;
-* :func:`ljung_box` and :func:`residual_trend`: whether residuals are white and
-  whether they drift.
+* :func:`ljung_box`, :func:`whiteness` and :func:`residual_trend`: whether residuals are white (about the
+  processing's correlation and an autoregression) and whether they drift.
 """
 
 from __future__ import annotations
@@ -38,8 +38,8 @@ __all__ = ["rate_from_angle", "lowpass_decimate", "decimation_factor", "noise_ga
            "correlation", "LOWPASS_ORDER", "CONFOUNDED_SINE", "UNDETERMINED_SE", "NoiseModel", "noise_model",
            "projected_noise", "noise_choice", "white_explains", "WHITE_TEST_ALPHA",
            "expected_residual_autocovariance", "ARFit", "ar_fit", "ar_model", "sample_autocovariance",
-           "correlated_gram", "toeplitz_apply", "ljung_box", "residual_trend", "MAX_AR_ORDER", "PROJECTION_ROUNDS",
-           "BASELINE_ORDER"]
+           "correlated_gram", "toeplitz_apply", "ljung_box", "whiteness", "WHITENESS_LAGS", "residual_trend",
+           "MAX_AR_ORDER", "PROJECTION_ROUNDS", "BASELINE_ORDER"]
 
 #: Order of the Butterworth low-pass run forwards and backwards (zero phase, |H|² = 1/(1 + (f/f_c)^8)).
 LOWPASS_ORDER = 4
@@ -807,6 +807,38 @@ def ljung_box(x: np.ndarray, lags: int, fitted: int = 0) -> tuple[float, float]:
     rho = np.array([x[k:] @ x[:-k] for k in range(1, lags + 1)]) / den
     q = float(n * (n + 2) * np.sum(rho**2 / (n - np.arange(1, lags + 1))))
     return q, float(stats.chi2.sf(q, max(lags - fitted, 1)))
+
+
+#: Largest Ljung–Box lag count of :func:`whiteness` (at most a fifth of the series).
+WHITENESS_LAGS = 10
+
+
+def whiteness(x: np.ndarray, baseline: np.ndarray | None = None, lags: int = WHITENESS_LAGS) -> dict:
+    """Whether a residual's correlation is that of an autoregression: the Ljung–Box test of the innovations of
+    :func:`ar_fit`'s model, after a ``baseline`` correlation (the processing's of white noise) is filtered out.
+
+    The processing's low-pass leaves almost no power near the decimated Nyquist frequency, which no AR of
+    order :data:`MAX_AR_ORDER` follows: its innovations then stay correlated however well the model holds.
+    Prewhitened by the baseline's AR form (order up to :data:`BASELINE_ORDER`, the one :func:`noise_choice`
+    filters with), processed white noise is white and processed coloured noise is the aliased noise itself,
+    which a low-order AR describes.  Returns ``{"statistic", "lags", "p_value", "ar_order", "lag1" (the
+    residual's AR model's lag-1 autocorrelation), "prewhitened"}``.
+    """
+    x = np.asarray(x, dtype=float)
+    ar = ar_fit(x)
+    lag1 = float(ar.rho[1]) if ar.rho.size > 1 else 0.0
+    y, prewhitened = x, False
+    if baseline is not None and baseline.size > 1 and x.size >= 10:
+        order = min(baseline.size - 1, BASELINE_ORDER, x.size // 5)
+        *_, (a_base, _) = _levinson(baseline, order)
+        y, prewhitened = signal.lfilter(np.concatenate([[1.0], -a_base]), [1.0], x)[order:], True
+        ar_y = ar_fit(y)
+    else:
+        ar_y = ar
+    order = int(ar_y.coefficients.size)
+    lags = max(order + 1, min(lags, y.size // 5))
+    q, p = ljung_box(ar_y.innovations(y), lags, fitted=order)
+    return {"statistic": q, "lags": lags, "p_value": p, "ar_order": order, "lag1": lag1, "prewhitened": prewhitened}
 
 
 def residual_trend(t: np.ndarray, x: np.ndarray) -> dict:

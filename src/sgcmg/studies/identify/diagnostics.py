@@ -2,10 +2,10 @@
 
 Per fitted record and compared signal, on the residual (record − replay − offset) at the optimum:
 
-* **whiteness** — the Ljung–Box test of the innovations of the noise model's
-  autoregression (:func:`~sgcmg.analysis.fitting.ar_fit`): correlation the noise model
-  of the intervals does not describe (unmodelled dynamics, a key held at a
-  wrong value);
+* **whiteness** — the Ljung–Box test of the innovations of an autoregression
+  fitted after the processing's own correlation of white noise is filtered out
+  (:func:`~sgcmg.analysis.fitting.whiteness`): correlation the noise model of the
+  intervals does not describe (unmodelled dynamics, a key held at a wrong value);
 * **trend** — the slope of the residual against time, its significance
   corrected for the residual's correlation: a drifting sensor offset
   (the fit takes offsets as constant), a slow effect the model lacks;
@@ -33,7 +33,14 @@ import math
 import numpy as np
 from scipy import stats
 
-from ...analysis.fitting import ar_fit, ljung_box, lowpass_decimate, rate_from_angle, residual_trend
+from ...analysis.fitting import (
+    ar_fit,
+    lowpass_decimate,
+    processing_correlation,
+    rate_from_angle,
+    residual_trend,
+    whiteness,
+)
 
 __all__ = ["residual_diagnostics", "torque_gain", "ALPHA", "NOISE_RATIO", "GAIN_TOLERANCE", "LJUNG_BOX_LAGS",
            "SLIDING_BANDS"]
@@ -52,6 +59,14 @@ SLIDING_BANDS = 10.0
 LJUNG_BOX_LAGS = 10
 
 
+def _baseline(m, c) -> np.ndarray | None:
+    """The correlation white measurement noise has in a compared signal after the processing; None for an encoder
+    weighted by its quantisation (its count error follows the motion)."""
+    if c.noise_source == "quantisation":
+        return None
+    return processing_correlation(m.record.fs, m.cutoff, c.channel.rate)
+
+
 def _channel(m, c, r_weighted: np.ndarray) -> tuple[dict, list[str]]:
     e = r_weighted * c.sigma
     t = m.t[:c.mask.size][c.mask]
@@ -60,16 +75,15 @@ def _channel(m, c, r_weighted: np.ndarray) -> tuple[dict, list[str]]:
     where = f"record {m.label}, signal {name}"
     warnings = []
     ar = ar_fit(e)
-    order = int(ar.coefficients.size)
-    lag1 = float(ar.rho[1]) if ar.rho.size > 1 else 0.0
-    lags = max(order + 1, min(LJUNG_BOX_LAGS, n // 5))
-    q, p_white = ljung_box(ar.innovations(e), lags, fitted=order)
-    white = {"statistic": q, "lags": lags, "p_value": p_white, "ar_order": order, "lag1": lag1,
-             "passed": p_white >= ALPHA}
+    baseline = _baseline(m, c)
+    white = whiteness(e, baseline, LJUNG_BOX_LAGS)
+    white["passed"] = white["p_value"] >= ALPHA
+    lag1 = white["lag1"]
+    white_lag1 = float(baseline[1]) if baseline is not None and baseline.size > 1 else 0.0
     if not white["passed"]:
-        warnings.append(f"{where}: residuals correlated beyond the AR({order}) noise model (Ljung-Box p = "
-                        f"{p_white:.2g}, lag-1 correlation {lag1:.2f}): likely dynamics the model misses or a key "
-                        f"held at a wrong value; the statistical intervals assume that noise model")
+        warnings.append(f"{where}: residuals correlated beyond the AR({white['ar_order']}) noise model (Ljung-Box "
+                        f"p = {white['p_value']:.2g}, lag-1 correlation {lag1:.2f}): likely dynamics the model "
+                        f"misses or a key held at a wrong value; the statistical intervals assume that noise model")
     tr = residual_trend(t, e)
     trend = {**tr, "unit": f"{unit}/s", "passed": tr["p_value"] >= ALPHA}
     if not trend["passed"]:
@@ -90,10 +104,16 @@ def _channel(m, c, r_weighted: np.ndarray) -> tuple[dict, list[str]]:
         noise = {"residual_rms": rms, "noise": c.sensor_noise, "noise_source": c.noise_source, "ratio": ratio,
                  "p_value": min(p_high, p_low), "unit": unit, "passed": not (high or low)}
         if high:
+            coloured = ""
+            if c.noise_source == "estimated from the record":
+                coloured = (f"; or noise slower than the sample-to-sample differences that estimate reads (the "
+                            f"residual's lag-1 correlation {lag1:.2f}, white noise's after the processing "
+                            f"{white_lag1:.2f}): state the signal's noise in the experiment's noise table to "
+                            f"judge against it")
             warnings.append(f"{where}: residual RMS {rms:.3g} {unit} is {ratio:.1f} times the noise "
                             f"{c.sensor_noise:.3g} {unit} ({c.noise_source}): the model misses the record: likely "
                             f"a key held at a wrong value (the torque constant motor.flux_linkage, a sensor gain; "
-                            f"name it in [consider]), a sensor drift or offset, or noise understated")
+                            f"name it in [consider]), a sensor drift or offset, or noise understated{coloured}")
         elif low:
             warnings.append(f"{where}: residual RMS {rms:.3g} {unit} is {ratio:.2f} times the noise "
                             f"{c.sensor_noise:.3g} {unit} ({c.noise_source}): the noise is overstated")
