@@ -444,7 +444,9 @@ class NoiseModel:
         trace over its samples), ``variance`` (of its residual, the residual's units, ‖r‖²/(n −
         leverage)), ``ar_order``, ``ar`` (the coefficients), ``lag1`` (the model's lag-1
         autocorrelation), ``n_eff`` (n over the long-run variance factor, at most n), ``correlation``
-        ('processing': the processing's of white noise; 'autoregressive': fitted to the residual).
+        ('processing': the processing's of white noise; 'autoregressive': fitted to the residual); with an
+        encoder's count errors, ``count_error_variance`` (their mean square, the residual's units squared)
+        and ``other_noise_fraction`` (the share of the variance they leave to the autoregression).
     key_dof : float[p]
         Each parameter's degrees of freedom (Welch–Satterthwaite over the groups its variance comes
         from, each group's share with the uncertainty of its AR coefficients, :func:`coefficient_dof`): a
@@ -463,7 +465,8 @@ class NoiseModel:
 
 
 def noise_model(J: np.ndarray, residual: np.ndarray, groups: list, level: float = 0.95,
-                baselines: list | None = None, white_variances: list | None = None) -> NoiseModel:
+                baselines: list | None = None, white_variances: list | None = None,
+                count_errors: list | None = None) -> NoiseModel:
     """Covariance of a least-squares estimate with each group's noise estimated from its residuals.
 
     The estimate minimised ‖r‖² with r the residuals as weighted (any weights); its covariance is the
@@ -495,6 +498,12 @@ def noise_model(J: np.ndarray, residual: np.ndarray, groups: list, level: float 
         Per group, the variance (the residual's units squared) of the white noise the raw record shows,
         after the processing; the baseline is taken only where that can account for the residual
         (:func:`white_explains`).  None (or a None entry): not checked.
+    count_errors : list of float[k, n_g] arrays, optional
+        Per group, the residual an encoder's quantisation leaves for each of k equally likely positions of
+        its zero (a deterministic function of the motion, known once the motion is): the group's share is
+        their mean J_gᵀqqᵀJ_g, exact and counted as known (no degrees of freedom lost), plus the residual's
+        autoregressive share scaled by the fraction of its variance the counts do not account for,
+        max(0, 1 − mean q²/σ_g²) (other noise on the encoder).  None (or a None entry): the residual's alone.
 
     Notes
     -----
@@ -514,31 +523,44 @@ def noise_model(J: np.ndarray, residual: np.ndarray, groups: list, level: float 
     leverage = np.sum((J @ bread) * J, axis=1)
     baselines = baselines if baselines is not None else [None] * len(groups)
     whites = white_variances if white_variances is not None else [None] * len(groups)
-    kept = [(g, b, w) for g, b, w in zip(groups, baselines, whites) if r[g].size]
-    groups, baselines, whites = [g for g, _, _ in kept], [b for _, b, _ in kept], [w for *_, w in kept]
+    counts = count_errors if count_errors is not None else [None] * len(groups)
+    kept = [(g, b, w, q) for g, b, w, q in zip(groups, baselines, whites, counts) if r[g].size]
+    groups, baselines, whites, counts = ([k[i] for k in kept] for i in range(4)) if kept else ([], [], [], [])
     noise = projected_noise(J, r, groups, bread, baselines, whites)
     meat = np.zeros((p, p))
     out = []
     # Per group: its contribution to each parameter's variance, the degrees of freedom of its own variance
-    # (nu_var) and of each contribution (nu, its AR coefficients' uncertainty included).
-    contribution, nu, nu_var = [], [], []
-    for g, (var, ar) in zip(groups, noise):
+    # (nu_var), and the contribution's share of the Welch–Satterthwaite spread (its square over its degrees of
+    # freedom, the AR coefficients' uncertainty included; a known count error's share adds none).
+    contribution, spread_terms, nu_var = [], [], []
+    for g, (var, ar), q in zip(groups, noise, counts):
         n = r[g].size
         h = float(np.sum(leverage[g]))
         part = var * correlated_gram(J[g], ar.rho)
-        meat += part
         n_eff = n * min(1.0, 1.0 / ar.variance_factor)
-        contribution.append(np.diag(bread @ part @ bread))
         nu_var.append(max(n_eff * (1.0 - h / n), 1.0))
-        nu.append(coefficient_dof(J[g], bread, ar, n, nu_var[-1]))
-        out.append({"n": int(n), "leverage": h, "variance": var, "ar_order": int(ar.coefficients.size),
-                    "ar": ar.coefficients.tolist(), "lag1": float(ar.rho[1]) if ar.rho.size > 1 else 0.0,
-                    "n_eff": n_eff, "correlation": "processing" if ar.processing else "autoregressive"})
+        nu = coefficient_dof(J[g], bread, ar, n, nu_var[-1])
+        entry = {"n": int(n), "leverage": h, "variance": var, "ar_order": int(ar.coefficients.size),
+                 "ar": ar.coefficients.tolist(), "lag1": float(ar.rho[1]) if ar.rho.size > 1 else 0.0,
+                 "n_eff": n_eff, "correlation": "processing" if ar.processing else "autoregressive"}
+        other = 1.0
+        known = np.zeros((p, p))
+        if q is not None and q.size:
+            G = q @ J[g]
+            known = G.T @ G / q.shape[0]
+            power = float(np.mean(q * q))
+            other = max(0.0, 1.0 - power / var) if var > 0.0 else 0.0
+            entry.update({"count_error_variance": power, "other_noise_fraction": other})
+        residual_part = np.diag(bread @ (other * part) @ bread)
+        meat += known + other * part
+        contribution.append(np.diag(bread @ known @ bread) + residual_part)
+        spread_terms.append(residual_part ** 2 / nu)
+        out.append(entry)
     dof = max(float(sum(nu_var)), 1.0)
     key_dof = np.full(p, dof)
     if contribution:
-        c, nu = np.array(contribution), np.array(nu)
-        total, spread = c.sum(axis=0), np.sum(c * c / nu, axis=0)
+        c = np.array(contribution)
+        total, spread = c.sum(axis=0), np.sum(spread_terms, axis=0)
         ok = spread > 0.0
         key_dof[ok] = np.clip(total[ok] ** 2 / spread[ok], 1.0, dof)
     quantile = lambda d: stats.t.ppf(0.5 + level / 2, d)  # noqa: E731
@@ -768,14 +790,15 @@ def _lag_dot(a: np.ndarray, b: np.ndarray, k: int) -> float:
 
 
 def correlated_covariance(J: np.ndarray, residual: np.ndarray, groups: list,
-                          baselines: list | None = None) -> np.ndarray:
+                          baselines: list | None = None, count_errors: list | None = None) -> np.ndarray:
     """The expected covariance of a least-squares estimate whose weights are each group's noise (unit variance),
     the noise correlated in time as each group's ``residual`` says (its model by :func:`noise_choice`, with the
     group's baseline correlation where given): (JᵀJ)⁻¹·Σ_g J_gᵀR_gJ_g·(JᵀJ)⁻¹.
 
     What :func:`noise_model` estimates after a fit, predicted before it: with white residuals it is the
     Cramér–Rao bound (JᵀJ)⁻¹; the low-pass of the compared signals alone makes white noise AR(2)-like, which
-    widens it.
+    widens it.  ``count_errors``: per group, an encoder's count errors as :func:`noise_model` takes them (their
+    share known, the correlated share scaled by the fraction of the residual's variance they leave).
     """
     J = np.asarray(J, dtype=float)
     r = np.asarray(residual, dtype=float)
@@ -785,9 +808,17 @@ def correlated_covariance(J: np.ndarray, residual: np.ndarray, groups: list,
     bread = _pinv_gram(J)
     meat = np.zeros((p, p))
     baselines = baselines if baselines is not None else [None] * len(groups)
-    for g, baseline in zip(groups, baselines):
-        if r[g].size:
-            meat += correlated_gram(J[g], noise_choice(r[g], baseline)[0].rho)
+    counts = count_errors if count_errors is not None else [None] * len(groups)
+    for g, baseline, q in zip(groups, baselines, counts):
+        if not r[g].size:
+            continue
+        other = 1.0
+        if q is not None and q.size:
+            G = q @ J[g]
+            meat += G.T @ G / q.shape[0]
+            var = float(r[g] @ r[g]) / r[g].size
+            other = max(0.0, 1.0 - float(np.mean(q * q)) / var) if var > 0.0 else 0.0
+        meat += other * correlated_gram(J[g], noise_choice(r[g], baseline)[0].rho)
     return bread @ meat @ bread
 
 

@@ -13,8 +13,9 @@ order and by the same rule as an identification
 standard errors are the square roots of the diagonal of F⁻¹·(Σ_g J_gᵀR_gJ_g)·F⁻¹
 over the keys kept, R_g the correlation in time of each signal's residual at
 the prior (its AR model, as a fit's statistical intervals take it; for white
-residuals F⁻¹, the Cramér–Rao bound), and the total ones are these widened
-by the keys held at their prior and by the implementation's sign bands, as in an identification.
+residuals F⁻¹, the Cramér–Rao bound; an encoder's count errors as a fit takes
+them), and the total ones are these widened by the keys held at their prior and
+by the implementation's sign bands, as in an identification.
 """
 
 from __future__ import annotations
@@ -85,6 +86,8 @@ class PlanInformation:
         Where each signal of each record lies in the residual.
     baselines : list of float arrays
         Per group, the correlation white measurement noise has after the processing.
+    counts : list, optional
+        Per group, an encoder's count errors of the prior's motion (:meth:`Problem.count_errors`), or None.
     """
 
     keys: list
@@ -98,6 +101,7 @@ class PlanInformation:
     residual: np.ndarray
     groups: list
     baselines: list
+    counts: list | None = None
 
     @property
     def names(self) -> list[str]:
@@ -108,7 +112,7 @@ class PlanInformation:
         """Expected statistical covariance of the keys ``cols`` estimated together (z units): each signal at its
         weight, correlated in time as the prior's residual of it is (:func:`correlated_covariance`), as a fit's
         statistical intervals take it."""
-        return correlated_covariance(self.J[:, cols], self.residual, self.groups, self.baselines)
+        return correlated_covariance(self.J[:, cols], self.residual, self.groups, self.baselines, self.counts)
 
     def widened(self, cov: np.ndarray, cols: list[int], held: list[int], prior_uncertainty: float) -> np.ndarray:
         """The covariance ``cov`` of the keys ``cols`` widened, as an identification's total intervals are, by the
@@ -162,13 +166,14 @@ def plan_information(spec: IdentifySpec, *, say: Callable[[str], None] | None = 
         factor = spec.options["numerics_uncertainty"]
         numerics = problem.numerics_columns(z, factor) if factor > 1.0 else np.zeros((J.shape[0], 0))
         residual = problem.residual_at(z)
+        counts = problem.count_errors(z)
     experiments = [{"label": m.label, "kind": m.kind.name, "duration_s": m.record.duration,
                     "signals": [c.channel.name for c in m.channels],
                     "weights": {c.channel.name: c.sigma for c in m.channels}, "options": m.exp.options}
                    for m in models]
     return PlanInformation(keys, J, numerics, order, structural, experiments, problem.cases,
                            problem.jacobian_times[-1] if problem.jacobian_times else None, residual,
-                           problem.groups(), problem.processing_correlations())
+                           problem.groups(), problem.processing_correlations(), counts)
 
 
 def design_plan(spec: IdentifySpec, *, say: Callable[[str], None] | None = None, threads: int | None = None) -> dict:

@@ -227,9 +227,7 @@ class Problem:
                 if raw:
                     logged = None
                     if processed is not None:
-                        n = models[j].n
-                        logged = models[j].log({k: v[:n] for k, v in res.signals.items() if k != "t"},
-                                               res.params.sensors.current_loop_offset,
+                        logged = models[j].log(models[j].at_record(res), res.params.sensors.current_loop_offset,
                                                res.params.sensors.current_loop_gain)
                     out[c][j] = (processed, logged)
                 else:
@@ -411,6 +409,27 @@ class Problem:
                                                                                      c.channel.rate)
                 for m, c in self.channel_list()]
 
+    def count_errors(self, z: np.ndarray) -> list:
+        """Per group of :meth:`groups`, the weighted residuals the encoder's counts leave at z over the positions
+        of its zero (:meth:`~sgcmg.studies.identify.model.ExperimentModel.count_errors`, float[phases, samples]);
+        None for a signal not weighted by its quantisation."""
+        pairs = self.channel_list()
+        if not any(c.noise_source == "quantisation" and not m.exact for m, c in pairs):
+            return [None] * len(pairs)
+        sims = self.simulate([self.values(z)], raw=True)[0]
+        out = []
+        for m, sim in zip(self.models, sims):
+            logged = sim[1] if sim is not None else None
+            out += [None if logged is None else m.count_errors(c, logged[c.channel.source]) for c in m.channels]
+        return out
+
+    def noise(self, J: np.ndarray, r: np.ndarray, counts: list):
+        """The statistical noise model of the weighted residuals r with Jacobian J
+        (:func:`~sgcmg.analysis.fitting.noise_model`): the processing's correlation, the white level the records
+        show and the encoders' count errors ``counts`` (:meth:`count_errors`) per group."""
+        return noise_model(J, r, self.groups(), baselines=self.processing_correlations(),
+                           white_variances=self.white_variances(), count_errors=counts)
+
     def white_variances(self) -> list:
         """Per group of :meth:`groups`, the variance of its weighted residual were the measurement noise white
         at the level the raw record shows (:attr:`~.model.ChannelData.white_noise`); None for an encoder weighted by
@@ -451,11 +470,13 @@ class Problem:
         return change
 
 
-def polish(problem: Problem, z, r, J, Jk, noise, cols: list, all_idx: list):
+def polish(problem: Problem, z, r, J, Jk, noise, cols: list, all_idx: list, counts: list):
     """Gauss–Newton steps with the central-difference Jacobian from the optimiser's end point, while the
     step is above :data:`POLISH_TOLERANCE` of a statistical standard error and lowers the cost (at most
     :data:`POLISH_STEPS`): the optimiser stops at ``xtol`` of each key's scale, which on a clean record
-    is coarser than what the data determine.  Returns the updated (z, r, J, Jk, noise, steps taken)."""
+    is coarser than what the data determine.  ``counts``: the encoders' count errors of the noise model
+    (:meth:`Problem.count_errors`), kept from the start (steps this small do not change the motion).  Returns
+    the updated (z, r, J, Jk, noise, steps taken)."""
     steps = 0
     lb, ub = problem.bounds
     for _ in range(POLISH_STEPS if cols else 0):
@@ -473,8 +494,7 @@ def polish(problem: Problem, z, r, J, Jk, noise, cols: list, all_idx: list):
         z, r, steps = trial, r_trial, steps + 1
         J = problem.jacobian(z, all_idx, ANALYSIS_STEP)
         Jk = J[:, [all_idx.index(i) for i in cols]]
-        noise = noise_model(Jk, r, problem.groups(), baselines=problem.processing_correlations(),
-                            white_variances=problem.white_variances())
+        noise = problem.noise(Jk, r, counts)
     return z, r, J, Jk, noise, steps
 
 

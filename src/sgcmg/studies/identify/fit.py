@@ -55,7 +55,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...analysis.fitting import correlation, covariance, noise_model, rate_from_angle, select_identifiable
+from ...analysis.fitting import correlation, covariance, rate_from_angle, select_identifiable
 from ...params import Params, with_overrides
 from .diagnostics import ALPHA as DIAGNOSTIC_ALPHA
 from .diagnostics import residual_diagnostics
@@ -328,9 +328,9 @@ def _uncertainty(problem: Problem, spec: IdentifySpec, keys: list[KeyInfo], z: n
     r = problem.residual_at(z)
     cols = [names.index(k) for k in kept]
     Jk = J[:, [all_idx.index(i) for i in cols]] if cols else np.zeros((r.size, 0))
-    noise = noise_model(Jk, r, problem.groups(), baselines=problem.processing_correlations(),
-                        white_variances=problem.white_variances())
-    z, r, J, Jk, noise, polished = polish(problem, z, r, J, Jk, noise, cols, all_idx)
+    counts = problem.count_errors(z)
+    noise = problem.noise(Jk, r, counts)
+    z, r, J, Jk, noise, polished = polish(problem, z, r, J, Jk, noise, cols, all_idx, counts)
     timing["polish_steps"] = polished
     values = problem.values(z)
     _, s2 = covariance(Jk, r, at_least_weights=True) if cols else (None, 0.0)

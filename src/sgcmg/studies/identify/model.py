@@ -30,7 +30,12 @@ from .kinds import CHANNELS, Channel
 from .records import Record
 from .spec import ExperimentSpec
 
-__all__ = ["ChannelData", "ExperimentModel", "bench_params", "offset_key"]
+__all__ = ["ChannelData", "ExperimentModel", "bench_params", "offset_key", "COUNT_PHASES"]
+
+#: Positions of an encoder's zero within a count over which :meth:`ExperimentModel.count_errors` takes the
+#: quantisation's error (evenly spaced): on a 40-count cycle through a torque–twist record's processing, the
+#: standard error it gives is within 1.5 % of that of 64 positions and of 128.
+COUNT_PHASES = 32
 
 #: Least weight floor of a compared signal, as a fraction of its processed record's RMS, whatever
 #: ``model_error`` says: the weight of a signal stated (or quantised) as noise-free stays finite.
@@ -220,19 +225,51 @@ class ExperimentModel:
         plant = {k: float(v) for k, v in values.items() if "@" not in k}
         return with_overrides(self.fixed, plant, origin="candidate") if plant else self.fixed
 
-    def process(self, result) -> dict | None:
-        """The compared signals of a simulated run (None when the run stopped early)."""
+    def at_record(self, result) -> dict | None:
+        """A simulated run's signals at the record's times, as simulated (None when the run stopped early)."""
         if not result.success:
             return None
         sig = result.signals
         if self.interpolate:
-            sig = {k: np.interp(self.record.t, result.t, v) for k, v in sig.items() if k != "t"}
-        else:
-            if result.t.size < self.n:
-                return None
-            sig = {k: v[:self.n] for k, v in sig.items() if k != "t"}
+            return {k: np.interp(self.record.t, result.t, v) for k, v in sig.items() if k != "t"}
+        if result.t.size < self.n:
+            return None
+        return {k: v[:self.n] for k, v in sig.items() if k != "t"}
+
+    def process(self, result) -> dict | None:
+        """The compared signals of a simulated run (None when the run stopped early)."""
+        sig = self.at_record(result)
+        if sig is None:
+            return None
         logged = self.log(sig, result.params.sensors.current_loop_offset, result.params.sensors.current_loop_gain)
         return {c.channel.name: self._process(logged[c.channel.source], c.channel) for c in self.channels}
+
+    def count_errors(self, c: ChannelData, angle: np.ndarray, phases: int = COUNT_PHASES) -> np.ndarray | None:
+        """The weighted residuals an encoder's counts leave on channel ``c`` of this record, for ``phases``
+        positions of the encoder's zero within a count: float[phases, compared samples].
+
+        ``angle`` is the replay's logged angle at the record's times (:meth:`log`: θ − LSB/2, rad).  The
+        reading with its zero φ into a count is LSB·⌊(θ + φ)/LSB⌋ − φ, so the count error is the difference, through
+        the channel's processing and over its weight; φ = (k + ½)·LSB/phases.  Which φ a bench has is unknown:
+        over these it is the error quantisation makes, a deterministic function of the motion, not white
+        noise of LSB/√12 (on a slowly moving angle it stays in one count, at the slowest and most informative
+        part of a torque–twist cycle).  None for a channel not weighted by its quantisation, or with
+        ``exact_quantisation`` (the replay floors to counts itself).
+        """
+        if self.exact or c.noise_source != "quantisation":
+            return None
+        s = self.bench.sensors
+        bits = s.motor_encoder_bits if c.channel.source == "motor_angle" else s.gimbal_encoder_bits
+        lsb = encoder_lsb(bits)
+        if not lsb > 0.0:
+            return None
+        theta = np.asarray(angle, dtype=float) + 0.5 * lsb
+        out = np.empty((phases, int(c.mask.sum())))
+        for k in range(phases):
+            phi = (k + 0.5) * lsb / phases
+            error = lsb * np.floor((theta + phi) / lsb) - phi - (theta - 0.5 * lsb)
+            out[k] = self._process(error, c.channel)[c.mask] / c.sigma
+        return out
 
     def log(self, signals: dict, loop_offset: float | None = None, loop_gain: float | None = None) -> dict:
         """Simulated signals as the bench's sensors log them, without noise.
