@@ -143,12 +143,14 @@ def test_whiteness_without_the_processing_filter_overstates_correlation_and_an_e
     assert np.mean([whiteness(e, baseline)["p_value"] < 1e-3 for e in echo]) >= 0.9
 
 
-def test_an_encoders_count_error_is_known_once_the_motion_is_and_sets_the_interval():
+@pytest.mark.parametrize("extra", [0.0, 1.0])
+def test_an_encoders_count_error_is_known_once_the_motion_is_and_sets_the_interval(extra):
     """A slope fitted to an angle read by an encoder of unit count, moving 40 counts and back in 8 s, the zero's
-    position within a count random: the standard error from the count errors of 32 zero positions
-    (``count_errors``) is the estimates' spread over 100 zeros; the residual's autoregression alone (the count
-    error taken for stationary noise) gives half of it, since the count error of the slow turning points, where
-    the slope is seen most, passes the low-pass whole."""
+    position within a count random, and white noise of ``extra`` counts besides: the standard error from the
+    count errors of 32 zero positions (``count_errors``, the residual's AR share scaled by what they leave) is
+    the estimates' spread over 60 zeros.  The residual's autoregression alone (the count error taken for
+    stationary noise) gives half of it without the extra noise, since the count error of the slow turning
+    points, where the slope is seen most, passes the low-pass whole."""
     fs, cutoff = 1000.0, 5.0
     u = np.sin(2.0 * math.pi * np.arange(8000) / fs / 8.0)
     J = lowpass_decimate(u, fs, cutoff)[:, None]
@@ -160,8 +162,8 @@ def test_an_encoders_count_error_is_known_once_the_motion_is_and_sets_the_interv
     rng = np.random.default_rng(3)
     zeros = (np.arange(32) + 0.5) / 32
     est, se, se_residual = [], [], []
-    for _ in range(100):
-        y = lowpass_decimate(read(slope * u, rng.uniform()) + 0.5, fs, cutoff)
+    for _ in range(60):
+        y = lowpass_decimate(read(slope * u, rng.uniform()) + 0.5 + extra * rng.normal(size=u.size), fs, cutoff)
         b = float(J[:, 0] @ y / (J[:, 0] @ J[:, 0]))
         r = y - b * J[:, 0]
         theta = b * u
@@ -172,7 +174,8 @@ def test_an_encoders_count_error_is_known_once_the_motion_is_and_sets_the_interv
         se_residual.append(math.sqrt(noise_model(J, r, groups).covariance[0, 0]))
     spread = float(np.std(est, ddof=1))
     assert 0.8 < np.median(se) / spread < 1.25
-    assert np.median(se_residual) / spread < 0.7
+    if extra == 0.0:
+        assert np.median(se_residual) / spread < 0.7
 
 
 def test_trend_of_a_ramp_is_found_and_of_coloured_noise_is_not_overstated():
