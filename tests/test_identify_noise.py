@@ -364,3 +364,41 @@ def test_the_processing_baseline_is_refused_where_the_records_white_noise_cannot
         taken_with += _correlation_model(X, r, base, white_variances=[level]) == "processing"
     assert white >= 0.99 * SEEDS and slow == 0, (white, slow)
     assert taken_without > 0 and taken_with == 0, (taken_without, taken_with)
+
+
+@pytest.mark.parametrize("rate", [1000.0, 300.0])
+def test_the_replays_logged_angle_is_at_the_records_times_and_gives_its_count_errors(tmp_path, rate):
+    """At a record rate the current loop's does not divide (300 Hz of 20 kHz), the replay's signals are
+    interpolated to the record's times: its logged angle, processed, is the compared signal (not the
+    simulation's first samples at its own rate), and the count errors of the 17-bit encoder have the compared
+    samples' shape, their mean square near the processed LSB²/12 over the weight's square."""
+    from identify_helpers import record, truth_params, write_spec
+    from sgcmg.models.sensors import encoder_lsb
+    from sgcmg.sim.records import write_columns
+    from sgcmg.studies.identify.estimation import Problem
+    from sgcmg.studies.identify.model import ExperimentModel
+    from sgcmg.studies.identify.records import load_record
+    from sgcmg.studies.identify.spec import load_spec
+
+    p = truth_params(sensors=False)
+    path = record(tmp_path, "tw.csv", "torque_twist", p, period=4.0, cycles=1)
+    if rate != 1000.0:
+        names = path.read_text().splitlines()[0].split(",")
+        data = np.loadtxt(path, delimiter=",", skiprows=1)
+        t = np.arange(0.0, data[-1, 0], 1.0 / rate)
+        write_columns(path, t, {k: np.interp(t, data[:, 0], data[:, i]) for i, k in enumerate(names) if k != "t"})
+    spec = load_spec(write_spec(tmp_path, [{"kind": "torque_twist", "file": "tw.csv"}]))
+    exp = spec.experiments[0]
+    m = ExperimentModel(exp, load_record(exp, spec.base, tmp_path), spec.base)
+    assert m.interpolate == (rate == 300.0)
+    processed, logged = Problem([m], []).simulate([{}], raw=True)[0][0]
+    (angle,) = [c for c in m.channels if c.channel.source == "motor_angle"]
+    assert logged["motor_angle"].size == m.record.t.size
+    assert np.allclose(m._process(logged["motor_angle"], angle.channel), processed["motor_angle"], rtol=0.0,
+                       atol=1e-12)
+    q = m.count_errors(angle, logged["motor_angle"])
+    assert q.shape == (32, int(angle.mask.sum()))
+    assert m.count_errors([c for c in m.channels if c is not angle][0], logged["motor_angle"]) is None
+    lsb = encoder_lsb(p.sensors.motor_encoder_bits)
+    white = lsb / math.sqrt(12.0) * noise_gain(m.record.fs, m.cutoff) / angle.sigma
+    assert 0.1 < math.sqrt(np.mean(q * q)) / white < 10.0
