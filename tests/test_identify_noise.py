@@ -123,7 +123,7 @@ def _processed(rng, tau: float, fs: float = 1000.0, cutoff: float = 5.0, seconds
 def test_whiteness_of_processed_noise_rejects_at_about_its_level(tau):
     """White or coloured measurement noise through the low-pass and decimation is what an AR describes once the
     processing's own correlation is filtered out: at p < 1e-3 the test rejects at most 2 % of 200 records (the
-    AR's innovations alone, without that filter, reject 3 % of white and 28 % of τ = 2 s records of 16 s)."""
+    AR's innovations alone, without that filter, reject 3 % of white and 24-28 % of τ = 2 s records of 16 s)."""
     rng = np.random.default_rng(11)
     baseline = processing_correlation(1000.0, 5.0)
     p = np.array([whiteness(_processed(rng, tau), baseline)["p_value"] for _ in range(200)])
