@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from identify_helpers import ar1_series
+from identify_helpers import ar1_series, record, truth_params, write_spec
 from sgcmg.analysis import fitting
 from sgcmg.analysis.fitting import (
     ARFit,
@@ -34,6 +34,12 @@ from sgcmg.analysis.fitting import (
     white_noise_level,
     whiteness,
 )
+from sgcmg.models.sensors import encoder_lsb
+from sgcmg.sim.records import write_columns
+from sgcmg.studies.identify.estimation import Problem
+from sgcmg.studies.identify.model import ExperimentModel
+from sgcmg.studies.identify.records import load_record
+from sgcmg.studies.identify.spec import load_spec
 
 #: Seeds of the coverage Monte Carlo: with a 95 % interval the count inside is binomial(400, 0.95),
 #: standard deviation 4.4; the band below is ±3.5 of them (a false failure about once in 2000 runs).
@@ -372,14 +378,6 @@ def test_the_replays_logged_angle_is_at_the_records_times_and_gives_its_count_er
     interpolated to the record's times: its logged angle, processed, is the compared signal (not the
     simulation's first samples at its own rate), and the count errors of the 17-bit encoder have the compared
     samples' shape, their mean square near the processed LSB²/12 over the weight's square."""
-    from identify_helpers import record, truth_params, write_spec
-    from sgcmg.models.sensors import encoder_lsb
-    from sgcmg.sim.records import write_columns
-    from sgcmg.studies.identify.estimation import Problem
-    from sgcmg.studies.identify.model import ExperimentModel
-    from sgcmg.studies.identify.records import load_record
-    from sgcmg.studies.identify.spec import load_spec
-
     p = truth_params(sensors=False)
     path = record(tmp_path, "tw.csv", "torque_twist", p, period=4.0, cycles=1)
     if rate != 1000.0:

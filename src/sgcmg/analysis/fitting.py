@@ -38,8 +38,8 @@ __all__ = ["rate_from_angle", "lowpass_decimate", "decimation_factor", "noise_ga
            "correlation", "LOWPASS_ORDER", "CONFOUNDED_SINE", "UNDETERMINED_SE", "NoiseModel", "noise_model",
            "projected_noise", "noise_choice", "white_explains", "WHITE_TEST_ALPHA",
            "expected_residual_autocovariance", "ARFit", "ar_fit", "ar_model", "sample_autocovariance",
-           "correlated_gram", "toeplitz_apply", "ljung_box", "whiteness", "WHITENESS_LAGS", "residual_trend",
-           "MAX_AR_ORDER", "PROJECTION_ROUNDS", "BASELINE_ORDER"]
+           "correlated_gram", "count_share", "toeplitz_apply", "ljung_box", "whiteness", "WHITENESS_LAGS",
+           "residual_trend", "baseline_ar", "MAX_AR_ORDER", "PROJECTION_ROUNDS", "BASELINE_ORDER"]
 
 #: Order of the Butterworth low-pass run forwards and backwards (zero phase, |H|² = 1/(1 + (f/f_c)^8)).
 LOWPASS_ORDER = 4
@@ -415,6 +415,15 @@ def _yule_walker_rho(a: np.ndarray, n: int) -> np.ndarray:
     return np.asarray(rho)
 
 
+def count_share(J_g: np.ndarray, q: np.ndarray, variance: float) -> tuple[np.ndarray, float, float]:
+    """A group's known share J_gᵀ·E[qqᵀ]·J_g of an encoder's count errors q (float[k, n_g], one row per
+    equally likely position of its zero), their mean square, and the fraction of the group's ``variance``
+    they leave to its correlated noise, max(0, 1 − mean q²/variance)."""
+    G = q @ J_g
+    power = float(np.mean(q * q))
+    return G.T @ G / q.shape[0], power, (max(0.0, 1.0 - power / variance) if variance > 0.0 else 0.0)
+
+
 def correlated_gram(J: np.ndarray, rho: np.ndarray) -> np.ndarray:
     """JᵀRJ for R the Toeplitz correlation matrix ρ_|i−j| (ρ given to lag K, zero beyond), without forming R."""
     J = np.asarray(J, dtype=float)
@@ -543,13 +552,9 @@ def noise_model(J: np.ndarray, residual: np.ndarray, groups: list, level: float 
         entry = {"n": int(n), "leverage": h, "variance": var, "ar_order": int(ar.coefficients.size),
                  "ar": ar.coefficients.tolist(), "lag1": float(ar.rho[1]) if ar.rho.size > 1 else 0.0,
                  "n_eff": n_eff, "correlation": "processing" if ar.processing else "autoregressive"}
-        other = 1.0
-        known = np.zeros((p, p))
+        known, other = np.zeros((p, p)), 1.0
         if q is not None and q.size:
-            G = q @ J[g]
-            known = G.T @ G / q.shape[0]
-            power = float(np.mean(q * q))
-            other = max(0.0, 1.0 - power / var) if var > 0.0 else 0.0
+            known, power, other = count_share(J[g], q, var)
             entry.update({"count_error_variance": power, "other_noise_fraction": other})
         residual_part = np.diag(bread @ (other * part) @ bread)
         meat += known + other * part
@@ -714,6 +719,14 @@ def white_explains(x: np.ndarray, leverage: float, white_variance: float, baseli
 BASELINE_ORDER = 20
 
 
+def baseline_ar(baseline: np.ndarray, n: int) -> np.ndarray:
+    """The AR coefficients of a known ``baseline`` correlation (Levinson–Durbin on it) that :func:`noise_choice`
+    and :func:`whiteness` filter a residual of n samples with: order up to :data:`BASELINE_ORDER` and a fifth of
+    n."""
+    *_, (a, _) = _levinson(baseline, min(baseline.size - 1, BASELINE_ORDER, n // 5))
+    return a
+
+
 def noise_choice(x: np.ndarray, baseline: np.ndarray | None = None) -> tuple[ARFit, bool]:
     """The noise model of a residual: :func:`ar_fit`'s, or the ``baseline`` correlation (the processing's of a
     white measurement noise, no parameter to estimate) where its BIC is the lower; and whether it is the
@@ -729,9 +742,8 @@ def noise_choice(x: np.ndarray, baseline: np.ndarray | None = None) -> tuple[ARF
     n = x.size
     if baseline is None or baseline.size < 2 or n < 10 or not float(x @ x) > 0.0:
         return ar, False
-    order = min(baseline.size - 1, BASELINE_ORDER, n // 5)
-    *_, (a_base, _) = _levinson(baseline, order)
-    skip = max(order, ar.coefficients.size)
+    a_base = baseline_ar(baseline, n)
+    skip = max(a_base.size, ar.coefficients.size)
     g0 = float(x @ x) / n
 
     def bic(coefficients: np.ndarray, estimated: int) -> float:
@@ -814,10 +826,8 @@ def correlated_covariance(J: np.ndarray, residual: np.ndarray, groups: list,
             continue
         other = 1.0
         if q is not None and q.size:
-            G = q @ J[g]
-            meat += G.T @ G / q.shape[0]
-            var = float(r[g] @ r[g]) / r[g].size
-            other = max(0.0, 1.0 - float(np.mean(q * q)) / var) if var > 0.0 else 0.0
+            known, _, other = count_share(J[g], q, float(r[g] @ r[g]) / r[g].size)
+            meat += known
         meat += other * correlated_gram(J[g], noise_choice(r[g], baseline)[0].rho)
     return bread @ meat @ bread
 
@@ -844,7 +854,8 @@ def ljung_box(x: np.ndarray, lags: int, fitted: int = 0) -> tuple[float, float]:
 WHITENESS_LAGS = 10
 
 
-def whiteness(x: np.ndarray, baseline: np.ndarray | None = None, lags: int = WHITENESS_LAGS) -> dict:
+def whiteness(x: np.ndarray, baseline: np.ndarray | None = None, lags: int = WHITENESS_LAGS,
+              ar: ARFit | None = None) -> dict:
     """Whether a residual's correlation is that of an autoregression: the Ljung–Box test of the innovations of
     :func:`ar_fit`'s model, after a ``baseline`` correlation (the processing's of white noise) is filtered out.
 
@@ -853,19 +864,16 @@ def whiteness(x: np.ndarray, baseline: np.ndarray | None = None, lags: int = WHI
     Prewhitened by the baseline's AR form (order up to :data:`BASELINE_ORDER`, the one :func:`noise_choice`
     filters with), processed white noise is white and processed coloured noise is the aliased noise itself,
     which a low-order AR describes.  Returns ``{"statistic", "lags", "p_value", "ar_order", "lag1" (the
-    residual's AR model's lag-1 autocorrelation), "prewhitened"}``.
+    residual's AR model's lag-1 autocorrelation), "prewhitened"}``; ``ar``, the residual's :func:`ar_fit`
+    where the caller has it.
     """
     x = np.asarray(x, dtype=float)
-    ar = ar_fit(x)
+    ar = ar_fit(x) if ar is None else ar
     lag1 = float(ar.rho[1]) if ar.rho.size > 1 else 0.0
-    y, prewhitened = x, False
+    y, ar_y, prewhitened = x, ar, False
     if baseline is not None and baseline.size > 1 and x.size >= 10:
-        order = min(baseline.size - 1, BASELINE_ORDER, x.size // 5)
-        *_, (a_base, _) = _levinson(baseline, order)
-        y, prewhitened = signal.lfilter(np.concatenate([[1.0], -a_base]), [1.0], x)[order:], True
-        ar_y = ar_fit(y)
-    else:
-        ar_y = ar
+        y = ARFit(baseline_ar(baseline, x.size), baseline, 1.0).innovations(x)
+        ar_y, prewhitened = ar_fit(y), True
     order = int(ar_y.coefficients.size)
     lags = max(order + 1, min(lags, y.size // 5))
     q, p = ljung_box(ar_y.innovations(y), lags, fitted=order)

@@ -34,6 +34,7 @@ import numpy as np
 from scipy import stats
 
 from ...analysis.fitting import (
+    WHITENESS_LAGS,
     ar_fit,
     lowpass_decimate,
     processing_correlation,
@@ -56,7 +57,7 @@ GAIN_TOLERANCE = 0.02
 #: The motor slides where its speed is at least this many of its friction's zero-speed bands.
 SLIDING_BANDS = 10.0
 #: Lags of the Ljung–Box test (fewer for a short record: at most a fifth of its samples).
-LJUNG_BOX_LAGS = 10
+LJUNG_BOX_LAGS = WHITENESS_LAGS
 
 
 def _baseline(m, c) -> np.ndarray | None:
@@ -76,7 +77,7 @@ def _channel(m, c, r_weighted: np.ndarray) -> tuple[dict, list[str]]:
     warnings = []
     ar = ar_fit(e)
     baseline = _baseline(m, c)
-    white = whiteness(e, baseline, LJUNG_BOX_LAGS)
+    white = whiteness(e, baseline, LJUNG_BOX_LAGS, ar)
     white["passed"] = white["p_value"] >= ALPHA
     lag1 = white["lag1"]
     white_lag1 = float(baseline[1]) if baseline is not None and baseline.size > 1 else 0.0

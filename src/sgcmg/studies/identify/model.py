@@ -205,9 +205,7 @@ class ExperimentModel:
         if ch.source in exp.noise:
             sigma, source = exp.noise[ch.source], "stated"
         elif ch.source in ("motor_angle", "gimbal_angle"):
-            bits = (self.bench.sensors.motor_encoder_bits if ch.source == "motor_angle"
-                    else self.bench.sensors.gimbal_encoder_bits)
-            sigma, source = encoder_lsb(bits) / math.sqrt(12.0), "quantisation"
+            sigma, source = self.lsb(ch.source) / math.sqrt(12.0), "quantisation"
         else:
             sigma, source = white_noise_level(raw), "estimated from the record"
         gain = noise_gain(fs, self.cutoff, differentiate=ch.rate)
@@ -244,6 +242,11 @@ class ExperimentModel:
         logged = self.log(sig, result.params.sensors.current_loop_offset, result.params.sensors.current_loop_gain)
         return {c.channel.name: self._process(logged[c.channel.source], c.channel) for c in self.channels}
 
+    def lsb(self, angle: str) -> float:
+        """One count of the bench's encoder of ``angle`` ('motor_angle' or 'gimbal_angle'), rad (0: ideal)."""
+        s = self.bench.sensors
+        return encoder_lsb(s.motor_encoder_bits if angle == "motor_angle" else s.gimbal_encoder_bits)
+
     def count_errors(self, c: ChannelData, angle: np.ndarray, phases: int = COUNT_PHASES) -> np.ndarray | None:
         """The weighted residuals an encoder's counts leave on channel ``c`` of this record, for ``phases``
         positions of the encoder's zero within a count: float[phases, compared samples].
@@ -258,9 +261,7 @@ class ExperimentModel:
         """
         if self.exact or c.noise_source != "quantisation":
             return None
-        s = self.bench.sensors
-        bits = s.motor_encoder_bits if c.channel.source == "motor_angle" else s.gimbal_encoder_bits
-        lsb = encoder_lsb(bits)
+        lsb = self.lsb(c.channel.source)
         if not lsb > 0.0:
             return None
         theta = np.asarray(angle, dtype=float) + 0.5 * lsb
@@ -288,9 +289,9 @@ class ExperimentModel:
             out = bench_record(signals, self.bench, noise=False)
         else:
             out = dict(signals)
-            for name, bits in (("motor_angle", s.motor_encoder_bits), ("gimbal_angle", s.gimbal_encoder_bits)):
+            for name in ("motor_angle", "gimbal_angle"):
                 if name in out:
-                    out[name] = np.asarray(out[name], dtype=float) - 0.5 * encoder_lsb(bits)
+                    out[name] = np.asarray(out[name], dtype=float) - 0.5 * self.lsb(name)
         if "i_q" in signals and (offset != 0.0 or gain != 1.0):
             out["i_q"] = gain * np.asarray(signals["i_q"], dtype=float) + offset
         return out
