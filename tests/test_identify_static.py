@@ -15,6 +15,7 @@ import pytest
 
 from sgcmg import ParameterError
 from sgcmg.models.harmonic_drive import dahl_hysteresis_after, dahl_hysteresis_path, three_slope_torque
+from sgcmg.sim.records import read_columns, write_columns
 from sgcmg.studies.identify import identify_file, load_spec
 from sgcmg.studies.identify.static import LAWS, fit_law, load_static_record, play, turned
 from static_records import DAHL, SEED, THREE_SLOPE, write_identification, write_static_record
@@ -223,11 +224,23 @@ def test_nan_and_empty_values_refused(tmp_path):
         identify_file(_record(tmp_path, rows))
 
 
-def test_long_gap_refused_even_with_resample(tmp_path):
-    rows = _good_rows()
-    rows = rows[:100] + rows[150:]
-    with pytest.raises(ParameterError, match=r"line 102: a gap of 0.51 s .*split the record"):
-        identify_file(_record(tmp_path, rows, resample=True))
+def test_a_gap_in_the_log_is_left_out_of_the_fit(tmp_path):
+    """A log that stops for 0.4 s while the torque rises from −16 to 45 N·m: resampling draws a chord across
+    the gap, 199 samples that nobody measured and that cut the corner at T1 = 20 N·m by up to 6 N·m.  They
+    are left out and counted, and the three-slope law fits the rest to its noise (0.2 N·m) and values."""
+    path = tmp_path / "three_slope.csv"
+    write_static_record(path, "three_slope", THREE_SLOPE)
+    cols = read_columns(path)
+    keep = (cols.data["t"] < 0.9) | (cols.data["t"] > 1.3)
+    write_columns(path, cols.data["t"][keep], {k: v[keep] for k, v in cols.data.items() if k != "t"})
+    lines = []
+    result = identify_file(write_identification(tmp_path / "gap.toml", "three_slope.csv"), say=lines.append)
+    rec = result.to_json()["records"]["three_slope.csv"]
+    assert rec["left_out_in_gaps"] == rec["resample"]["left_out_in_gaps"] == pytest.approx(199, abs=2)
+    assert len(rec["resample"]["gaps"]) == 1 and rec["resample"]["gaps"][0][0] == pytest.approx(0.9, abs=4e-3)
+    assert any("inside gaps of the log" in line for line in lines)
+    assert result.model_comparison["three_slope"]["residual_rms"] == pytest.approx(0.2, rel=0.25)
+    _assert_recovered(result, "three_slope", THREE_SLOPE)
 
 
 def test_twist_in_degrees_refused(tmp_path):

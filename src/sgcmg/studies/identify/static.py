@@ -10,8 +10,9 @@ output; the mesh friction then counts as torque).
 
 1. The record is read and checked (:func:`load_static_record`): times
    strictly increasing and uniform within 1 % (or ``resample = true``: linear
-   interpolation onto a uniform grid at the median step, refused across a gap
-   of more than :data:`MAX_GAP_STEPS` steps), a value in every row of the
+   interpolation onto a uniform grid at the median step; the grid's samples
+   inside a gap of more than :data:`MAX_GAP_STEPS` steps are interpolated,
+   not measured, and left out of the fit), a value in every row of the
    columns used, units plausible against the prior (an angle in degrees, a
    current in mA, a torque in N·mm), and the torque rising with the twist.
 2. The branch of each sample (loading +1, unloading −1) is the direction in
@@ -54,7 +55,8 @@ from .spec import ExperimentSpec, IdentifySpec
 __all__ = ["Law", "LAWS", "StaticRecord", "StaticResult", "load_static_record", "play", "fit_law",
            "identify_static", "MAX_GAP_STEPS", "DEGREE_RATIO", "BRANCH_NOISE_FACTOR"]
 
-#: With ``resample = true``, a step in ``t`` longer than this many median steps is a gap too long to interpolate.
+#: With ``resample = true``, a step in ``t`` longer than this many median steps is a gap: the grid's samples inside
+#: it are left out of the fit (a line across it is no measurement).
 MAX_GAP_STEPS = 10.0
 #: A twist this many times larger than the largest torque over the prior's K1 (plus 10 arcmin of lost motion)
 #: is taken for a twist in degrees (57.3 times too large).
@@ -255,22 +257,25 @@ def _need(cols, name: str, path: Path, lines, why: str) -> np.ndarray:
     return v
 
 
-def _resample(t: np.ndarray, data: dict, fs: float, path: Path, lines) -> tuple[np.ndarray, dict, dict]:
+def _resample(t: np.ndarray, data: dict, fs: float) -> tuple[np.ndarray, dict, np.ndarray, dict]:
+    """The columns interpolated linearly onto a uniform grid at the median step 1/fs; returns (grid, columns,
+    whether each grid sample lies inside a gap of more than :data:`MAX_GAP_STEPS` steps, the note)."""
     dt = 1.0 / fs
     step = np.diff(t)
-    big = np.flatnonzero(step > MAX_GAP_STEPS * dt)
-    if big.size:
-        k = int(big[0])
-        raise ParameterError(f"{path}: line {lines[k + 1]}: a gap of {step[k]:.6g} s ({step[k] / dt:.3g} steps of "
-                             f"{dt:.6g} s) after the previous row; resample = true interpolates over at most "
-                             f"{MAX_GAP_STEPS:g} steps: split the record at the gap")
     grid = t[0] + np.arange(int(math.floor((t[-1] - t[0]) * fs + 1e-9)) + 1) * dt
     out = {n: np.interp(grid, t, v) for n, v in data.items()}
+    right = np.clip(np.searchsorted(t, grid, side="right"), 1, t.size - 1)
+    in_gap = (step[right - 1] > MAX_GAP_STEPS * dt) & (grid > t[right - 1]) & (grid < t[right])
+    gaps = np.flatnonzero(step > MAX_GAP_STEPS * dt)
     note = {"step_s": dt, "samples": int(grid.size), "rows": int(t.size), "start_s": float(t[0]),
             "end_s": float(grid[-1]), "largest_step_s": float(step.max()), "smallest_step_s": float(step.min()),
+            "gaps": [[float(t[k]), float(t[k + 1])] for k in gaps], "left_out_in_gaps": int(in_gap.sum()),
             "note": f"t not uniform: resampled by linear interpolation onto a uniform grid of step {dt:.6g} s "
-                    f"(the median step), {grid.size} samples from {t.size} rows"}
-    return grid, out, note
+                    f"(the median step), {grid.size} samples from {t.size} rows"
+                    + (f"; {gaps.size} gap(s) longer than {MAX_GAP_STEPS:g} steps (the first from t = "
+                       f"{t[gaps[0]]:.6g} s to {t[gaps[0] + 1]:.6g} s): their {int(in_gap.sum())} interpolated "
+                       f"samples left out of the fit" if gaps.size else "")}
+    return grid, out, in_gap, note
 
 
 def load_static_record(exp: ExperimentSpec, p: Params) -> StaticRecord:
@@ -305,9 +310,9 @@ def load_static_record(exp: ExperimentSpec, p: Params) -> StaticRecord:
     data = {n: _need(cols, n, path, lines, "the twist and the torque") for n in (*names, torque_col)}
     raw = _twist_torque(data, d, source)
     tw_noise, tq_noise = _noise_sigma(t, raw[0]), _noise_sigma(t, raw[1])
-    resample = None
+    resample, in_gap = None, np.zeros(t.size, dtype=bool)
     if jitter:
-        t, data, resample = _resample(t, data, fs, path, lines)
+        t, data, in_gap, resample = _resample(t, data, fs)
         lines = None
     twist, torque = _twist_torque(data, d, source)
     if source == "sensor":
@@ -346,7 +351,7 @@ def load_static_record(exp: ExperimentSpec, p: Params) -> StaticRecord:
     b_tq = max(BRANCH_NOISE_FACTOR * tq_noise, 1e-4 * float(np.ptp(torque)))
     _, branch = play(twist, b_tw)
     t_dir = turned(play(torque, b_tq)[1], torque)
-    used = (branch == t_dir) & (branch != 0.0)
+    used = (branch == t_dir) & (branch != 0.0) & ~in_gap
     smooth = savgol_filter(twist, SMOOTH_SAMPLES, 2) if twist.size > SMOOTH_SAMPLES else twist
     steps = np.diff(smooth, prepend=smooth[0])
     for s, name in ((1.0, "loading (twist rising)"), (-1.0, "unloading (twist falling)")):
@@ -355,7 +360,7 @@ def load_static_record(exp: ExperimentSpec, p: Params) -> StaticRecord:
                                  f"record needs the torque cycled up and down (both branches)")
     info = {"torque_source": {"source": source, "column": torque_col}, "twist_from": names,
             "samples": int(t.size), "samples_used": int(used.sum()),
-            "left_out_reversals": int((~used).sum()),
+            "left_out_reversals": int((~used & ~in_gap).sum()), "left_out_in_gaps": int(in_gap.sum()),
             "branch": {"twist_half_width_rad": b_tw, "torque_half_width_n_m": b_tq,
                        "twist_noise_rad": tw_noise, "torque_noise_n_m": tq_noise,
                        "rule": "the branch is the direction the twist last moved by more than the half-width; "
@@ -639,7 +644,9 @@ def identify_static(spec: IdentifySpec, models_params: list, *, say=None) -> Sta
             say(f"{rec.label}: torque from the motor current, T = K_t·i_q·N with K_t = "
                 f"{ts['torque_constant_n_m_per_a']:.6g} N·m/A and N = {ts['ratio']:.6g} of the prior")
         say(f"{rec.label}: {rec.info['samples_used']} of {rec.info['samples']} samples fitted "
-            f"({rec.info['left_out_reversals']} in load reversals left out)")
+            f"({rec.info['left_out_reversals']} in load reversals left out"
+            + (f", {rec.info['left_out_in_gaps']} inside gaps of the log" if rec.info["left_out_in_gaps"] else "")
+            + ")")
     offsets = {e.label: e.offsets for e in spec.experiments}
     law = spec.base.harmonic_drive.compliance_model
     names = list(LAWS) if spec.compare_laws else [law]
