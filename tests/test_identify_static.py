@@ -202,15 +202,30 @@ def test_non_uniform_time_refused_without_resample(tmp_path):
         identify_file(path)
 
 
-@pytest.mark.parametrize("bad, match", [
-    ("0.39", r"line 43: t = 0.39 s is not after"),             # backward
-    ("0.40", r"line 43: t = 0.4 s is not after"),              # repeated (line 42 holds t = 0.40)
-])
-def test_backward_or_repeated_time_refused(tmp_path, bad, match):
+def test_backward_time_refused(tmp_path):
     rows = _good_rows()
-    rows[41] = bad + "," + rows[41].split(",", 1)[1]
-    with pytest.raises(ParameterError, match=match):
+    rows[41] = "0.39," + rows[41].split(",", 1)[1]
+    with pytest.raises(ParameterError, match=r"line 43: t = 0.39 s is not after"):
         identify_file(_record(tmp_path, rows))
+
+
+def test_repeated_times_merged_with_resample_and_refused_without(tmp_path):
+    """A timestamp coarser than the sampling: rows 0.40 and 0.41 both stamped 0.40 (lines 42 and 43).  With
+    resample = true they are merged into their mean and the record resampled, the note naming the line;
+    without it the line and the option are named."""
+    rows = _good_rows()
+    rows[41] = "0.40," + rows[41].split(",", 1)[1]
+    with pytest.raises(ParameterError, match=r"line 43: t repeats the previous row's time; set resample = true"):
+        identify_file(_record(tmp_path, rows, resample=False))
+    spec = load_spec(_record(tmp_path, rows))
+    rec = load_static_record(spec.experiments[0], spec.base)
+    note = rec.info["resample"]
+    assert note["merged_rows"] == 1 and note["first_repeat_line"] == 43 and "line 43" in note["note"]
+    assert rec.t.size == 400 and np.allclose(np.diff(rec.t), 1e-2)
+    # t = 0.40 holds the mean of the two rows; t = 0.41 lies halfway between it and t = 0.42
+    tw = [float(r.split(",")[1]) for r in rows]
+    assert rec.twist[40] == pytest.approx(0.5 * (tw[40] + tw[41]), rel=1e-9)
+    assert rec.twist[41] == pytest.approx(0.5 * (rec.twist[40] + tw[42]), rel=1e-9)
 
 
 def test_nan_and_empty_values_refused(tmp_path):

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -278,6 +278,19 @@ def _resample(t: np.ndarray, data: dict, fs: float) -> tuple[np.ndarray, dict, n
     return grid, out, in_gap, note
 
 
+def _merge_repeated(cols):
+    """Rows logged at one time (a timestamp coarser than the sampling) merged into their mean, where the times
+    never go back; returns (the columns, how many rows were merged away, the file line of the first repeat)."""
+    step = np.diff(cols.data["t"])
+    if not np.any(step == 0.0) or np.any(step < 0.0) or np.any(np.isnan(step)):
+        return cols, 0, None
+    start = np.flatnonzero(np.r_[True, step != 0.0])
+    counts = np.diff(np.r_[start, step.size + 1])
+    data = {n: np.add.reduceat(v, start) / counts for n, v in cols.data.items()}
+    first = int(cols.lines[int(np.flatnonzero(step == 0.0)[0]) + 1])
+    return replace(cols, data=data, lines=cols.lines[start]), int(step.size + 1 - start.size), first
+
+
 def load_static_record(exp: ExperimentSpec, p: Params) -> StaticRecord:
     """Read and check a static torque–twist record against the prior ``p`` (with the experiment's ``set``).
 
@@ -287,7 +300,10 @@ def load_static_record(exp: ExperimentSpec, p: Params) -> StaticRecord:
         One line naming the file, the line or the column, and what is allowed.
     """
     path = Path(exp.file)
-    cols = read_columns(path)
+    cols, merged, first_repeat = _merge_repeated(read_columns(path))
+    if merged and not exp.resample:
+        raise ParameterError(f"{path}: line {first_repeat}: t repeats the previous row's time; set resample = true "
+                             f"in the experiment to merge rows logged at one time into their mean")
     t, fs, jitter = check_time(cols, path, exp.resample)
     lines = np.asarray(cols.lines)
     d = p.derived()
@@ -314,6 +330,11 @@ def load_static_record(exp: ExperimentSpec, p: Params) -> StaticRecord:
     if jitter:
         t, data, in_gap, resample = _resample(t, data, fs)
         lines = None
+    if merged:
+        resample = resample or {"note": "t uniform after the merge: not resampled"}
+        resample.update(merged_rows=merged, first_repeat_line=first_repeat)
+        resample["note"] += (f"; {merged} row(s) logged at the time of the row before (the first at line "
+                             f"{first_repeat}) merged into the mean of their time's rows")
     twist, torque = _twist_torque(data, d, source)
     if source == "sensor":
         current, per_amp = None, 1.0
