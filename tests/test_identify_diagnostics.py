@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from identify_helpers import NOISE, TRUTH, add_to_column, ar1_series, record, truth_params, write_spec
+from identify_helpers import NOISE, OTHER_NUMERICS, TRUTH, add_to_column, ar1_series, record, truth_params, write_spec
 from sgcmg.cli import main
 from sgcmg.params import with_overrides
 from sgcmg.studies.identify import identify_file
@@ -112,6 +112,43 @@ def test_a_wrong_torque_constant_is_named_and_considering_it_covers_the_truth(tm
     parts = k1["uncertainty_parts"]
     assert parts["consider: motor.flux_linkage"] > 0.9 * k1["std_error_total"]
     assert res.to_json()["consider"] == {"motor.flux_linkage": pytest.approx(0.0025)}
+
+
+def test_a_record_of_other_sign_bands_is_fitted_again_without_the_motors_standstills(tmp_path, capsys):
+    """A 16 s record made with other zero-speed bands (N·twist_rate_band/motor_speed_band 1.8 against the
+    replay's 1.2) differs from the replay only while the motor stands at a load reversal, where the law
+    leaves the torque's split between the hysteresis branch and the mesh friction to that ratio.  Fitted
+    over them (standstill = 'fit') the torque residual there is far above the rest's, a warning names the
+    option, and K_st misses by more than 3 statistical standard errors; by default ('auto') that check
+    sends the fit round again without those samples: K1 and K_st within 3 standard errors, the residual
+    its noise, no warning.  A record of the replay's own bands is fitted once, over every sample.
+    Measured: fitted over them, residual 237 times the noise, z = −4.1 (K1) and −4.4 (K_st); again
+    without 78 of 200 compared samples, 1.16 times the noise, z = +1.15 and −1.09."""
+    def z(res, key):
+        v = res.parameters[key]
+        return (v["estimate"] - TWIST[key]) / v["std_error"]
+
+    def torque(res, name):
+        return res.diagnostics["records"][f"{name}.csv"]["channels"]["flexspline_torque"]["noise"]["ratio"]
+
+    kept = identify_file(_twist(tmp_path, "kept", extra=OTHER_NUMERICS, period=8.0, cycles=2,
+                                options={"standstill": "fit"}))
+    still = kept.diagnostics["records"]["kept.csv"]["standstill"]
+    assert not still["left_out"] and not still["passed"] and still["residual_ratio"] > 100.0
+    assert any("kept.csv" in w and "options.standstill" in w for w in kept.diagnostics["warnings"])
+    assert torque(kept, "kept") > 3.0 and abs(z(kept, "harmonic_drive.hysteresis_coeff")) > 3.0
+    lines = []
+    out = identify_file(_twist(tmp_path, "out", extra=OTHER_NUMERICS, period=8.0, cycles=2), say=lines.append)
+    still = out.diagnostics["records"]["out.csv"]["standstill"]
+    assert still["left_out"] and still["first_fit_residual_ratio"] > 100.0
+    assert 0.2 < still["samples"] / still["compared"] < 0.45, still
+    assert any("fitting again without those samples" in line for line in lines)
+    assert not any(line.startswith("warning:") and "standstill" in line for line in lines)
+    assert abs(z(out, K1)) < 3.0 and abs(z(out, "harmonic_drive.hysteresis_coeff")) < 3.0
+    assert torque(out, "out") < 1.5 and out.diagnostics["passed"], out.diagnostics["warnings"]
+    own = identify_file(_twist(tmp_path, "own", period=8.0, cycles=2))
+    still = own.diagnostics["records"]["own.csv"]["standstill"]
+    assert not still["left_out"] and still["passed"] and "first_fit_residual_ratio" not in still
 
 
 def _ar1_noise(n, phi, sigma, seed):

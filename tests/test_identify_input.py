@@ -198,13 +198,16 @@ def test_unknown_and_zero_columns_are_left_out(tmp_path):
 @pytest.mark.parametrize("option, value, need", [("max_evaluations", "inf", "a whole number > 0"),
                                                  ("max_evaluations", "2.5", "a whole number > 0"),
                                                  ("model_error", "inf", "a finite number >= 0"),
-                                                 ("jacobian_step", "nan", "a finite number > 0")])
+                                                 ("jacobian_step", "nan", "a finite number > 0"),
+                                                 ("standstill", '"skip"', "one of 'auto', 'leave_out', 'fit'"),
+                                                 ("standstill", "true", "one of 'auto', 'leave_out', 'fit'")])
 def test_options_must_be_finite(tmp_path, capsys, option, value, need):
     spec = _case(tmp_path)
     lines = spec.read_text().splitlines()
     spec.write_text("\n".join([lines[0], "[options]", f"{option} = {value}", *lines[1:]]) + "\n")
     msg = _run_bad(spec, tmp_path, capsys)
-    assert f"[options] '{option}' = {value}: expected {need}" in msg
+    shown = {'"skip"': "'skip'", "true": "True"}.get(value, value)
+    assert f"[options] '{option}' = {shown}: expected {need}" in msg
 
 
 def test_a_resampled_record_names_the_file_line_of_an_empty_input(tmp_path, capsys):

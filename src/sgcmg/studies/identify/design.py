@@ -151,7 +151,8 @@ def plan_information(spec: IdentifySpec, *, say: Callable[[str], None] | None = 
             planned = dataclasses.replace(exp, file=path)
             models.append(ExperimentModel(planned, load_record(planned, p_bench, Path(tmp)), spec.base,
                                           exact_quantisation=spec.options["exact_quantisation"],
-                                          model_error=spec.options["model_error"]))
+                                          model_error=spec.options["model_error"],
+                                          leave_out_standstill=spec.options["standstill"] == "leave_out"))
         keys = candidate_keys(spec, models)
         names = [k.key for k in keys]
         problem = Problem(models, keys, threads, step=spec.options["jacobian_step"])

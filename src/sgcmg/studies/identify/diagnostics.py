@@ -42,9 +42,15 @@ from ...analysis.fitting import (
     residual_trend,
     whiteness,
 )
+from .model import STUCK_FRACTION, STUCK_REACH_CUTOFFS
 
-__all__ = ["residual_diagnostics", "torque_gain", "ALPHA", "NOISE_RATIO", "GAIN_TOLERANCE", "LJUNG_BOX_LAGS",
-           "SLIDING_BANDS"]
+__all__ = ["residual_diagnostics", "standstill_check", "torque_gain", "ALPHA", "NOISE_RATIO", "GAIN_TOLERANCE",
+           "LJUNG_BOX_LAGS", "SLIDING_BANDS", "STANDSTILL_RATIO"]
+
+#: Mean square of a torque–twist record's torque residual near the motor's standstills, over that elsewhere,
+#: above which the stuck state is taken to differ from the replay's (a record the replay reproduces gives about
+#: 1; another implementation's zero-speed bands 10³-10⁵ on the default record).
+STANDSTILL_RATIO = 4.0
 
 #: Significance level of every diagnostic: with a few signals per record, a false warning on a record that
 #: matches its model about once in a few hundred fits.
@@ -169,6 +175,32 @@ def torque_gain(m) -> dict | None:
             "passed": not (abs(gain - 1.0) > GAIN_TOLERANCE and pval < ALPHA)}
 
 
+def standstill_check(m, residual: np.ndarray) -> dict | None:
+    """Where record m's motor stands (:attr:`ExperimentModel.standstill`): how many compared samples, whether
+    they are left out, and if not the mean square of the torque residual there over that elsewhere
+    (``residual_ratio``; ``passed`` at most :data:`STANDSTILL_RATIO`).  ``residual`` is m's weighted
+    residual in :meth:`ExperimentModel.residuals` order.  None for a record without standstills."""
+    if m.standstill is None or not m.standstill.any():
+        return None
+    out = {"samples": int(m.standstill.sum()), "compared": int(m.standstill.size), "left_out": m.standstill_left_out,
+           "rule": f"compared samples within {STUCK_REACH_CUTOFFS:g} cutoff periods of a low-passed motor speed "
+                   f"below {STUCK_FRACTION:g} of its median (options.standstill)"}
+    if m.standstill_left_out:
+        return out
+    still, moving = [], []
+    for c, sl in m.channel_slices():
+        if c.channel.source == "flexspline_torque":
+            flag = m.standstill[:c.record.size][c.mask]
+            still.append(residual[sl][flag])
+            moving.append(residual[sl][~flag])
+    a = np.concatenate(still) if still else np.zeros(0)
+    b = np.concatenate(moving) if moving else np.zeros(0)
+    if a.size and b.size and np.any(b):
+        out["residual_ratio"] = float(np.mean(a * a) / np.mean(b * b))
+        out["passed"] = out["residual_ratio"] <= STANDSTILL_RATIO
+    return out
+
+
 def residual_diagnostics(models: list, residual: np.ndarray) -> tuple[dict, list[str]]:
     """The diagnostics of every fitted record (see the module) from the weighted residuals at the optimum.
 
@@ -195,6 +227,16 @@ def residual_diagnostics(models: list, residual: np.ndarray) -> tuple[dict, list
             entry["channels"][c.channel.name], w = _channel(m, c, seg)
             warnings += w
         first += m.size
+        still = standstill_check(m, residual[first - m.size:first])
+        if still is not None:
+            entry["standstill"] = still
+            if still.get("passed") is False:
+                warnings.append(
+                    f"record {m.label}, signal flexspline_torque: the residual near the motor's standstills is "
+                    f"{math.sqrt(still['residual_ratio']):.3g} times its RMS elsewhere: likely the stuck state, "
+                    f"where the law leaves the torque's split between the hysteresis branch and the mesh "
+                    f"friction to the zero-speed bands of another implementation; options.standstill = "
+                    f"'leave_out' (or 'auto') fits without those samples")
         gain = torque_gain(m)
         if gain is not None:
             entry["consistency"]["torque_gain"] = gain

@@ -103,15 +103,41 @@ def identify_spec(spec: IdentifySpec, *, say: Callable[[str], None] | None = Non
     t_start = time.perf_counter()
     if spec.experiments and all(e.static for e in spec.experiments):
         return identify_static(spec, [bench_params(spec.base, e) for e in spec.experiments], say=say)
+    mode = spec.options["standstill"]
     with tempfile.TemporaryDirectory(prefix="sgcmg-identify-") as tmp:
-        models = []
-        for exp in spec.experiments:
-            p_exp = bench_params(spec.base, exp)
+        records = [(exp, load_record(exp, bench_params(spec.base, exp), Path(tmp))) for exp in spec.experiments]
+
+        def build(leave_out: set) -> list:
             # Each signal weighted by its noise, or by its residual where the model matches it less well:
             # the model error is a term of the total intervals, not a floor under the weights.
-            models.append(ExperimentModel(exp, load_record(exp, p_exp, Path(tmp)), spec.base,
-                                          exact_quantisation=spec.options["exact_quantisation"]))
-        return _identify(spec, models, say, threads, t_start)
+            models = [ExperimentModel(exp, rec, spec.base, exact_quantisation=spec.options["exact_quantisation"],
+                                      leave_out_standstill=mode == "leave_out" or exp.label in leave_out)
+                      for exp, rec in records]
+            for m in models:
+                if m.standstill_left_out:
+                    say(f"{m.label}: {int(m.standstill.sum())} of {m.standstill.size} compared samples near a "
+                        f"standstill of the motor left out (where the law leaves the torque's split to the "
+                        f"zero-speed bands; options.standstill)")
+            return models
+
+        if mode != "auto":
+            return _identify(spec, build(set()), say, threads, t_start)
+        held: list = []
+        result = _identify(spec, build(set()), lambda text: held.append(text) if text.startswith("warning:")
+                           else say(text), threads, t_start)
+        ratios = {label: e["standstill"]["residual_ratio"] for label, e in result.diagnostics["records"].items()
+                  if e.get("standstill", {}).get("passed") is False}
+        if not ratios:
+            for line in held:
+                say(line)
+            return result
+        for label, ratio in ratios.items():
+            say(f"{label}: the torque residual near the motor's standstills is {math.sqrt(ratio):.3g} times its RMS "
+                f"elsewhere (the stuck state differs from the replay's); fitting again without those samples")
+        result = _identify(spec, build(set(ratios)), say, threads, t_start)
+        for label, ratio in ratios.items():
+            result.diagnostics["records"][label]["standstill"]["first_fit_residual_ratio"] = ratio
+        return result
 
 
 def _identify(spec: IdentifySpec, models: list, say, threads, t_start) -> IdentificationResult:

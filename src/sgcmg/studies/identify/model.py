@@ -30,12 +30,20 @@ from .kinds import CHANNELS, Channel
 from .records import Record
 from .spec import ExperimentSpec
 
-__all__ = ["ChannelData", "ExperimentModel", "bench_params", "offset_key", "COUNT_PHASES"]
+__all__ = ["ChannelData", "ExperimentModel", "bench_params", "offset_key", "COUNT_PHASES", "STUCK_FRACTION",
+           "STUCK_REACH_CUTOFFS"]
 
 #: Positions of an encoder's zero within a count over which :meth:`ExperimentModel.count_errors` takes the
 #: quantisation's error (evenly spaced): on a 40-count cycle through a torque–twist record's processing, the
 #: standard error it gives is within 1.5 % of that of 64 positions and of 128.
 COUNT_PHASES = 32
+
+#: A locked-gimbal torque–twist record's motor stands where its low-passed speed is below this fraction of
+#: the record's median speed.
+STUCK_FRACTION = 0.1
+#: Periods of the cutoff by which a standstill is widened: the low-pass's reach (1.4 % of its impulse
+#: response lies beyond 1.5 periods).
+STUCK_REACH_CUTOFFS = 1.5
 
 #: Least weight floor of a compared signal, as a fraction of its processed record's RMS, whatever
 #: ``model_error`` says: the weight of a signal stated (or quantised) as noise-free stays finite.
@@ -114,7 +122,7 @@ class ExperimentModel:
     """
 
     def __init__(self, exp: ExperimentSpec, record: Record, base: Params, exact_quantisation: bool = False,
-                 model_error: float = 0.0):
+                 model_error: float = 0.0, leave_out_standstill: bool = False):
         self.exp = exp
         #: Fraction of each compared signal's RMS below which its weight does not go (the part no replay
         #: reproduces, however small the sensor noise).
@@ -159,6 +167,11 @@ class ExperimentModel:
         except ParameterError as exc:
             raise ParameterError(f"{exp.where}: {exc}") from None
         self.cutoff = min(exp.cutoff_hz, 0.45 * fs)
+        #: Compared samples near a standstill of the motor (None: not a locked-gimbal torque–twist record).
+        self.standstill = self._standstill()
+        #: Whether they are left out of every channel.
+        self.standstill_left_out = bool(leave_out_standstill and self.standstill is not None
+                                        and self.standstill.any())
         self.channels = self._channels()
         #: Simulated signals the replay keeps: the compared ones, and the gimbal angle a holdout is judged on.
         self.signals = sorted({c.channel.source for c in self.channels} | {"gimbal_angle"})
@@ -181,6 +194,39 @@ class ExperimentModel:
             out.append(self._channel(ch))
         return out
 
+    def _standstill(self) -> np.ndarray | None:
+        """Which compared samples of a locked-gimbal torque–twist record lie near a standstill of its motor
+        (None for other records).
+
+        While the motor stands at a load reversal, the compliance law's hysteresis branch and the mesh
+        friction both follow the sign of the one motor speed (the gimbal held), so how the torque is shared
+        between them is left to the ratio of the two signs' zero-speed bands, N·twist_rate_band /
+        motor_speed_band: records of other numerics differ from the replay there and nowhere else.  A
+        standstill: the record's low-passed motor speed below :data:`STUCK_FRACTION` of its median, widened
+        by :data:`STUCK_REACH_CUTOFFS` periods of the cutoff, the reach of the low-pass.
+        """
+        rec = self.record
+        if self.kind.name != "torque_twist" or not self.exp.locked_gimbal:
+            return None
+        if rec.has("motor_angle"):
+            angle = rec.columns["motor_angle"]
+        elif rec.has("twist"):
+            angle = rec.columns["twist"]
+        else:
+            return None
+        ok = np.isfinite(angle)
+        if ok.sum() < 3:
+            return None
+        angle = angle if ok.all() else np.interp(rec.t, rec.t[ok], angle[ok])
+        q = decimation_factor(rec.fs, self.cutoff) if self.cutoff < 0.45 * rec.fs else 1
+        speed = np.abs(np.gradient(lowpass_decimate(angle, rec.fs, self.cutoff)))
+        slow = speed < STUCK_FRACTION * np.median(speed)
+        reach = int(math.ceil(STUCK_REACH_CUTOFFS * rec.fs / (self.cutoff * q)))
+        near = np.zeros(slow.size, dtype=bool)
+        for k in np.flatnonzero(slow):
+            near[max(0, k - reach):k + reach + 1] = True
+        return near
+
     def _process(self, x: np.ndarray, ch: Channel) -> np.ndarray:
         fs = self.record.fs
         if ch.rate:
@@ -202,6 +248,8 @@ class ExperimentModel:
             for k in np.flatnonzero(~ok):
                 bad[max(0, k - reach):k + reach + 1] = True
             mask = ~bad[::q][:processed.size]
+        if self.standstill_left_out:
+            mask &= ~self.standstill[:processed.size]
         if ch.source in exp.noise:
             sigma, source = exp.noise[ch.source], "stated"
         elif ch.source in ("motor_angle", "gimbal_angle"):

@@ -28,7 +28,7 @@ from .kinds import KINDS, Kind
 from .synthetic import COMMON_OPTIONS, OPTIONS, check_options
 
 __all__ = ["ExperimentSpec", "IdentifySpec", "load_spec", "FITTABLE_SECTIONS", "FITTABLE_SENSOR_KEYS", "fittable_keys",
-           "check_fittable", "LIMITS", "DESIGN_OPTIONS"]
+           "check_fittable", "LIMITS", "DESIGN_OPTIONS", "STANDSTILL_MODES"]
 
 #: Sections whose numeric keys are plant parameters an identification may estimate.
 FITTABLE_SECTIONS = ("harmonic_drive", "motor", "gimbal", "bearing")
@@ -45,6 +45,9 @@ _EXPERIMENT_KEYS = ("kind", "file", "locked_gimbal", "set", "noise", "holdout", 
 TORQUE_SOURCES = ("sensor", "motor_current")
 #: Columns a static record may carry a constant offset on, by torque source.
 STATIC_OFFSETS = {"sensor": ("twist", "flexspline_torque"), "motor_current": ("twist", "i_q")}
+#: Values of ``[options] standstill``.
+STANDSTILL_MODES = ("auto", "leave_out", "fit")
+
 #: Settings of the fit itself: (type, default, meaning).
 FIT_OPTIONS = {
     "max_evaluations": (int, 100, "most evaluations of the residuals per least-squares pass"),
@@ -64,6 +67,11 @@ FIT_OPTIONS = {
     "numerics_uncertainty": (float, 3.0, "how far, as a factor (1 sigma), another implementation of the model may "
                                          "take the zero-speed bands of the friction and hysteresis signs; it "
                                          "widens the intervals by what that moves the estimates (1: off)"),
+    "standstill": (str, "auto", "the compared samples of a locked-gimbal torque–twist record near a standstill of "
+                                "its motor, where the law leaves the torque's split between the hysteresis branch "
+                                "and the mesh friction to the solver's zero-speed bands: 'auto' leaves them out and "
+                                "fits again where the torque residual there is above STANDSTILL_RATIO times the "
+                                "rest's, 'leave_out' always, 'fit' never"),
     "jacobian_step": (float, 0.01, "step of the optimiser's forward-difference Jacobians, as a fraction of each "
                                    "key's scale (the intervals use central differences of 0.01)"),
 }
@@ -382,12 +390,14 @@ def _options(doc: dict, path: Path) -> dict:
                                  f"allowed: {', '.join(FIT_OPTIONS)}")
     for name, (typ, default, _) in FIT_OPTIONS.items():
         value = table.get(name, default)
-        ok = (isinstance(value, bool) if typ is bool else
+        ok = (isinstance(value, bool) if typ is bool else value in STANDSTILL_MODES if typ is str else
               isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
               and (value >= 0 if name in ("prior_uncertainty", "model_error") else
                    value >= 1 if name == "numerics_uncertainty" else value > 0))
         if not ok or (typ is int and float(value) != int(value)):
-            need = ("true or false" if typ is bool else "a finite number >= 1" if name == "numerics_uncertainty" else
+            need = ("true or false" if typ is bool else
+                    "one of " + ", ".join(repr(m) for m in STANDSTILL_MODES) if typ is str else
+                    "a finite number >= 1" if name == "numerics_uncertainty" else
                     "a finite number >= 0" if name in ("prior_uncertainty", "model_error") else
                     "a whole number > 0" if typ is int else "a finite number > 0")
             raise ParameterError(f"{path}: [options] '{name}' = {value!r}: expected {need}")
