@@ -118,7 +118,7 @@ def test_a_record_of_other_sign_bands_is_fitted_again_without_the_motors_standst
     """A 16 s record made with other zero-speed bands (N·twist_rate_band/motor_speed_band 1.8 against the
     replay's 1.2) differs from the replay only while the motor stands at a load reversal, where the law
     leaves the torque's split between the hysteresis branch and the mesh friction to that ratio.  Fitted
-    over them (standstill = 'fit') the torque residual there is far above the rest's, a warning names the
+    over them (standstill = 'fit') the residual there is far above the rest's, a warning names the
     option, and K_st misses by more than 3 statistical standard errors; by default ('auto') that check
     sends the fit round again without those samples: K1 and K_st within 3 standard errors, the residual
     its noise, no warning.  A record of the replay's own bands is fitted once, over every sample.
@@ -134,13 +134,13 @@ def test_a_record_of_other_sign_bands_is_fitted_again_without_the_motors_standst
     kept = identify_file(_twist(tmp_path, "kept", extra=OTHER_NUMERICS, period=8.0, cycles=2,
                                 options={"standstill": "fit"}))
     still = kept.diagnostics["records"]["kept.csv"]["standstill"]
-    assert not still["left_out"] and not still["passed"] and still["residual_ratio"] > 100.0
+    assert not still["left_out"] and not still["passed"] and still["largest_ratio"] > 100.0
     assert any("kept.csv" in w and "options.standstill" in w for w in kept.diagnostics["warnings"])
     assert torque(kept, "kept") > 3.0 and abs(z(kept, "harmonic_drive.hysteresis_coeff")) > 3.0
     lines = []
     out = identify_file(_twist(tmp_path, "out", extra=OTHER_NUMERICS, period=8.0, cycles=2), say=lines.append)
     still = out.diagnostics["records"]["out.csv"]["standstill"]
-    assert still["left_out"] and still["first_fit_residual_ratio"] > 100.0
+    assert still["left_out"] and max(still["first_fit_residual_ratio"].values()) > 100.0
     assert 0.2 < still["samples"] / still["compared"] < 0.45, still
     assert any("fitting again without those samples" in line for line in lines)
     assert not any(line.startswith("warning:") and "standstill" in line for line in lines)

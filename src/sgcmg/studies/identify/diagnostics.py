@@ -47,9 +47,9 @@ from .model import STUCK_FRACTION, STUCK_REACH_CUTOFFS
 __all__ = ["residual_diagnostics", "standstill_check", "torque_gain", "ALPHA", "NOISE_RATIO", "GAIN_TOLERANCE",
            "LJUNG_BOX_LAGS", "SLIDING_BANDS", "STANDSTILL_RATIO"]
 
-#: Mean square of a torque–twist record's torque residual near the motor's standstills, over that elsewhere,
-#: above which the stuck state is taken to differ from the replay's (a record the replay reproduces gives about
-#: 1; another implementation's zero-speed bands 10³-10⁵ on the default record).
+#: Mean square of a torque–twist record's residual near the motor's standstills over that elsewhere, in any
+#: compared signal, above which the stuck state is taken to differ from the replay's (0.6-2.5 on records the
+#: replay reproduces; 10 and more on records of other zero-speed bands, in the motor angle).
 STANDSTILL_RATIO = 4.0
 
 #: Significance level of every diagnostic: with a few signals per record, a false warning on a record that
@@ -177,9 +177,10 @@ def torque_gain(m) -> dict | None:
 
 def standstill_check(m, residual: np.ndarray) -> dict | None:
     """Where record m's motor stands (:attr:`ExperimentModel.standstill`): how many compared samples, whether
-    they are left out, and if not the mean square of the torque residual there over that elsewhere
-    (``residual_ratio``; ``passed`` at most :data:`STANDSTILL_RATIO`).  ``residual`` is m's weighted
-    residual in :meth:`ExperimentModel.residuals` order.  None for a record without standstills."""
+    they are left out, and if not each compared signal's mean square residual there over that elsewhere
+    (``residual_ratio``, the largest of them in ``largest_ratio``; ``passed`` where it is at most
+    :data:`STANDSTILL_RATIO`).  ``residual`` is m's weighted residual in
+    :meth:`ExperimentModel.residuals` order.  None for a record without standstills."""
     if m.standstill is None or not m.standstill.any():
         return None
     out = {"samples": int(m.standstill.sum()), "compared": int(m.standstill.size), "left_out": m.standstill_left_out,
@@ -187,17 +188,16 @@ def standstill_check(m, residual: np.ndarray) -> dict | None:
                    f"below {STUCK_FRACTION:g} of its median (options.standstill)"}
     if m.standstill_left_out:
         return out
-    still, moving = [], []
+    ratios = {}
     for c, sl in m.channel_slices():
-        if c.channel.source == "flexspline_torque":
-            flag = m.standstill[:c.record.size][c.mask]
-            still.append(residual[sl][flag])
-            moving.append(residual[sl][~flag])
-    a = np.concatenate(still) if still else np.zeros(0)
-    b = np.concatenate(moving) if moving else np.zeros(0)
-    if a.size and b.size and np.any(b):
-        out["residual_ratio"] = float(np.mean(a * a) / np.mean(b * b))
-        out["passed"] = out["residual_ratio"] <= STANDSTILL_RATIO
+        flag = m.standstill[:c.record.size][c.mask]
+        still, moving = residual[sl][flag], residual[sl][~flag]
+        if still.size and moving.size and np.any(moving):
+            ratios[c.channel.name] = float(np.mean(still * still) / np.mean(moving * moving))
+    if ratios:
+        worst = max(ratios, key=ratios.get)
+        out.update(residual_ratio=ratios, largest_ratio=ratios[worst], signal=worst,
+                   passed=ratios[worst] <= STANDSTILL_RATIO)
     return out
 
 
@@ -232,8 +232,8 @@ def residual_diagnostics(models: list, residual: np.ndarray) -> tuple[dict, list
             entry["standstill"] = still
             if still.get("passed") is False:
                 warnings.append(
-                    f"record {m.label}, signal flexspline_torque: the residual near the motor's standstills is "
-                    f"{math.sqrt(still['residual_ratio']):.3g} times its RMS elsewhere: likely the stuck state, "
+                    f"record {m.label}, signal {still['signal']}: the residual near the motor's standstills is "
+                    f"{math.sqrt(still['largest_ratio']):.3g} times its RMS elsewhere: likely the stuck state, "
                     f"where the law leaves the torque's split between the hysteresis branch and the mesh "
                     f"friction to the zero-speed bands of another implementation; options.standstill = "
                     f"'leave_out' (or 'auto') fits without those samples")
