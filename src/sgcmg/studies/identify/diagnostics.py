@@ -48,8 +48,8 @@ __all__ = ["residual_diagnostics", "standstill_check", "torque_gain", "ALPHA", "
            "LJUNG_BOX_LAGS", "SLIDING_BANDS", "STANDSTILL_RATIO"]
 
 #: Mean square of a torque–twist record's residual near the motor's standstills over that elsewhere, in any
-#: compared signal, above which the stuck state is taken to differ from the replay's (0.6-2.5 on records the
-#: replay reproduces; 10 and more on records of other zero-speed bands, in the motor angle).
+#: compared signal, above which the stuck state is taken to differ from the replay's (the largest signal's: at
+#: most 2.5 on records the replay reproduces, 5 to 4700 on records of other zero-speed bands).
 STANDSTILL_RATIO = 4.0
 
 #: Significance level of every diagnostic: with a few signals per record, a false warning on a record that

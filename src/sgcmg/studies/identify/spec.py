@@ -69,9 +69,9 @@ FIT_OPTIONS = {
                                          "widens the intervals by what that moves the estimates (1: off)"),
     "standstill": (str, "auto", "the compared samples of a locked-gimbal torque–twist record near a standstill of "
                                 "its motor, where the law leaves the torque's split between the hysteresis branch "
-                                "and the mesh friction to the solver's zero-speed bands: 'auto' leaves them out and "
-                                "fits again where the torque residual there is above STANDSTILL_RATIO times the "
-                                "rest's, 'leave_out' always, 'fit' never"),
+                                "and the mesh friction to the solver's zero-speed bands: 'auto' fits again without "
+                                "them where a compared signal's mean square residual there is above 4 times "
+                                "(STANDSTILL_RATIO) the rest's, 'leave_out' always leaves them out, 'fit' never"),
     "jacobian_step": (float, 0.01, "step of the optimiser's forward-difference Jacobians, as a fraction of each "
                                    "key's scale (the intervals use central differences of 0.01)"),
 }
