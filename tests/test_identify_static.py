@@ -228,15 +228,44 @@ def test_repeated_times_merged_with_resample_and_refused_without(tmp_path):
     assert rec.twist[41] == pytest.approx(0.5 * (rec.twist[40] + tw[42]), rel=1e-9)
 
 
-def test_nan_and_empty_values_refused(tmp_path):
+def test_nan_and_empty_values_refused_without_resample(tmp_path):
+    for cell in ("nan", "NaN", ""):
+        rows = _good_rows()
+        rows[10] = rows[10].rsplit(",", 1)[0] + "," + cell
+        with pytest.raises(ParameterError, match=r"line 12: 'flexspline_torque' is empty \(or nan\); .*set resample "
+                                                 r"= true"):
+            identify_file(_record(tmp_path, rows, resample=False))
     rows = _good_rows()
-    rows[10] = rows[10].rsplit(",", 1)[0] + ",nan"
-    with pytest.raises(ParameterError, match=r"line 12.*flexspline_torque"):
-        identify_file(_record(tmp_path, rows))
-    rows = _good_rows()
-    rows[10] = rows[10].rsplit(",", 1)[0] + ","
-    with pytest.raises(ParameterError, match=r"line 12: 'flexspline_torque' is empty; a static fit needs"):
-        identify_file(_record(tmp_path, rows))
+    rows[10] = rows[10].rsplit(",", 1)[0] + ",inf"
+    with pytest.raises(ParameterError, match=r"line 12: 'flexspline_torque' = 'inf': values must be finite"):
+        identify_file(_record(tmp_path, rows, resample=False))
+
+
+def test_rows_without_a_value_left_out_with_resample(tmp_path):
+    """A three-slope record with nan in 12 scattered rows (as MATLAB and pandas write a missing value), 5 empty
+    fields and a run of 60 rows (0.12 s) without a torque: the rows are left out and counted, the run is a gap
+    whose chord is left out too, and the law fits the rest to its noise and values."""
+    path = tmp_path / "three_slope.csv"
+    write_static_record(path, "three_slope", THREE_SLOPE)
+    text = path.read_text().splitlines()
+    rng = np.random.default_rng(3)
+    scattered = rng.choice(np.arange(100, 3900), 17, replace=False)
+    for k, row in enumerate(sorted(scattered)):
+        t, tw, tq = text[row].split(",")
+        text[row] = f"{t},nan,{tq}" if k % 3 else f"{t},{tw},{'NaN' if k % 2 else ''}"
+    for row in range(2000, 2060):
+        text[row] = text[row].rsplit(",", 1)[0] + ","
+    path.write_text("\n".join(text) + "\n")
+    lines = []
+    result = identify_file(write_identification(tmp_path / "m.toml", "three_slope.csv"), say=lines.append)
+    rec = result.to_json()["records"]["three_slope.csv"]
+    missing = len(set(scattered) | set(range(2000, 2060)))
+    assert rec["left_out_missing_rows"] == rec["resample"]["missing_rows"] == missing
+    assert rec["resample"]["first_missing_line"] == min(scattered) + 1
+    assert len(rec["resample"]["gaps"]) == 1 and rec["left_out_in_gaps"] > 50
+    assert any(f"{missing} row(s) without a value left out" in line for line in lines)
+    assert result.model_comparison["three_slope"]["residual_rms"] == pytest.approx(0.2, rel=0.25)
+    _assert_recovered(result, "three_slope", THREE_SLOPE)
 
 
 def test_a_gap_in_the_log_is_left_out_of_the_fit(tmp_path):

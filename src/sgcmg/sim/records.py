@@ -82,14 +82,16 @@ class Columns:
 _CACHE: dict = {}
 
 
-def read_columns(path: str | Path, what: str = "record") -> Columns:
+def read_columns(path: str | Path, what: str = "record", *, nan_missing: bool = False) -> Columns:
     """Read a CSV table with a header of column names; empty fields are missing values (NaN).
 
     Accepted as :func:`sgcmg.sim.scenarios.read_table` accepts: a UTF-8
     byte-order mark, spaces around cells, blank lines and ``#`` comment lines.
     A value that is not a number, or not finite (``nan``, ``inf``), is an
-    error naming the file, the line and the column.  The table is read once
-    per file version (path, size and modification time).
+    error naming the file, the line and the column; with ``nan_missing`` a
+    ``nan`` (any case, as MATLAB and pandas write a missing value) is a
+    missing value too.  The table is read once per file version (path, size
+    and modification time).
 
     Raises
     ------
@@ -104,7 +106,7 @@ def read_columns(path: str | Path, what: str = "record") -> Columns:
         raise ParameterError(f"{path}: no such {what} file") from None
     except OSError as exc:
         raise ParameterError(f"{path}: cannot read the {what} ({exc.strerror})") from None
-    key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    key = (str(path.resolve()), st.st_size, st.st_mtime_ns, nan_missing)
     if key in _CACHE:
         return _CACHE[key]
     if path.is_dir():
@@ -148,6 +150,9 @@ def read_columns(path: str | Path, what: str = "record") -> Columns:
                 v = float(cell)
             except ValueError:
                 raise ParameterError(f"{path}: line {line}: '{names[j]}' = {cell!r} is not a number") from None
+            if math.isnan(v) and nan_missing:
+                values[i, j] = math.nan
+                continue
             if not math.isfinite(v):
                 raise ParameterError(f"{path}: line {line}: '{names[j]}' = {cell!r}: values must be finite "
                                      f"numbers (leave the field empty for a missing value)")

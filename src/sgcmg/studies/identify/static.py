@@ -13,7 +13,8 @@ output; the mesh friction then counts as torque).
    interpolation onto a uniform grid at the median step; the grid's samples
    inside a gap of more than :data:`MAX_GAP_STEPS` steps are interpolated,
    not measured, and left out of the fit), a value in every row of the
-   columns used, units plausible against the prior (an angle in degrees, a
+   columns used (with ``resample = true`` a row without one, empty or
+   ``nan``, is left out and counted), units plausible against the prior (an angle in degrees, a
    current in mA, a torque in N·mm), and the torque rising with the twist.
 2. The branch of each sample (loading +1, unloading −1) is the direction in
    which the twist last moved by more than a few times its noise (a play
@@ -248,13 +249,44 @@ class StaticRecord:
     info: dict
 
 
-def _need(cols, name: str, path: Path, lines, why: str) -> np.ndarray:
-    v = cols.data[name]
-    gap = np.flatnonzero(~np.isfinite(v))
-    if gap.size:
-        raise ParameterError(f"{path}: line {lines[gap[0]]}: '{name}' is empty; a static fit needs {why} in every "
-                             f"row (fill the value or remove the row)")
-    return v
+def _columns_used(cols, exp: ExperimentSpec, path: Path) -> tuple[list, str]:
+    """The columns a static record's twist is computed from, and its torque column; refused where absent."""
+    if "twist" in cols.data:
+        names = ["twist"]
+    elif "motor_angle" in cols.data:
+        names = ["motor_angle"] + (["gimbal_angle"] if "gimbal_angle" in cols.data else [])
+        if "gimbal_angle" not in cols.data and not exp.locked_gimbal:
+            raise ParameterError(f"{path}: no 'gimbal_angle' column and locked_gimbal = false; the twist is "
+                                 f"motor_angle/N − gimbal_angle: give gimbal_angle, or a 'twist' column")
+    else:
+        raise ParameterError(f"{path}: no 'twist' column and no 'motor_angle'; a static torque_twist record needs "
+                             f"'twist' (rad) or 'motor_angle' (rad, motor side) with 'gimbal_angle' (rad)")
+    source = exp.torque_source
+    torque_col = "flexspline_torque" if source == "sensor" else "i_q"
+    if torque_col not in cols.data:
+        raise ParameterError(f"{path}: no '{torque_col}' column; torque_source = \"{source}\" reads "
+                             f"{'flexspline_torque (N·m)' if source == 'sensor' else 'i_q (A)'}; allowed: "
+                             f"torque_source = \"sensor\" (flexspline_torque) or \"motor_current\" (i_q)")
+    return names, torque_col
+
+
+def _without_missing(cols, names, path: Path, resample: bool):
+    """The rows with a value (not empty, not nan) in every column of ``names``; rows without one are left out
+    where ``resample`` (the grid then interpolates across them, a long run of them being a gap), refused naming
+    the line and the option otherwise.  Returns (the columns, None or what was left out)."""
+    bad = ~np.all([np.isfinite(cols.data[n]) for n in names], axis=0)
+    if "t" not in cols.data or not bad.any():
+        return cols, None
+    k = int(np.flatnonzero(bad)[0])
+    column = next(n for n in names if not np.isfinite(cols.data[n][k]))
+    line = int(cols.lines[k])
+    if not resample:
+        raise ParameterError(f"{path}: line {line}: '{column}' is empty (or nan); a static fit needs the twist and "
+                             f"the torque in every row: fill the value, remove the row, or set resample = true in the "
+                             f"experiment to leave rows without a value out")
+    keep = ~bad
+    return (replace(cols, data={n: v[keep] for n, v in cols.data.items()}, lines=cols.lines[keep]),
+            {"rows": int(bad.sum()), "line": line, "column": column})
 
 
 def _resample(t: np.ndarray, data: dict, fs: float) -> tuple[np.ndarray, dict, np.ndarray, dict]:
@@ -300,36 +332,29 @@ def load_static_record(exp: ExperimentSpec, p: Params) -> StaticRecord:
         One line naming the file, the line or the column, and what is allowed.
     """
     path = Path(exp.file)
-    cols, merged, first_repeat = _merge_repeated(read_columns(path))
+    source = exp.torque_source
+    cols = read_columns(path, nan_missing=True)
+    names, torque_col = _columns_used(cols, exp, path)
+    cols, missing = _without_missing(cols, (*names, torque_col), path, exp.resample)
+    cols, merged, first_repeat = _merge_repeated(cols)
     if merged and not exp.resample:
         raise ParameterError(f"{path}: line {first_repeat}: t repeats the previous row's time; set resample = true "
                              f"in the experiment to merge rows logged at one time into their mean")
     t, fs, jitter = check_time(cols, path, exp.resample)
     lines = np.asarray(cols.lines)
     d = p.derived()
-    source = exp.torque_source
-    if "twist" in cols.data:
-        names = ["twist"]
-    elif "motor_angle" in cols.data:
-        names = ["motor_angle"] + (["gimbal_angle"] if "gimbal_angle" in cols.data else [])
-        if "gimbal_angle" not in cols.data and not exp.locked_gimbal:
-            raise ParameterError(f"{path}: no 'gimbal_angle' column and locked_gimbal = false; the twist is "
-                                 f"motor_angle/N − gimbal_angle: give gimbal_angle, or a 'twist' column")
-    else:
-        raise ParameterError(f"{path}: no 'twist' column and no 'motor_angle'; a static torque_twist record needs "
-                             f"'twist' (rad) or 'motor_angle' (rad, motor side) with 'gimbal_angle' (rad)")
-    torque_col = "flexspline_torque" if source == "sensor" else "i_q"
-    if torque_col not in cols.data:
-        raise ParameterError(f"{path}: no '{torque_col}' column; torque_source = \"{source}\" reads "
-                             f"{'flexspline_torque (N·m)' if source == 'sensor' else 'i_q (A)'}; allowed: "
-                             f"torque_source = \"sensor\" (flexspline_torque) or \"motor_current\" (i_q)")
-    data = {n: _need(cols, n, path, lines, "the twist and the torque") for n in (*names, torque_col)}
+    data = {n: cols.data[n] for n in (*names, torque_col)}
     raw = _twist_torque(data, d, source)
     tw_noise, tq_noise = _noise_sigma(t, raw[0]), _noise_sigma(t, raw[1])
     resample, in_gap = None, np.zeros(t.size, dtype=bool)
     if jitter:
         t, data, in_gap, resample = _resample(t, data, fs)
         lines = None
+    if missing:
+        resample = resample or {"note": "t uniform without the rows left out: not resampled"}
+        resample.update(missing_rows=missing["rows"], first_missing_line=missing["line"])
+        resample["note"] += (f"; {missing['rows']} row(s) without a value in a column used (the first at line "
+                             f"{missing['line']}, '{missing['column']}') left out")
     if merged:
         resample = resample or {"note": "t uniform after the merge: not resampled"}
         resample.update(merged_rows=merged, first_repeat_line=first_repeat)
@@ -382,6 +407,7 @@ def load_static_record(exp: ExperimentSpec, p: Params) -> StaticRecord:
     info = {"torque_source": {"source": source, "column": torque_col}, "twist_from": names,
             "samples": int(t.size), "samples_used": int(used.sum()),
             "left_out_reversals": int((~used & ~in_gap).sum()), "left_out_in_gaps": int(in_gap.sum()),
+            "left_out_missing_rows": missing["rows"] if missing else 0,
             "branch": {"twist_half_width_rad": b_tw, "torque_half_width_n_m": b_tq,
                        "twist_noise_rad": tw_noise, "torque_noise_n_m": tq_noise,
                        "rule": "the branch is the direction the twist last moved by more than the half-width; "
@@ -667,7 +693,8 @@ def identify_static(spec: IdentifySpec, models_params: list, *, say=None) -> Sta
         say(f"{rec.label}: {rec.info['samples_used']} of {rec.info['samples']} samples fitted "
             f"({rec.info['left_out_reversals']} in load reversals left out"
             + (f", {rec.info['left_out_in_gaps']} inside gaps of the log" if rec.info["left_out_in_gaps"] else "")
-            + ")")
+            + ")" + (f"; {rec.info['left_out_missing_rows']} row(s) without a value left out"
+                     if rec.info["left_out_missing_rows"] else ""))
     offsets = {e.label: e.offsets for e in spec.experiments}
     law = spec.base.harmonic_drive.compliance_model
     names = list(LAWS) if spec.compare_laws else [law]
