@@ -30,6 +30,7 @@ from sgcmg.analysis.fitting import (
     processing_correlation,
     residual_trend,
     sample_autocovariance,
+    toeplitz_apply,
     white_explains,
     white_noise_level,
     whiteness,
@@ -86,12 +87,18 @@ def test_statistical_interval_covers_the_truth_at_its_level(phi):
         assert np.median(q) > stats.norm.ppf(0.975) + 0.005
 
 
-def test_correlated_gram_is_the_toeplitz_form():
+@pytest.mark.parametrize("n, lags", [(60, 60), (60, 5), (400, 400), (400, 90)])
+def test_correlated_gram_and_product_are_the_toeplitz_form(n, lags):
+    """Against the dense R: lag by lag up to fitting.FFT_LAGS (64) lags, by FFT beyond (ρ to lag K, zero beyond)."""
     rng = np.random.default_rng(2)
-    J = rng.normal(size=(60, 3))
-    rho = 0.6 ** np.arange(60)
-    R = rho[np.abs(np.subtract.outer(np.arange(60), np.arange(60)))]
-    assert np.allclose(correlated_gram(J, rho), J.T @ R @ J)
+    J = rng.normal(size=(n, 3))
+    rho = 0.97 ** np.arange(lags)
+    k = np.abs(np.subtract.outer(np.arange(n), np.arange(n)))
+    R = np.where(k < lags, np.concatenate([rho, np.zeros(n)])[np.minimum(k, n)], 0.0)
+    assert np.allclose(toeplitz_apply(rho, J), R @ J, rtol=1e-12, atol=1e-12 * np.abs(R @ J).max())
+    assert np.allclose(toeplitz_apply(rho, J[:, 0]), R @ J[:, 0], rtol=1e-12, atol=1e-12 * np.abs(R @ J).max())
+    dense = J.T @ R @ J
+    assert np.allclose(correlated_gram(J, rho), dense, rtol=1e-12, atol=1e-12 * np.abs(dense).max())
 
 
 def test_ar_fit_of_an_ar1_series_and_of_white_noise():

@@ -427,6 +427,9 @@ def count_share(J_g: np.ndarray, q: np.ndarray, variance: float) -> tuple[np.nda
 def correlated_gram(J: np.ndarray, rho: np.ndarray) -> np.ndarray:
     """JᵀRJ for R the Toeplitz correlation matrix ρ_|i−j| (ρ given to lag K, zero beyond), without forming R."""
     J = np.asarray(J, dtype=float)
+    if min(rho.size, J.shape[0]) > FFT_LAGS:
+        out = J.T @ toeplitz_apply(rho, J)
+        return 0.5 * (out + out.T)
     out = J.T @ J
     for k in range(1, min(rho.size, J.shape[0])):
         if rho[k] != 0.0:
@@ -783,12 +786,21 @@ def _padded(rho: np.ndarray, size: int) -> np.ndarray:
     return out
 
 
+#: Lags of ρ beyond which :func:`toeplitz_apply` and :func:`correlated_gram` convolve by FFT (n·log n) instead of
+#: summing lag by lag (n·K: minutes for a static record of 10⁵ samples whose AR correlation reaches every lag).
+FFT_LAGS = 64
+
+
 def toeplitz_apply(rho: np.ndarray, J: np.ndarray) -> np.ndarray:
     """R·J for R the Toeplitz correlation matrix ρ_|i−j| (ρ given to lag K, zero beyond), without forming R."""
     J = np.asarray(J, dtype=float)
-    out = J.copy()
     n = J.shape[0]
-    for k in range(1, min(rho.size, n)):
+    lags = min(rho.size, n)
+    if lags > FFT_LAGS:
+        kernel = np.concatenate([rho[lags - 1:0:-1], rho[:lags]]).reshape((-1,) + (1,) * (J.ndim - 1))
+        return signal.fftconvolve(J, kernel, mode="full", axes=0)[lags - 1:lags - 1 + n]
+    out = J.copy()
+    for k in range(1, lags):
         if rho[k] != 0.0:
             out[k:] += rho[k] * J[:-k]
             out[:-k] += rho[k] * J[k:]
