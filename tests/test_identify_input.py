@@ -78,6 +78,24 @@ def test_non_uniform_time_names_the_first_bad_row_and_resampling_accepts_it(tmp_
     assert np.allclose(np.diff(rec.t), 0.01) and rec.t.size == 1200
 
 
+def test_a_gap_in_a_resampled_record_is_missing_signal_not_a_chord(tmp_path):
+    """The log stops for 0.5 s (t = 4.00 to 4.50 s, on a 3.0 s plateau): the resampled grid's 50 samples inside
+    the gap hold the input and leave the angle missing, with a warning naming the gap; a single lost sample (a
+    step of two) is interpolated."""
+    t, cols = _friction_columns()
+    keep = ((t < 3.995) | (t > 4.495)) & (np.arange(t.size) != 800)
+    write_columns(tmp_path / "rec.csv", t[keep], {k: v[keep] for k, v in cols.items()})
+    spec = write_spec(tmp_path, [{"kind": "friction", "file": "rec.csv", "resample": True}], name="gap.toml")
+    with pytest.warns(UserWarning, match=r"1 gap\(s\) in the log .* from t = 3.99 s to 4.5 s, line 402\): the "
+                                         r"inputs are held across them and the signals' 50 resampled samples"):
+        rec = load_record(load_spec(spec).experiments[0], preset("seed-harmonic"), tmp_path)
+    inside = (rec.t > 3.995) & (rec.t < 4.495)
+    assert inside.sum() == 50 and np.all(np.isnan(rec.columns["gimbal_angle"][inside]))
+    assert np.all(np.isfinite(rec.columns["gimbal_angle"][~inside]))
+    assert np.all(rec.columns["gimbal_rate_cmd"][inside] == 0.03)
+    assert rec.columns["gimbal_angle"][800] == pytest.approx(cols["gimbal_angle"][800], abs=1e-12)
+
+
 def test_nan_value_is_refused(tmp_path, capsys):
     spec = _case(tmp_path)
     t, cols = _friction_columns()

@@ -27,12 +27,15 @@ from ...sim.records import INPUT_COLUMNS, INPUT_UNITS, check_times_increase, hol
 from .kinds import Kind
 from .spec import ExperimentSpec
 
-__all__ = ["Record", "load_record", "check_time", "UNIFORM_TOLERANCE"]
+__all__ = ["Record", "load_record", "check_time", "in_gaps", "UNIFORM_TOLERANCE", "MAX_GAP_STEPS"]
 
 #: Largest relative deviation of a sample step from the record's median step.
 UNIFORM_TOLERANCE = 0.01
 #: A value beyond this many times what the prior servo can reach is taken for a unit slip.
 PLAUSIBLE_FACTOR = 1.5
+#: With ``resample = true``, a step in ``t`` longer than this many median steps is a gap in the log: the grid's
+#: samples inside it lie on a chord nobody measured.
+MAX_GAP_STEPS = 10.0
 #: Ratio of the commanded to the measured gimbal rate beyond which a unit slip is reported.
 RATIO_LIMIT = 5.0
 
@@ -101,10 +104,22 @@ def check_time(cols, path: Path, allow_resample: bool) -> tuple[np.ndarray, floa
     return t, 1.0 / dt, bool(off.size)
 
 
-def _copy(cols, data: dict, t: np.ndarray, fs: float, folder: Path, resample: bool) -> tuple[Path, np.ndarray, dict]:
+def in_gaps(t: np.ndarray, grid: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Which samples of a uniform ``grid`` (s, step ``dt``) lie strictly inside a gap of the recorded times ``t``
+    (a step longer than :data:`MAX_GAP_STEPS` steps), and the index k of each gap's row before it (t[k] to t[k+1])."""
+    step = np.diff(t)
+    right = np.clip(np.searchsorted(t, grid, side="right"), 1, t.size - 1)
+    tol = 1e-6 * dt    # a grid sample on a recorded time, but for rounding, is measured
+    inside = (step[right - 1] > MAX_GAP_STEPS * dt) & (grid > t[right - 1] + tol) & (grid < t[right] - tol)
+    return inside, np.flatnonzero(step > MAX_GAP_STEPS * dt)
+
+
+def _copy(cols, data: dict, t: np.ndarray, fs: float, folder: Path, resample: bool) -> tuple:
     """The record as the replay reads it: the columns the fit uses, on a uniform grid at the median step when
-    ``resample`` (inputs held, signals interpolated linearly)."""
+    ``resample`` (inputs held, signals interpolated linearly and missing inside a gap of the log).  Returns (the
+    copy's path, its times, its columns, None or the warning a gap gives)."""
     grid = t[0] + np.arange(int(math.floor((t[-1] - t[0]) * fs)) + 1) / fs if resample else t
+    inside, gaps = in_gaps(t, grid, 1.0 / fs) if resample else (np.zeros(grid.size, dtype=bool), [])
     out = {}
     for name, v in data.items():
         if not resample:
@@ -114,10 +129,17 @@ def _copy(cols, data: dict, t: np.ndarray, fs: float, folder: Path, resample: bo
         else:
             ok = np.isfinite(v)
             out[name] = np.interp(grid, t[ok], v[ok]) if ok.sum() >= 2 else np.full(grid.size, np.nan)
+            out[name][inside] = np.nan
+    note = None
+    if len(gaps):
+        k = int(gaps[0])
+        note = (f"{cols.path}: {len(gaps)} gap(s) in the log longer than {MAX_GAP_STEPS:g} steps (the first from "
+                f"t = {t[k]:.6g} s to {t[k + 1]:.6g} s, line {cols.lines[k + 1]}): the inputs are held across them "
+                f"and the signals' {int(inside.sum())} resampled samples inside them are missing values")
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"{Path(cols.path).stem}.{'resampled' if resample else 'replay'}.csv"
     write_columns(path, grid, out)
-    return path, grid, out
+    return path, grid, out, note
 
 
 def _plausibility(rec: Record, kind: Kind, p: Params, locked: bool) -> None:
@@ -231,10 +253,10 @@ def load_record(exp: ExperimentSpec, p: Params, folder: Path) -> Record:
             raise ParameterError(f"{source}: column '{other}' does not drive a {kind.name} test ({kind.test}); "
                                  f"remove it or choose the kind it belongs to")
         del data[other]    # logged but zero throughout: not an input of this test
-    path, lines = source, cols.lines
+    path, lines, gap_note = source, cols.lines, None
     if jitter or set(data) != set(cols.names) - {"t"}:
         # The replay reads its input from the record: a uniform copy of what the fit uses.
-        path, grid, data = _copy(cols, data, t, fs, Path(folder), jitter)
+        path, grid, data, gap_note = _copy(cols, data, t, fs, Path(folder), jitter)
         if jitter:
             # a resampled row is named by the file line of the recorded row whose inputs it holds
             t, lines = grid, hold(t - t[0], np.asarray(cols.lines), grid - t[0]).astype(int)
@@ -260,4 +282,6 @@ def load_record(exp: ExperimentSpec, p: Params, folder: Path) -> Record:
     rec = Record(path, source, t - t[0], fs, data, lines)
     _check_length(rec, kind)
     _plausibility(rec, kind, p, exp.locked_gimbal)
+    if gap_note:
+        warnings.warn(gap_note, stacklevel=2)
     return rec

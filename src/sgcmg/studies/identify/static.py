@@ -50,15 +50,12 @@ from ...models.harmonic_drive import dahl_hysteresis_path, flexspline_torque, th
 from ...params import ParameterError, Params, with_overrides
 from ...params.schema import COMPLIANCE_LAW_KEYS, HarmonicDriveParams, field_info
 from ...sim.records import read_columns
-from .records import PLAUSIBLE_FACTOR, check_time
+from .records import MAX_GAP_STEPS, PLAUSIBLE_FACTOR, check_time, in_gaps
 from .spec import ExperimentSpec, IdentifySpec
 
 __all__ = ["Law", "LAWS", "StaticRecord", "StaticResult", "load_static_record", "play", "fit_law",
            "identify_static", "MAX_GAP_STEPS", "DEGREE_RATIO", "BRANCH_NOISE_FACTOR"]
 
-#: With ``resample = true``, a step in ``t`` longer than this many median steps is a gap: the grid's samples inside
-#: it are left out of the fit (a line across it is no measurement).
-MAX_GAP_STEPS = 10.0
 #: A twist this many times larger than the largest torque over the prior's K1 (plus 10 arcmin of lost motion)
 #: is taken for a twist in degrees (57.3 times too large).
 DEGREE_RATIO = 15.0
@@ -296,9 +293,7 @@ def _resample(t: np.ndarray, data: dict, fs: float) -> tuple[np.ndarray, dict, n
     step = np.diff(t)
     grid = t[0] + np.arange(int(math.floor((t[-1] - t[0]) * fs + 1e-9)) + 1) * dt
     out = {n: np.interp(grid, t, v) for n, v in data.items()}
-    right = np.clip(np.searchsorted(t, grid, side="right"), 1, t.size - 1)
-    in_gap = (step[right - 1] > MAX_GAP_STEPS * dt) & (grid > t[right - 1]) & (grid < t[right])
-    gaps = np.flatnonzero(step > MAX_GAP_STEPS * dt)
+    in_gap, gaps = in_gaps(t, grid, dt)
     note = {"step_s": dt, "samples": int(grid.size), "rows": int(t.size), "start_s": float(t[0]),
             "end_s": float(grid[-1]), "largest_step_s": float(step.max()), "smallest_step_s": float(step.min()),
             "gaps": [[float(t[k]), float(t[k + 1])] for k in gaps], "left_out_in_gaps": int(in_gap.sum()),
