@@ -16,6 +16,7 @@ import pytest
 from identify_helpers import NOISE, OTHER_NUMERICS, TRUTH, add_to_column, ar1_series, record, truth_params, write_spec
 from sgcmg.cli import main
 from sgcmg.params import with_overrides
+from sgcmg.sim.records import read_columns
 from sgcmg.studies.identify import identify_file
 
 TWIST = {"harmonic_drive.stiffness": 7500.0,
@@ -112,6 +113,20 @@ def test_a_wrong_torque_constant_is_named_and_considering_it_covers_the_truth(tm
     parts = k1["uncertainty_parts"]
     assert parts["consider: motor.flux_linkage"] > 0.9 * k1["std_error_total"]
     assert res.to_json()["consider"] == {"motor.flux_linkage": pytest.approx(0.0025)}
+
+
+def test_a_torque_logged_with_its_sign_reversed_is_named(tmp_path):
+    """The torque sensor's column negated: the motor-side balance reads it as −1.006 ± 0.005 times K_t·i_q·N,
+    and the warning names a reversed sign, not a torque constant 200 % off."""
+    spec = _twist(tmp_path, "neg")
+    add_to_column(tmp_path / "neg.csv", "flexspline_torque",
+                  lambda t: -2.0 * read_columns(tmp_path / "neg.csv").data["flexspline_torque"])
+    res = identify_file(spec)
+    gain = res.diagnostics["records"]["neg.csv"]["consistency"]["torque_gain"]
+    assert gain["gain"] == pytest.approx(-1.0, abs=0.05) and not gain["passed"]
+    named = [w for w in res.diagnostics["warnings"] if "flexspline_torque and i_q" in w]
+    assert len(named) == 1 and "the opposite sign" in named[0] and "sign reversed" in named[0]
+    assert "wrong torque constant" not in named[0]
 
 
 def test_a_record_of_other_sign_bands_is_fitted_again_without_the_motors_standstills(tmp_path, capsys):
