@@ -88,17 +88,21 @@ def test_statistical_interval_covers_the_truth_at_its_level(phi):
 
 
 @pytest.mark.parametrize("n, lags", [(60, 60), (60, 5), (400, 400), (400, 90)])
-def test_correlated_gram_and_product_are_the_toeplitz_form(n, lags):
-    """Against the dense R: lag by lag up to fitting.FFT_LAGS (64) lags, by FFT beyond (ρ to lag K, zero beyond)."""
+@pytest.mark.parametrize("fft_lags", [0, None, 10**9])
+def test_correlated_gram_and_product_are_the_toeplitz_form(n, lags, fft_lags):
+    """Against the dense R, by FFT (fft_lags 0), lag by lag (10⁹) and as chosen (FFT beyond 64 lags); ρ to lag K,
+    zero beyond."""
     rng = np.random.default_rng(2)
     J = rng.normal(size=(n, 3))
     rho = 0.97 ** np.arange(lags)
     k = np.abs(np.subtract.outer(np.arange(n), np.arange(n)))
     R = np.where(k < lags, np.concatenate([rho, np.zeros(n)])[np.minimum(k, n)], 0.0)
-    assert np.allclose(toeplitz_apply(rho, J), R @ J, rtol=1e-12, atol=1e-12 * np.abs(R @ J).max())
-    assert np.allclose(toeplitz_apply(rho, J[:, 0]), R @ J[:, 0], rtol=1e-12, atol=1e-12 * np.abs(R @ J).max())
+    scale = np.abs(R @ J).max()
+    assert np.allclose(toeplitz_apply(rho, J, fft_lags), R @ J, rtol=1e-12, atol=1e-12 * scale)
+    assert np.allclose(toeplitz_apply(rho, J[:, 0], fft_lags), R @ J[:, 0], rtol=1e-12, atol=1e-12 * scale)
     dense = J.T @ R @ J
-    assert np.allclose(correlated_gram(J, rho), dense, rtol=1e-12, atol=1e-12 * np.abs(dense).max())
+    got = correlated_gram(J, rho, fft_lags)
+    assert np.allclose(got, dense, rtol=1e-12, atol=1e-12 * np.abs(dense).max()) and np.array_equal(got, got.T)
 
 
 def test_ar_fit_of_an_ar1_series_and_of_white_noise():

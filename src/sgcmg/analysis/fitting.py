@@ -424,11 +424,12 @@ def count_share(J_g: np.ndarray, q: np.ndarray, variance: float) -> tuple[np.nda
     return G.T @ G / q.shape[0], power, (max(0.0, 1.0 - power / variance) if variance > 0.0 else 0.0)
 
 
-def correlated_gram(J: np.ndarray, rho: np.ndarray) -> np.ndarray:
-    """JᵀRJ for R the Toeplitz correlation matrix ρ_|i−j| (ρ given to lag K, zero beyond), without forming R."""
+def correlated_gram(J: np.ndarray, rho: np.ndarray, fft_lags: int | None = None) -> np.ndarray:
+    """JᵀRJ for R the Toeplitz correlation matrix ρ_|i−j| (ρ given to lag K, zero beyond), without forming R;
+    by FFT where ρ has more than ``fft_lags`` lags (default :data:`FFT_LAGS`)."""
     J = np.asarray(J, dtype=float)
-    if min(rho.size, J.shape[0]) > FFT_LAGS:
-        out = J.T @ toeplitz_apply(rho, J)
+    if min(rho.size, J.shape[0]) > (FFT_LAGS if fft_lags is None else fft_lags):
+        out = J.T @ toeplitz_apply(rho, J, fft_lags)
         return 0.5 * (out + out.T)
     out = J.T @ J
     for k in range(1, min(rho.size, J.shape[0])):
@@ -791,12 +792,13 @@ def _padded(rho: np.ndarray, size: int) -> np.ndarray:
 FFT_LAGS = 64
 
 
-def toeplitz_apply(rho: np.ndarray, J: np.ndarray) -> np.ndarray:
-    """R·J for R the Toeplitz correlation matrix ρ_|i−j| (ρ given to lag K, zero beyond), without forming R."""
+def toeplitz_apply(rho: np.ndarray, J: np.ndarray, fft_lags: int | None = None) -> np.ndarray:
+    """R·J for R the Toeplitz correlation matrix ρ_|i−j| (ρ given to lag K, zero beyond), without forming R;
+    by FFT where ρ has more than ``fft_lags`` lags (default :data:`FFT_LAGS`), else lag by lag."""
     J = np.asarray(J, dtype=float)
     n = J.shape[0]
     lags = min(rho.size, n)
-    if lags > FFT_LAGS:
+    if lags > (FFT_LAGS if fft_lags is None else fft_lags):
         kernel = np.concatenate([rho[lags - 1:0:-1], rho[:lags]]).reshape((-1,) + (1,) * (J.ndim - 1))
         return signal.fftconvolve(J, kernel, mode="full", axes=0)[lags - 1:lags - 1 + n]
     out = J.copy()

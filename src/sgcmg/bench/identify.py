@@ -8,7 +8,10 @@ same fit written the way a Python user would without sgcmg.
 * ``identify_baseline_ratio`` — ``scipy.optimize.least_squares`` around the plain-Python
   ``solve_ivp`` model of :mod:`sgcmg.bench.baseline_python`, run on a short window of the same record:
   its wall time per simulated second of one residual evaluation, times the simulated seconds the fit
-  above needed, over that fit's wall time.
+  above needed, over that fit's wall time;
+* ``identify_correlated_gram_s`` — wall time of the sandwich's JᵀRJ (:func:`sgcmg.analysis.fitting.correlated_gram`)
+  for a long static record: ``identify_gram_samples`` samples, 8 columns, an AR(1) correlation (φ = 0.999)
+  reaching every lag, by FFT; ``identify_correlated_gram_ratio`` — the same product lag by lag (n·K) over it.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares
 
+from ..analysis.fitting import correlated_gram
 from ..params import preset, with_overrides
 from ..studies.identify import check_options, identify_file, synthesize
 from .baseline_python import simulate_baseline
@@ -80,6 +84,22 @@ def _baseline(folder: Path, gains: dict, window: float) -> dict:
             "wall_per_sim_s": evals["wall"] / evals["n"] / window, "window_s": window}
 
 
+def _gram_walls(samples: int, reps: int) -> tuple[list, list]:
+    """Wall times (s) of JᵀRJ for an n × 8 Jacobian under an AR(1) correlation reaching every lag: by FFT, and lag
+    by lag."""
+    J = np.random.default_rng(0).standard_normal((samples, 8))
+    rho = 0.999 ** np.arange(samples)
+    fft, lag = [], []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        correlated_gram(J, rho)
+        fft.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        correlated_gram(J, rho, fft_lags=samples)
+        lag.append(time.perf_counter() - t0)
+    return fft, lag
+
+
 def bench_identify(s: dict) -> dict:
     """The identification figures (see the module) as ``{name: (values, unit, detail)}``; ``s`` holds
     ``identify_duration``, ``identify_reps`` and ``identify_baseline_window``."""
@@ -97,6 +117,7 @@ def bench_identify(s: dict) -> dict:
             cases.append(res.timing["cases"])
             results.append(res)
         base = _baseline(folder, gains, s["identify_baseline_window"])
+    gram_fft, gram_lag = _gram_walls(s["identify_gram_samples"], s["identify_reps"])
     res = results[-1]
     errors = {k: res.parameters[k]["estimate"] / TRUTH[k] - 1.0 for k in FIT_KEYS if k in TRUTH}
     sim_seconds = statistics.median(cases) * duration
@@ -110,4 +131,9 @@ def bench_identify(s: dict) -> dict:
         "identify_baseline_ratio": ([baseline_fit / w for w in walls], "x", {
             "baseline": base, "baseline_fit_estimate_s": baseline_fit, "simulated_seconds_of_the_fit": sim_seconds,
             "ratio": "(baseline wall per simulated second x the fit's simulated seconds) / the fit's wall time"}),
+        "identify_correlated_gram_s": (gram_fft, "s", {"samples": s["identify_gram_samples"], "columns": 8,
+                                                       "correlation": "AR(1), phi = 0.999, every lag",
+                                                       "method": "FFT (fitting.FFT_LAGS)"}),
+        "identify_correlated_gram_ratio": ([b / a for a, b in zip(gram_fft, gram_lag)], "x", {
+            "baseline": "the same product lag by lag (n·K)", "baseline_s": gram_lag}),
     }

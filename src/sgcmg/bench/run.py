@@ -71,12 +71,14 @@ SETTINGS = {
              "cold_reps": 5, "compile_reps": 2, "memory_duration": 3600.0, "baseline_window": 0.2,
              "baseline_reps": 3, "sweep_cases": 32, "sweep_reps": 3, "numba_reps": 5,
              "targets": list(COMPARED_TARGETS), "target_reps": 5, "array_duration": 30.0, "array_reps": 5,
-             "identify_duration": 20.0, "identify_reps": 2, "identify_baseline_window": 0.1},
+             "identify_duration": 20.0, "identify_reps": 2, "identify_baseline_window": 0.1,
+             "identify_gram_samples": 32000},
     "quick": {"single_reps": 3, "single_processes": 2, "batch_cases": 256, "batch_duration": 0.25, "batch_reps": 2,
               "cold_reps": 2, "compile_reps": 1, "memory_duration": 360.0, "baseline_window": 0.05,
               "baseline_reps": 1, "sweep_cases": 8, "sweep_reps": 1, "numba_reps": 3,
               "targets": ["sgcmg default", "host"], "target_reps": 3, "array_duration": 10.0, "array_reps": 2,
-              "identify_duration": 5.0, "identify_reps": 1, "identify_baseline_window": 0.02},
+              "identify_duration": 5.0, "identify_reps": 1, "identify_baseline_window": 0.02,
+              "identify_gram_samples": 8000},
 }
 
 #: Metrics that are inputs or bookkeeping, not results of the run, left out of ``accuracy``.
