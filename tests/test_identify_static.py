@@ -181,6 +181,49 @@ def test_motor_current_torque_and_angles(tmp_path):
     assert result.model_comparison is None and result.law == "seed"
 
 
+def test_a_torque_constant_5_percent_off_is_covered_when_considered(tmp_path):
+    """torque_source = "motor_current" from a motor whose K_t is 5 % above the prior's: T = K_t·i_q·N reads 1/1.05
+    of the torque, so every torque-valued key of the law comes out 4.8 % low, far outside its statistical interval.
+    With K_t considered at 5 % (and N at 1 %) each such key's part is exactly 5 % (1 %) of its estimate (the law
+    scales with the torque), the exponent's is 0, and the total interval holds the truth."""
+    write_static_record(tmp_path / "r.csv", "seed", SEED, jitter=0.0, columns="angles", torque_offset=0.0)
+    data = np.genfromtxt(tmp_path / "r.csv", delimiter=",", names=True)
+    kt_n = 1.05 * 0.3 * 120.0
+    rows = ["t,motor_angle,i_q"] + [f"{a:.12g},{b:.12g},{c / kt_n:.12g}" for a, b, c in
+                                    zip(data["t"], data["motor_angle"], data["flexspline_torque"])]
+    (tmp_path / "r.csv").write_text("\n".join(rows) + "\n")
+    path = write_identification(tmp_path / "r.toml", "r.csv", resample=False, offsets=("twist", "i_q"),
+                                compare=False, extra='torque_source = "motor_current"\n')
+    plain = identify_file(path).parameters
+    path.write_text(path.read_text() + '\n[consider]\n"motor.flux_linkage" = { sigma_pct = 5 }\n'
+                    '"harmonic_drive.ratio" = { sigma = 1.2 }\n')
+    considered = identify_file(path).parameters
+    for key in ("harmonic_drive.stiffness", "harmonic_drive.hysteresis_coeff"):
+        true, v = SEED[key], considered[key]
+        assert plain[key]["estimate"] == pytest.approx(true / 1.05, rel=0.02)
+        assert not plain[key]["ci95"][0] <= true <= plain[key]["ci95"][1] and "ci95_total" not in plain[key]
+        parts = v["uncertainty_parts"]
+        assert parts["consider: motor.flux_linkage"] == pytest.approx(0.05 * v["estimate"], rel=1e-6)
+        assert parts["consider: harmonic_drive.ratio"] == pytest.approx(0.01 * v["estimate"], rel=1e-6)
+        assert v["std_error_total"] == pytest.approx(math.sqrt(sum(x * x for x in parts.values())), rel=1e-12)
+        assert v["ci95_total"][0] <= true <= v["ci95_total"][1]
+    alpha = considered["harmonic_drive.hysteresis_exp"]["uncertainty_parts"]
+    assert alpha["consider: motor.flux_linkage"] < 1e-6 * alpha["statistical"]
+
+
+def test_consider_with_static_records_only_for_a_motor_current_torque(tmp_path):
+    (tmp_path / "r.csv").write_text("t,twist,flexspline_torque\n0,0,0\n")
+    path = write_identification(tmp_path / "r.toml", "r.csv", compare=False, offsets=("twist",))
+    text = path.read_text()
+    path.write_text(text + '\n[consider]\n"motor.flux_linkage" = { sigma_pct = 5 }\n')
+    with pytest.raises(ParameterError, match=r"no static record takes its torque from the motor current"):
+        load_spec(path)
+    path.write_text(text + 'torque_source = "motor_current"\n[consider]\n"motor.rotor_inertia" = { sigma_pct = 5 }\n')
+    with pytest.raises(ParameterError, match=r"\[consider\] 'motor.rotor_inertia': a static fit depends on no held "
+                                             r"key but .*'motor.flux_linkage', 'harmonic_drive.ratio'"):
+        load_spec(path)
+
+
 # -- input checks (exit 2 lines) ----------------------------------------------------------------------------------
 
 def _record(tmp_path, rows, header="t,twist,flexspline_torque", **kw):
@@ -329,7 +372,7 @@ def test_static_only_with_torque_twist_and_not_mixed(tmp_path):
         load_spec(path)
 
 
-def test_fit_bounds_and_consider_refused_with_static_records(tmp_path):
+def test_fit_refused_with_static_records(tmp_path):
     (tmp_path / "r.csv").write_text("t,twist,flexspline_torque\n0,0,0\n")
     path = write_identification(tmp_path / "r.toml", "r.csv", compare=False)
     path.write_text('fit = ["harmonic_drive.stiffness"]\n' + path.read_text())

@@ -321,6 +321,7 @@ process, in a sandwich covariance). All values SI.</p>
 {_static_records(data)}
 <h2>2. Estimates</h2>
 {_static_parameters(data)}
+{_parts(data)}
 <h2>3. Compliance laws compared</h2>
 {_comparison(data)}
 <h2>4. Figures</h2>

@@ -306,6 +306,24 @@ def _consider(doc: dict, path: Path, base: Params, fit: list | None) -> dict:
     return out
 
 
+#: Keys a static fit can consider: both scale the torque K_t·i_q·N of a record with torque_source = "motor_current".
+STATIC_CONSIDER_KEYS = ("motor.flux_linkage", "harmonic_drive.ratio")
+
+
+def _static_consider(consider: dict, experiments: list, path: Path) -> None:
+    """Refuse a ``[consider]`` key a static fit does not depend on: only K_t (through ``motor.flux_linkage``) and N
+    enter it, and only through the torque of a record with ``torque_source = "motor_current"``."""
+    for key in consider:
+        if key not in STATIC_CONSIDER_KEYS:
+            raise ParameterError(f"{path}: [consider] '{key}': a static fit depends on no held key but the torque "
+                                 f"constant and the ratio of a torque taken from the motor current; allowed: "
+                                 f"{', '.join(repr(k) for k in STATIC_CONSIDER_KEYS)}")
+        if not any(e.torque_source == "motor_current" for e in experiments):
+            raise ParameterError(f"{path}: [consider] '{key}': no static record takes its torque from the motor "
+                                 f"current (torque_source = \"motor_current\"), so K_t·N does not enter the fit; "
+                                 f"remove it")
+
+
 def _limits(doc: dict, path: Path, base: Params, plan: bool) -> dict:
     """``[limits]`` of a plan (:data:`LIMITS`): each a finite number > 0 in its unit, the current within the prior's
     current limit."""
@@ -556,12 +574,12 @@ def load_spec(path: str | Path, *, plan: bool = False) -> IdentifySpec:
         raise ParameterError(f"{path}: {first.where} is replayed through the kernel and another experiment is "
                              f"static; fit static torque–twist records in an identification file of their own")
     if any(static):
-        for key, given in (("fit", fit is not None), ("bounds", bool(doc.get("bounds"))),
-                           ("consider", bool(doc.get("consider")))):
+        for key, given in (("fit", fit is not None), ("bounds", bool(doc.get("bounds")))):
             if given:
                 raise ParameterError(f"{path}: '{key}' does not apply to static torque–twist records: a static fit "
                                      f"estimates every key of its compliance law (harmonic_drive.compliance_model) "
                                      f"within the law's own bounds; remove '{key}'")
+        _static_consider(consider, experiments, path)
     if any(static) and not base.harmonic:
         raise ParameterError(f"{path}: static torque–twist records identify a harmonic drive's compliance; the base "
                              f"{base_name!r} has a {base.drive.kind} drive")

@@ -50,6 +50,7 @@ from ...models.harmonic_drive import dahl_hysteresis_path, flexspline_torque, th
 from ...params import ParameterError, Params, with_overrides
 from ...params.schema import COMPLIANCE_LAW_KEYS, HarmonicDriveParams, field_info
 from ...sim.records import read_columns
+from .estimation import Z95
 from .records import MAX_GAP_STEPS, PLAUSIBLE_FACTOR, check_time, in_gaps
 from .spec import ExperimentSpec, IdentifySpec
 
@@ -448,6 +449,8 @@ class LawFit:
     noise: list = field(default_factory=list)
     free: np.ndarray = None
     dropped: dict = field(default_factory=dict)
+    #: Each estimate's move per unit relative error of the motor-current torque's K_t·N (zeros without such records).
+    current_shift: np.ndarray = None
 
     @property
     def k(self) -> int:
@@ -508,18 +511,20 @@ def fit_law(law: Law, records: list, offsets: dict) -> LawFit:
                                                   rec.current if name == "i_q" else rec.torque)), 1e-12))
     w = [1.0 / max(r.info["branch"]["torque_noise_n_m"], 1e-6 * float(np.ptp(r.torque))) for r in records]
 
-    def residual(v):
+    def residual(v, current_gain=1.0):
+        """Weighted residuals; ``current_gain`` scales the torque K_t·i_q·N of the motor-current records."""
         out = []
         for rec, wr in zip(records, w):
+            gain = current_gain if rec.current is not None else 1.0
             c_tw = c_tq = 0.0
             for (label, name, _), x in zip(off, v[nl:]):
                 if label == rec.label:
                     if name == "twist":
                         c_tw = x
                     else:
-                        c_tq = x * (rec.torque_per_amp if name == "i_q" else 1.0)
+                        c_tq = x * (gain * rec.torque_per_amp if name == "i_q" else 1.0)
             model = law.torque(v[:nl], rec.twist - c_tw, rec.branch, rec.steps)
-            out.append(wr * (rec.torque - c_tq - model)[rec.used])
+            out.append(wr * (gain * rec.torque - c_tq - model)[rec.used])
         return np.concatenate(out)
 
     lo = np.array([*law.lower, *[-math.inf] * len(off)])
@@ -572,13 +577,18 @@ def fit_law(law: Law, records: list, offsets: dict) -> LawFit:
     r = residual(v)
     J = _jacobian(residual, v, scale)[:, free]
     nm = noise_model(J, r, groups)
+    # The estimates' move per unit relative error of K_t·N (linearised: J·du = −∂r/∂gain; r is linear in the gain).
+    current_shift = np.zeros(len(names))
+    if any(rec.current is not None for rec in records):
+        dr = residual(v, 1.5) - residual(v, 0.5)
+        current_shift[free] = -np.linalg.lstsq(J, dr, rcond=None)[0] * scale[free]
     cov = np.zeros((len(names), len(names)))
     cov[np.ix_(free, free)] = nm.covariance * np.outer(scale[free], scale[free])
     res = [r[g] / wr for g, wr in zip(groups, w)]
     rss = float(sum(x @ x for x in res))
     units = [k[1] for k in law.keys] + [u for _, _, u in off]
     return LawFit(law, names, units, v, cov, nm.quantile, nm.dof, res, rss, r.size, bool(sol.status > 0),
-                  str(sol.message), int(sol.nfev), nm.groups, free, dropped)
+                  str(sol.message), int(sol.nfev), nm.groups, free, dropped, current_shift)
 
 
 def _jacobian(residual, v: np.ndarray, scale: np.ndarray) -> np.ndarray:
@@ -640,7 +650,8 @@ class StaticResult:
                                          "autoregressive correlation in a sandwich covariance; Student t quantile "
                                          "at the effective sample size", "dof": fit.dof, "quantile": fit.quantile,
                                "records": dict(zip((r.label for r in self.records), fit.noise))},
-               "records": {r.label: r.info for r in self.records}, "diagnostics": self.diagnostics}
+               "records": {r.label: r.info for r in self.records}, "diagnostics": self.diagnostics,
+               "consider": self.spec.consider}
         if self.model_comparison is not None:
             out["model_comparison"] = self.model_comparison
         out.update({"timing": self.timing, "file": str(self.spec.path), "base": self.spec.base_name,
@@ -668,6 +679,19 @@ def _comparison(fits: dict) -> dict:
     out["criterion"] = ("BIC = n·ln(RSS/n) + k·ln n, AIC = n·ln(RSS/n) + 2k over the same samples, k the law's "
                         "parameters and the offsets; the lowest BIC is best")
     return out
+
+
+def _consider_total(entry: dict, shift: float, spec: IdentifySpec) -> dict:
+    """The total interval of a fitted key with the ``[consider]`` keys: each moves the motor-current torque K_t·i_q·N
+    by its relative sigma, and the key by ``shift`` per unit of that (1 sigma parts, in quadrature with the
+    statistical standard error; the total interval ± 1.96 of it, as the replayed fits' ``ci95_total``)."""
+    parts = {"statistical": entry["std_error"]}
+    for key, sigma in spec.consider.items():
+        parts[f"consider: {key}"] = float(abs(shift) * sigma / abs(float(spec.base.get(key))))
+    total = math.sqrt(sum(v * v for v in parts.values()))
+    est = entry["estimate"]
+    return {"std_error_total": total, "ci95_total": [est - Z95 * total, est + Z95 * total],
+            "uncertainty_parts": parts}
 
 
 def identify_static(spec: IdentifySpec, models_params: list, *, say=None) -> StaticResult:
@@ -707,6 +731,8 @@ def identify_static(spec: IdentifySpec, models_params: list, *, say=None) -> Sta
         entry.update({"prior": prior, "nuisance": key.startswith("offset."),
                       "identified": entry["std_error"] is not None, "interval": "statistical",
                       "quantile": fit.quantile, "dof": fit.dof})
+        if spec.consider and entry["std_error"] is not None:
+            entry.update(_consider_total(entry, fit.current_shift[fit.names.index(key)], spec))
         parameters[key] = entry
     unidentifiable = {k: v["held"] for k, v in parameters.items() if "held" in v}
     plant = {k: v["estimate"] for k, v in parameters.items() if not v["nuisance"]}
