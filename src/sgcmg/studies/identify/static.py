@@ -27,7 +27,9 @@ output; the mesh friction then counts as torque).
    parameters; the covariance comes from the residuals themselves
    (:func:`sgcmg.analysis.fitting.noise_model`: each record's noise variance
    on n − leverage degrees of freedom, an autoregressive correlation in a
-   sandwich, the Student quantile at the effective sample size).
+   sandwich, the Student quantile at the effective sample size).  With
+   ``[consider]`` (K_t or N of a motor-current torque) the estimates' move
+   per relative error of K_t·N gives each key's part of the total interval.
 4. ``compare_laws``: every law on the same samples, ranked by BIC
    (``n·ln(RSS/n) + k·ln n``, k the law's parameters and the offsets); AIC
    alongside (``n·ln(RSS/n) + 2k``).
