@@ -16,7 +16,7 @@ import pytest
 from identify_helpers import NOISE, OTHER_NUMERICS, TRUTH, add_to_column, ar1_series, record, truth_params, write_spec
 from sgcmg.cli import main
 from sgcmg.params import with_overrides
-from sgcmg.sim.records import read_columns
+from sgcmg.sim.records import read_columns, write_columns
 from sgcmg.studies.identify import identify_file
 
 TWIST = {"harmonic_drive.stiffness": 7500.0,
@@ -127,6 +127,25 @@ def test_a_torque_logged_with_its_sign_reversed_is_named(tmp_path):
     named = [w for w in res.diagnostics["warnings"] if "flexspline_torque and i_q" in w]
     assert len(named) == 1 and "the opposite sign" in named[0] and "sign reversed" in named[0]
     assert "wrong torque constant" not in named[0]
+
+
+def test_a_gap_in_the_log_across_the_peak_of_the_torque_ramp_is_bridged(tmp_path):
+    """The log stops for 0.1 s (1.999 to 2.1 s) across the peak of the 1.5 A current triangle.  Held at its last
+    row through the gap, i_q_cmd steps at the gap's end, and K_st came out 4.4 standard errors off (114.19 ±
+    0.044 against 114).  Interpolated between the rows either side, the fit keeps K1, K_st and the 0.2 N·m offset
+    within 3 standard errors and every diagnostic passes."""
+    spec = _twist(tmp_path, "gap")
+    cols = read_columns(tmp_path / "gap.csv")
+    keep = (cols.data["t"] < 1.9995) | (cols.data["t"] > 2.0995)
+    write_columns(tmp_path / "gap.csv", cols.data["t"][keep], {k: v[keep] for k, v in cols.data.items() if k != "t"})
+    spec.write_text(spec.read_text().replace('file = "gap.csv"', 'file = "gap.csv"\nresample = true'))
+    with pytest.warns(UserWarning, match="1 gap"):
+        res = identify_file(spec)
+    for key, true in (*TWIST.items(), ("sensors.torque_offset@gap.csv", 0.2)):
+        v = res.parameters[key]
+        assert abs(v["estimate"] - true) < 3.0 * v["std_error"], (key, v)
+    assert res.diagnostics["passed"], res.diagnostics["warnings"]
+    assert res.to_json()["records"]["gap.csv"]["resample"]["left_out_in_gaps"] == 100
 
 
 def test_a_record_of_other_sign_bands_is_fitted_again_without_the_motors_standstills(tmp_path, capsys):

@@ -80,15 +80,20 @@ def test_non_uniform_time_names_the_first_bad_row_and_resampling_accepts_it(tmp_
 
 def test_a_gap_in_a_resampled_record_is_missing_signal_not_a_chord(tmp_path):
     """The log stops for 0.5 s (t = 4.00 to 4.50 s, on a 3.0 s plateau): the resampled grid's 50 samples inside
-    the gap hold the input and leave the angle missing, with a warning naming the gap; a single lost sample (a
-    step of two) is interpolated."""
+    the gap carry the input, interpolated between the rows either side, and leave the angle missing, with a
+    warning naming the gap; a single lost sample (a step of two) is interpolated."""
     t, cols = _friction_columns()
     keep = ((t < 3.995) | (t > 4.495)) & (np.arange(t.size) != 800)
     write_columns(tmp_path / "rec.csv", t[keep], {k: v[keep] for k, v in cols.items()})
     spec = write_spec(tmp_path, [{"kind": "friction", "file": "rec.csv", "resample": True}], name="gap.toml")
     with pytest.warns(UserWarning, match=r"1 gap\(s\) in the log .* from t = 3.99 s to 4.5 s, line 402\): the "
-                                         r"inputs are held across them and the signals' 50 resampled samples"):
+                                         r"inputs are interpolated linearly across them and the signals' 50 "
+                                         r"resampled samples"):
         rec = load_record(load_spec(spec).experiments[0], preset("seed-harmonic"), tmp_path)
+    note = rec.resample
+    assert note["gaps"] == [[pytest.approx(3.99), pytest.approx(4.5)]] and note["left_out_in_gaps"] == 50
+    assert note["rows"] == t.size - 51 and note["samples"] == t.size and note["step_s"] == pytest.approx(0.01)
+    assert note["note"].startswith("t not uniform: resampled by holding the inputs and interpolating the signals")
     inside = (rec.t > 3.995) & (rec.t < 4.495)
     assert inside.sum() == 50 and np.all(np.isnan(rec.columns["gimbal_angle"][inside]))
     assert np.all(np.isfinite(rec.columns["gimbal_angle"][~inside]))

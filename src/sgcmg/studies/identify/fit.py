@@ -106,6 +106,9 @@ def identify_spec(spec: IdentifySpec, *, say: Callable[[str], None] | None = Non
     mode = spec.options["standstill"]
     with tempfile.TemporaryDirectory(prefix="sgcmg-identify-") as tmp:
         records = [(exp, load_record(exp, bench_params(spec.base, exp), Path(tmp))) for exp in spec.experiments]
+        for exp, rec in records:
+            if rec.resample:
+                say(f"{exp.label}: {rec.resample['note']}")
 
         def build(leave_out: set) -> list:
             # Each signal weighted by its noise, or by its residual where the model matches it less well:
@@ -196,7 +199,9 @@ def _identify(spec: IdentifySpec, models: list, say, threads, t_start) -> Identi
         correlation={"keys": kept, "matrix": correlation(cov).tolist() if cols else []},
         residuals=residuals, cost=cost, iterations=int(iterations), converged=bool(converged), message=str(message),
         unidentifiable=unidentifiable, validation=validation, first_stage=first, weights=weights, timing=timing,
-        arrays=arrays, derived=derived)
+        arrays=arrays, derived=derived,
+        records={m.label: {"samples": int(m.record.t.size), "sample_rate_hz": m.record.fs,
+                           "resample": m.record.resample} for m in models})
 
 
 def _starting_values(problem: Problem, fitted: list, keys: list[KeyInfo], timing: dict, say) -> tuple[dict, dict]:

@@ -58,6 +58,8 @@ class Record:
         Input and signal columns.
     lines : int[n]
         Line of each row in the file.
+    resample : dict or None
+        With ``resample = true`` on a non-uniform ``t``, what the resampling did (:func:`resample_note`).
     """
 
     path: Path
@@ -66,6 +68,7 @@ class Record:
     fs: float
     columns: dict
     lines: np.ndarray
+    resample: dict | None = None
 
     @property
     def duration(self) -> float:
@@ -114,10 +117,29 @@ def in_gaps(t: np.ndarray, grid: np.ndarray, dt: float) -> tuple[np.ndarray, np.
     return inside, np.flatnonzero(step > MAX_GAP_STEPS * dt)
 
 
+def resample_note(t: np.ndarray, grid: np.ndarray, inside: np.ndarray, gaps: np.ndarray, how: str,
+                  gap_fate: str) -> dict:
+    """What fit.json and the console say of a record resampled from its times ``t`` onto ``grid`` (s): the step,
+    the samples and rows, the extreme steps, each gap's start and end, and a sentence; ``how`` the interpolation,
+    ``gap_fate`` what became of the ``inside`` samples (``{n}`` their number)."""
+    step = np.diff(t)
+    dt = float(grid[1] - grid[0]) if grid.size > 1 else float(np.median(step))
+    return {"step_s": dt, "samples": int(grid.size), "rows": int(t.size), "start_s": float(t[0]),
+            "end_s": float(grid[-1]), "largest_step_s": float(step.max()), "smallest_step_s": float(step.min()),
+            "gaps": [[float(t[k]), float(t[k + 1])] for k in gaps], "left_out_in_gaps": int(inside.sum()),
+            "note": f"t not uniform: resampled by {how} onto a uniform grid of step {dt:.6g} s (the median step), "
+                    f"{grid.size} samples from {t.size} rows"
+                    + (f"; {len(gaps)} gap(s) longer than {MAX_GAP_STEPS:g} steps (the first from t = "
+                       f"{t[gaps[0]]:.6g} s to {t[gaps[0] + 1]:.6g} s): {gap_fate.format(n=int(inside.sum()))}"
+                       if len(gaps) else "")}
+
+
 def _copy(cols, data: dict, t: np.ndarray, fs: float, folder: Path, resample: bool) -> tuple:
     """The record as the replay reads it: the columns the fit uses, on a uniform grid at the median step when
-    ``resample`` (inputs held, signals interpolated linearly and missing inside a gap of the log).  Returns (the
-    copy's path, its times, its columns, None or the warning a gap gives)."""
+    ``resample`` (inputs held, signals interpolated linearly; inside a gap of the log the inputs interpolated
+    linearly and the signals missing).  Returns (the
+    copy's path, its times, its columns, None or the resampling's note, :func:`resample_note` with the line of the
+    row that ends the first gap)."""
     grid = t[0] + np.arange(int(math.floor((t[-1] - t[0]) * fs)) + 1) / fs if resample else t
     inside, gaps = in_gaps(t, grid, 1.0 / fs) if resample else (np.zeros(grid.size, dtype=bool), [])
     out = {}
@@ -126,16 +148,19 @@ def _copy(cols, data: dict, t: np.ndarray, fs: float, folder: Path, resample: bo
             out[name] = v
         elif name in INPUT_COLUMNS:
             out[name] = hold(t - t[0], v, grid - t[0])
+            # Across a gap the bench went on applying a command nobody logged: a line between the rows either side
+            # follows a ramp or a sine, where holding the last row steps at the gap's end.
+            out[name][inside] = np.interp(grid[inside], t, v)
         else:
             ok = np.isfinite(v)
             out[name] = np.interp(grid, t[ok], v[ok]) if ok.sum() >= 2 else np.full(grid.size, np.nan)
             out[name][inside] = np.nan
     note = None
-    if len(gaps):
-        k = int(gaps[0])
-        note = (f"{cols.path}: {len(gaps)} gap(s) in the log longer than {MAX_GAP_STEPS:g} steps (the first from "
-                f"t = {t[k]:.6g} s to {t[k + 1]:.6g} s, line {cols.lines[k + 1]}): the inputs are held across them "
-                f"and the signals' {int(inside.sum())} resampled samples inside them are missing values")
+    if resample:
+        note = resample_note(t, grid, inside, gaps, "holding the inputs and interpolating the signals linearly",
+                             "the inputs are interpolated linearly across them and the signals' {n} resampled "
+                             "samples inside them are missing values")
+        note["first_gap_line"] = int(cols.lines[gaps[0] + 1]) if len(gaps) else None
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"{Path(cols.path).stem}.{'resampled' if resample else 'replay'}.csv"
     write_columns(path, grid, out)
@@ -253,10 +278,10 @@ def load_record(exp: ExperimentSpec, p: Params, folder: Path) -> Record:
             raise ParameterError(f"{source}: column '{other}' does not drive a {kind.name} test ({kind.test}); "
                                  f"remove it or choose the kind it belongs to")
         del data[other]    # logged but zero throughout: not an input of this test
-    path, lines, gap_note = source, cols.lines, None
+    path, lines, note = source, cols.lines, None
     if jitter or set(data) != set(cols.names) - {"t"}:
         # The replay reads its input from the record: a uniform copy of what the fit uses.
-        path, grid, data, gap_note = _copy(cols, data, t, fs, Path(folder), jitter)
+        path, grid, data, note = _copy(cols, data, t, fs, Path(folder), jitter)
         if jitter:
             # a resampled row is named by the file line of the recorded row whose inputs it holds
             t, lines = grid, hold(t - t[0], np.asarray(cols.lines), grid - t[0]).astype(int)
@@ -282,6 +307,11 @@ def load_record(exp: ExperimentSpec, p: Params, folder: Path) -> Record:
     rec = Record(path, source, t - t[0], fs, data, lines)
     _check_length(rec, kind)
     _plausibility(rec, kind, p, exp.locked_gimbal)
-    if gap_note:
-        warnings.warn(gap_note, stacklevel=2)
+    if note and note["gaps"]:
+        first = note["gaps"][0]
+        warnings.warn(f"{source}: {len(note['gaps'])} gap(s) in the log longer than {MAX_GAP_STEPS:g} steps (the first "
+                      f"from t = {first[0]:.6g} s to {first[1]:.6g} s, line {note['first_gap_line']}): the inputs are "
+                      f"interpolated linearly across them and the signals' {note['left_out_in_gaps']} resampled "
+                      f"samples inside them are missing values", stacklevel=2)
+    rec.resample = note
     return rec

@@ -77,6 +77,9 @@ class IdentificationResult:
     diagnostics : dict
         ``{"alpha", "records": {record: {"channels": ..., "consistency": ...}}, "warnings": [...],
         "passed"}`` (:func:`~sgcmg.studies.identify.diagnostics.residual_diagnostics`).
+    records : dict
+        ``{record: {"samples", "sample_rate_hz", "resample"}}``: ``resample`` what the resampling of a
+        non-uniform ``t`` did (its step, samples, rows, gaps and note), else None.
     """
 
     spec: IdentifySpec
@@ -98,6 +101,7 @@ class IdentificationResult:
     derived: dict = field(default_factory=dict)
     noise_model: dict = field(default_factory=dict)
     diagnostics: dict = field(default_factory=dict)
+    records: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
         """The content of ``fit.json``."""
@@ -106,7 +110,7 @@ class IdentificationResult:
                "message": self.message, "unidentifiable": self.unidentifiable}
         if self.validation:
             out["validation"] = self.validation
-        out.update({"noise_model": self.noise_model, "diagnostics": self.diagnostics,
+        out.update({"records": self.records, "noise_model": self.noise_model, "diagnostics": self.diagnostics,
                     "consider": self.spec.consider, "model_error": self.spec.options["model_error"]})
         out.update({"derived": self.derived, "first_stage": self.first_stage, "weights": self.weights,
                     "timing": self.timing, "file": str(self.spec.path), "base": self.spec.base_name,

@@ -53,7 +53,7 @@ from ...params import ParameterError, Params, with_overrides
 from ...params.schema import COMPLIANCE_LAW_KEYS, HarmonicDriveParams, field_info
 from ...sim.records import read_columns
 from .estimation import Z95
-from .records import MAX_GAP_STEPS, PLAUSIBLE_FACTOR, check_time, in_gaps
+from .records import MAX_GAP_STEPS, PLAUSIBLE_FACTOR, check_time, in_gaps, resample_note
 from .spec import ExperimentSpec, IdentifySpec
 
 __all__ = ["Law", "LAWS", "StaticRecord", "StaticResult", "load_static_record", "play", "fit_law",
@@ -293,18 +293,11 @@ def _resample(t: np.ndarray, data: dict, fs: float) -> tuple[np.ndarray, dict, n
     """The columns interpolated linearly onto a uniform grid at the median step 1/fs; returns (grid, columns,
     whether each grid sample lies inside a gap of more than :data:`MAX_GAP_STEPS` steps, the note)."""
     dt = 1.0 / fs
-    step = np.diff(t)
     grid = t[0] + np.arange(int(math.floor((t[-1] - t[0]) * fs + 1e-9)) + 1) * dt
     out = {n: np.interp(grid, t, v) for n, v in data.items()}
     in_gap, gaps = in_gaps(t, grid, dt)
-    note = {"step_s": dt, "samples": int(grid.size), "rows": int(t.size), "start_s": float(t[0]),
-            "end_s": float(grid[-1]), "largest_step_s": float(step.max()), "smallest_step_s": float(step.min()),
-            "gaps": [[float(t[k]), float(t[k + 1])] for k in gaps], "left_out_in_gaps": int(in_gap.sum()),
-            "note": f"t not uniform: resampled by linear interpolation onto a uniform grid of step {dt:.6g} s "
-                    f"(the median step), {grid.size} samples from {t.size} rows"
-                    + (f"; {gaps.size} gap(s) longer than {MAX_GAP_STEPS:g} steps (the first from t = "
-                       f"{t[gaps[0]]:.6g} s to {t[gaps[0] + 1]:.6g} s): their {int(in_gap.sum())} interpolated "
-                       f"samples left out of the fit" if gaps.size else "")}
+    note = resample_note(t, grid, in_gap, gaps, "linear interpolation",
+                         "their {n} interpolated samples left out of the fit")
     return grid, out, in_gap, note
 
 
