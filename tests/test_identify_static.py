@@ -343,6 +343,23 @@ def test_current_in_milliamps_refused(tmp_path):
         identify_file(path)
 
 
+def test_a_torque_beyond_the_motor_is_an_outside_load_and_n_mm_is_refused(tmp_path):
+    """The seed servo puts at most N·K_t·I_lim = 216 N·m through its gear.  A bench that loads the gear from outside
+    (a lever, a dynamometer) to ±500 N·m is fitted with a warning naming it; the same cycle at 50 N·m logged in
+    N·mm (50 000) is refused."""
+    t = np.arange(400) * 1e-2
+    tq = 500.0 * np.sin(2 * np.pi * t / 2.0)
+    rows = [f"{a:.9g},{b / 60000:.9g},{b:.9g}" for a, b in zip(t, tq)]
+    with pytest.warns(UserWarning, match=r"flexspline_torque = 500 N·m is more than the prior's motor can put "
+                                         r"through the gear .*216 N·m\): fitted as N·m, a load from outside"):
+        result = identify_file(_record(tmp_path, rows, offsets=("flexspline_torque",)))
+    assert result.parameters["harmonic_drive.stiffness"]["estimate"] == pytest.approx(60000.0, rel=1e-3)
+    rows = [f"{r.split(',')[0]},{r.split(',')[1]},{float(r.split(',')[2]) * 1000:.9g}" for r in _good_rows()]
+    with pytest.raises(ParameterError, match=r"flexspline_torque = 50000 N·m is 231 times what the motor can put "
+                                             r"through the gear .*is it in N·mm\? expected N·m"):
+        identify_file(_record(tmp_path, rows))
+
+
 def test_torque_sign_opposite_to_twist_refused(tmp_path):
     rows = [f"{r.split(',')[0]},{r.split(',')[1]},{-float(r.split(',')[2]):.9g}" for r in _good_rows()]
     with pytest.raises(ParameterError, match=r"'flexspline_torque' falls as the twist rises .*reversed"):

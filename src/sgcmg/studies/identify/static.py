@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -70,6 +71,9 @@ BRANCH_NOISE_FACTOR = 8.0
 SMOOTH_SAMPLES = 21
 #: Fewest samples a static record needs on each branch.
 MIN_BRANCH_SAMPLES = 20
+#: A static record's sensor torque up to this many times what the prior's motor can put through the gear is a load
+#: from outside the servo (a lever, a dynamometer), fitted with a warning; beyond it, a torque in N·mm (1000 times).
+EXTERNAL_LOAD_FACTOR = 10.0
 #: Lost motion allowed for in the degree check, rad (10 arcmin).
 _LOST_MOTION = 10.0 / 60.0 * math.pi / 180.0
 
@@ -356,10 +360,14 @@ def load_static_record(exp: ExperimentSpec, p: Params) -> StaticRecord:
         current, per_amp = None, 1.0
         k = int(np.argmax(np.abs(torque)))
         t_max = d.torque_constant * d.current_limit * d.ratio
+        if abs(torque[k]) > EXTERNAL_LOAD_FACTOR * t_max:
+            raise ParameterError(f"{path}: {_row(lines, k, t)}: flexspline_torque = {torque[k]:.6g} N·m is "
+                                 f"{abs(torque[k]) / t_max:.3g} times what the motor can put through the gear "
+                                 f"(N·K_t·current limit = {t_max:.4g} N·m); is it in N·mm? expected N·m")
         if abs(torque[k]) > PLAUSIBLE_FACTOR * t_max:
-            raise ParameterError(f"{path}: {_row(lines, k, t)}: flexspline_torque = {torque[k]:.6g} N·m is more than "
-                                 f"the motor can put through the gear (N·K_t·current limit = {t_max:.4g} N·m); is "
-                                 f"it in N·mm? expected N·m")
+            warnings.warn(f"{path}: {_row(lines, k, t)}: flexspline_torque = {torque[k]:.6g} N·m is more than the "
+                          f"prior's motor can put through the gear (N·K_t·current limit = {t_max:.4g} N·m): fitted "
+                          f"as N·m, a load from outside the servo (if it is in N·mm, divide by 1000)", stacklevel=2)
     else:
         current = data["i_q"]
         k = int(np.argmax(np.abs(current)))
