@@ -27,7 +27,7 @@ from ...sim.records import INPUT_COLUMNS, INPUT_UNITS, check_times_increase, hol
 from .kinds import Kind
 from .spec import ExperimentSpec
 
-__all__ = ["Record", "load_record", "check_time", "in_gaps", "UNIFORM_TOLERANCE", "MAX_GAP_STEPS"]
+__all__ = ["Record", "load_record", "check_time", "in_gaps", "resample_note", "UNIFORM_TOLERANCE", "MAX_GAP_STEPS"]
 
 #: Largest relative deviation of a sample step from the record's median step.
 UNIFORM_TOLERANCE = 0.01
@@ -137,9 +137,8 @@ def resample_note(t: np.ndarray, grid: np.ndarray, inside: np.ndarray, gaps: np.
 def _copy(cols, data: dict, t: np.ndarray, fs: float, folder: Path, resample: bool) -> tuple:
     """The record as the replay reads it: the columns the fit uses, on a uniform grid at the median step when
     ``resample`` (inputs held, signals interpolated linearly; inside a gap of the log the inputs interpolated
-    linearly and the signals missing).  Returns (the
-    copy's path, its times, its columns, None or the resampling's note, :func:`resample_note` with the line of the
-    row that ends the first gap)."""
+    linearly and the signals missing).  Returns (the copy's path, its times, its columns, and None or the
+    resampling's :func:`resample_note` with the line of the row that ends the first gap)."""
     grid = t[0] + np.arange(int(math.floor((t[-1] - t[0]) * fs)) + 1) / fs if resample else t
     inside, gaps = in_gaps(t, grid, 1.0 / fs) if resample else (np.zeros(grid.size, dtype=bool), [])
     out = {}
@@ -304,7 +303,7 @@ def load_record(exp: ExperimentSpec, p: Params, folder: Path) -> Record:
             raise ParameterError(f"{exp.where}: noise is stated for '{name}', which is not a signal"
                                  f"{suggest(name, SIGNAL_NAMES)}; signals are named as in timeseries.csv")
     data = {n: v for n, v in data.items() if np.any(np.isfinite(v))}  # a column empty throughout is absent
-    rec = Record(path, source, t - t[0], fs, data, lines)
+    rec = Record(path, source, t - t[0], fs, data, lines, note)
     _check_length(rec, kind)
     _plausibility(rec, kind, p, exp.locked_gimbal)
     if note and note["gaps"]:
@@ -313,5 +312,4 @@ def load_record(exp: ExperimentSpec, p: Params, folder: Path) -> Record:
                       f"from t = {first[0]:.6g} s to {first[1]:.6g} s, line {note['first_gap_line']}): the inputs are "
                       f"interpolated linearly across them and the signals' {note['left_out_in_gaps']} resampled "
                       f"samples inside them are missing values", stacklevel=2)
-    rec.resample = note
     return rec

@@ -14,8 +14,10 @@ output; the mesh friction then counts as torque).
    inside a gap of more than :data:`MAX_GAP_STEPS` steps are interpolated,
    not measured, and left out of the fit), a value in every row of the
    columns used (with ``resample = true`` a row without one, empty or
-   ``nan``, is left out and counted), units plausible against the prior (an angle in degrees, a
-   current in mA, a torque in N·mm), and the torque rising with the twist.
+   ``nan``, is left out and counted), units plausible against the prior
+   (an angle in degrees, a current in mA, a torque in N·mm; a sensor torque
+   beyond what the prior's motor can give is a load from outside, with a
+   warning), and the torque rising with the twist.
 2. The branch of each sample (loading +1, unloading −1) is the direction in
    which the twist last moved by more than a few times its noise (a play
    operator of that half-width, :func:`play`); samples where the torque has
