@@ -360,6 +360,16 @@ def test_a_torque_beyond_the_motor_is_an_outside_load_and_n_mm_is_refused(tmp_pa
         identify_file(_record(tmp_path, rows))
 
 
+def test_a_missing_column_names_the_nearest_and_the_records_columns(tmp_path):
+    rows = _good_rows()
+    with pytest.raises(ParameterError, match=r"no 'flexspline_torque' column \(did you mean 'flexspline_torgue'\?\)"
+                                             r".*its columns: t, twist, flexspline_torgue$"):
+        identify_file(_record(tmp_path, rows, header="t,twist,flexspline_torgue"))
+    with pytest.raises(ParameterError, match=r"no 'twist' column and no 'motor_angle' \(did you mean 'twists'\?\)"
+                                             r".*its columns: t, twists, flexspline_torque$"):
+        identify_file(_record(tmp_path, rows, header="t,twists,flexspline_torque"))
+
+
 def test_torque_sign_opposite_to_twist_refused(tmp_path):
     rows = [f"{r.split(',')[0]},{r.split(',')[1]},{-float(r.split(',')[2]):.9g}" for r in _good_rows()]
     with pytest.raises(ParameterError, match=r"'flexspline_torque' falls as the twist rises .*reversed"):

@@ -53,6 +53,7 @@ from ..._jit import law
 from ...analysis.fitting import correlation, noise_model, select_identifiable
 from ...models.harmonic_drive import dahl_hysteresis_path, flexspline_torque, three_slope_torque
 from ...params import ParameterError, Params, with_overrides
+from ...params.overrides import suggest
 from ...params.schema import COMPLIANCE_LAW_KEYS, HarmonicDriveParams, field_info
 from ...sim.records import read_columns
 from .estimation import Z95
@@ -265,14 +266,16 @@ def _columns_used(cols, exp: ExperimentSpec, path: Path) -> tuple[list, str]:
             raise ParameterError(f"{path}: no 'gimbal_angle' column and locked_gimbal = false; the twist is "
                                  f"motor_angle/N − gimbal_angle: give gimbal_angle, or a 'twist' column")
     else:
-        raise ParameterError(f"{path}: no 'twist' column and no 'motor_angle'; a static torque_twist record needs "
-                             f"'twist' (rad) or 'motor_angle' (rad, motor side) with 'gimbal_angle' (rad)")
+        raise ParameterError(f"{path}: no 'twist' column and no 'motor_angle'{suggest('twist', cols.names)}; a static "
+                             f"torque_twist record needs 'twist' (rad) or 'motor_angle' (rad, motor side) with "
+                             f"'gimbal_angle' (rad); its columns: {', '.join(cols.names)}")
     source = exp.torque_source
     torque_col = "flexspline_torque" if source == "sensor" else "i_q"
     if torque_col not in cols.data:
-        raise ParameterError(f"{path}: no '{torque_col}' column; torque_source = \"{source}\" reads "
-                             f"{'flexspline_torque (N·m)' if source == 'sensor' else 'i_q (A)'}; allowed: "
-                             f"torque_source = \"sensor\" (flexspline_torque) or \"motor_current\" (i_q)")
+        raise ParameterError(f"{path}: no '{torque_col}' column{suggest(torque_col, cols.names)}; torque_source = "
+                             f"\"{source}\" reads {'flexspline_torque (N·m)' if source == 'sensor' else 'i_q (A)'}; "
+                             f"allowed: torque_source = \"sensor\" (flexspline_torque) or \"motor_current\" (i_q); "
+                             f"its columns: {', '.join(cols.names)}")
     return names, torque_col
 
 
