@@ -148,6 +148,7 @@ def test_a_gap_in_the_log_across_the_peak_of_the_torque_ramp_is_bridged(tmp_path
     assert res.to_json()["records"]["gap.csv"]["resample"]["left_out_in_gaps"] == 100
 
 
+@pytest.mark.slow
 def test_a_record_of_other_sign_bands_is_fitted_again_without_the_motors_standstills(tmp_path, capsys):
     """A 16 s record made with other zero-speed bands (N·twist_rate_band/motor_speed_band 1.8 against the
     replay's 1.2) differs from the replay only while the motor stands at a load reversal, where the law
