@@ -370,6 +370,14 @@ def test_a_missing_column_names_the_nearest_and_the_records_columns(tmp_path):
         identify_file(_record(tmp_path, rows, header="t,twists,flexspline_torque"))
 
 
+def test_columns_a_static_fit_does_not_read_are_named_and_left_out(tmp_path):
+    rows = [f"{r},{25.0 + 0.01 * i:.2f},0" for i, r in enumerate(_good_rows())]
+    with pytest.warns(UserWarning, match=r"column\(s\) 'temperature', 'i_q' not used by a static fit \(it reads t, "
+                                         r"twist and flexspline_torque\); left out"):
+        result = identify_file(_record(tmp_path, rows, header="t,twist,flexspline_torque,temperature,i_q"))
+    assert result.parameters["harmonic_drive.stiffness"]["estimate"] == pytest.approx(6000.0, rel=1e-3)
+
+
 def test_torque_sign_opposite_to_twist_refused(tmp_path):
     rows = [f"{r.split(',')[0]},{r.split(',')[1]},{-float(r.split(',')[2]):.9g}" for r in _good_rows()]
     with pytest.raises(ParameterError, match=r"'flexspline_torque' falls as the twist rises .*reversed"):

@@ -335,6 +335,10 @@ def load_static_record(exp: ExperimentSpec, p: Params) -> StaticRecord:
     source = exp.torque_source
     cols = read_columns(path, nan_missing=True)
     names, torque_col = _columns_used(cols, exp, path)
+    unused = [n for n in cols.names if n not in ("t", *names, torque_col)]
+    if unused:
+        warnings.warn(f"{path}: column(s) {', '.join(repr(n) for n in unused)} not used by a static fit (it reads t, "
+                      f"{', '.join(names)} and {torque_col}); left out", stacklevel=2)
     cols, missing = _without_missing(cols, (*names, torque_col), path, exp.resample)
     cols, merged, first_repeat = _merge_repeated(cols)
     if merged and not exp.resample:
