@@ -240,18 +240,16 @@ def residual_diagnostics(models: list, residual: np.ndarray) -> tuple[dict, list
         gain = torque_gain(m)
         if gain is not None:
             entry["consistency"]["torque_gain"] = gain
+            reads = (f"record {m.label}, signals flexspline_torque and i_q: the torque sensor reads "
+                     f"{gain['gain']:.4f} ± {gain['std_error']:.2g} times K_t·i_q·N in the motor-side balance")
             if gain["gain"] + 3.0 * gain["std_error"] < 0.0:
                 warnings.append(
-                    f"record {m.label}, signals flexspline_torque and i_q: the torque sensor reads "
-                    f"{gain['gain']:.4f} ± {gain['std_error']:.2g} times K_t·i_q·N in the motor-side balance, "
-                    f"the opposite sign: likely flexspline_torque or i_q logged with its sign reversed (the torque "
-                    f"is positive when it twists the flexspline positively, twist = motor_angle/N − gimbal_angle, "
-                    f"and i_q > 0 drives the motor angle up)")
+                    f"{reads}, the opposite sign: likely flexspline_torque or i_q logged with its sign reversed (the "
+                    f"torque is positive when it twists the flexspline positively, twist = motor_angle/N − "
+                    f"gimbal_angle, and i_q > 0 drives the motor angle up)")
             elif not gain["passed"]:
                 warnings.append(
-                    f"record {m.label}, signals flexspline_torque and i_q: the torque sensor reads "
-                    f"{gain['gain']:.4f} ± {gain['std_error']:.2g} times K_t·i_q·N in the motor-side balance: "
-                    f"likely a wrong torque constant (motor.flux_linkage, {100 * (gain['gain'] - 1):+.1f} %) or "
-                    f"a torque-sensor or current-sensor gain; name the key in [consider] or correct it")
+                    f"{reads}: likely a wrong torque constant (motor.flux_linkage, {100 * (gain['gain'] - 1):+.1f} %) "
+                    f"or a torque-sensor or current-sensor gain; name the key in [consider] or correct it")
         out[m.label] = entry
     return out, warnings

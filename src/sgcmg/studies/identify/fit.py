@@ -128,18 +128,18 @@ def identify_spec(spec: IdentifySpec, *, say: Callable[[str], None] | None = Non
         held: list = []
         result = _identify(spec, build(set()), lambda text: held.append(text) if text.startswith("warning:")
                            else say(text), threads, t_start)
-        ratios = {label: e["standstill"] for label, e in result.diagnostics["records"].items()
+        flagged = {label: e["standstill"] for label, e in result.diagnostics["records"].items()
                   if e.get("standstill", {}).get("passed") is False}
-        if not ratios:
+        if not flagged:
             for line in held:
                 say(line)
             return result
-        for label, still in ratios.items():
+        for label, still in flagged.items():
             say(f"{label}: the {still['signal']} residual near the motor's standstills is "
                 f"{math.sqrt(still['largest_ratio']):.3g} times its RMS elsewhere (the stuck state differs from the "
                 f"replay's); fitting again without those samples")
-        result = _identify(spec, build(set(ratios)), say, threads, t_start)
-        for label, still in ratios.items():
+        result = _identify(spec, build(set(flagged)), say, threads, t_start)
+        for label, still in flagged.items():
             result.diagnostics["records"][label]["standstill"]["first_fit_residual_ratio"] = still["residual_ratio"]
         return result
 

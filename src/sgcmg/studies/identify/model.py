@@ -110,6 +110,14 @@ class ChannelData:
     white_noise: float = 0.0
 
 
+def _widened(flags: np.ndarray, reach: int) -> np.ndarray:
+    """``flags`` with every sample within ``reach`` samples of a flagged one flagged too."""
+    out = np.zeros(flags.size, dtype=bool)
+    for k in np.flatnonzero(flags):
+        out[max(0, k - reach):k + reach + 1] = True
+    return out
+
+
 class ExperimentModel:
     """The replay of one record.
 
@@ -167,6 +175,8 @@ class ExperimentModel:
         except ParameterError as exc:
             raise ParameterError(f"{exp.where}: {exc}") from None
         self.cutoff = min(exp.cutoff_hz, 0.45 * fs)
+        #: Recorded samples per compared one (1 where the cutoff is the record's own limit: no decimation).
+        self.decimation = decimation_factor(fs, self.cutoff) if self.cutoff < 0.45 * fs else 1
         #: Compared samples near a standstill of the motor (None: not a locked-gimbal torque–twist record).
         self.standstill = self._standstill()
         #: Whether they are left out of every channel.
@@ -175,7 +185,7 @@ class ExperimentModel:
         self.channels = self._channels()
         #: Simulated signals the replay keeps: the compared ones, and the gimbal angle a holdout is judged on.
         self.signals = sorted({c.channel.source for c in self.channels} | {"gimbal_angle"})
-        self.t = record.t[::decimation_factor(fs, self.cutoff)] if self.cutoff < 0.45 * fs else record.t.copy()
+        self.t = record.t[::self.decimation].copy()
 
     def _channels(self) -> list[ChannelData]:
         rec, exp = self.record, self.exp
@@ -208,24 +218,12 @@ class ExperimentModel:
         rec = self.record
         if self.kind.name != "torque_twist" or not self.exp.locked_gimbal:
             return None
-        if rec.has("motor_angle"):
-            angle = rec.columns["motor_angle"]
-        elif rec.has("twist"):
-            angle = rec.columns["twist"]
-        else:
+        name = next((n for n in ("motor_angle", "twist") if rec.has(n)), None)
+        if name is None or np.isfinite(rec.columns[name]).sum() < 3:
             return None
-        ok = np.isfinite(angle)
-        if ok.sum() < 3:
-            return None
-        angle = angle if ok.all() else np.interp(rec.t, rec.t[ok], angle[ok])
-        q = decimation_factor(rec.fs, self.cutoff) if self.cutoff < 0.45 * rec.fs else 1
-        speed = np.abs(np.gradient(lowpass_decimate(angle, rec.fs, self.cutoff)))
+        speed = np.abs(np.gradient(lowpass_decimate(rec.filled(name), rec.fs, self.cutoff)))
         slow = speed < STUCK_FRACTION * np.median(speed)
-        reach = int(math.ceil(STUCK_REACH_CUTOFFS * rec.fs / (self.cutoff * q)))
-        near = np.zeros(slow.size, dtype=bool)
-        for k in np.flatnonzero(slow):
-            near[max(0, k - reach):k + reach + 1] = True
-        return near
+        return _widened(slow, int(math.ceil(STUCK_REACH_CUTOFFS * rec.fs / (self.cutoff * self.decimation))))
 
     def _process(self, x: np.ndarray, ch: Channel) -> np.ndarray:
         fs = self.record.fs
@@ -237,17 +235,11 @@ class ExperimentModel:
         rec, exp, fs = self.record, self.exp, self.record.fs
         raw = rec.columns[ch.source]
         ok = np.isfinite(raw)
-        filled = raw if ok.all() else np.interp(rec.t, rec.t[ok], raw[ok])
-        processed = self._process(filled, ch)
-        q = decimation_factor(fs, self.cutoff) if self.cutoff < 0.45 * fs else 1
+        processed = self._process(rec.filled(ch.source), ch)
         mask = np.ones(processed.size, dtype=bool)
         if not ok.all():
             # A compared sample within two filter time constants of a missing value would carry the filling.
-            reach = int(2 * fs / self.cutoff) + 1
-            bad = np.zeros(raw.size, dtype=bool)
-            for k in np.flatnonzero(~ok):
-                bad[max(0, k - reach):k + reach + 1] = True
-            mask = ~bad[::q][:processed.size]
+            mask = ~_widened(~ok, int(2 * fs / self.cutoff) + 1)[::self.decimation][:processed.size]
         if self.standstill_left_out:
             mask &= ~self.standstill[:processed.size]
         if ch.source in exp.noise:

@@ -75,6 +75,12 @@ class Record:
         """Length of the record, s (its samples times the step)."""
         return self.t.size / self.fs
 
+    def filled(self, name: str) -> np.ndarray:
+        """Column ``name`` with its missing values interpolated linearly in t (as recorded where it has none)."""
+        v = self.columns[name]
+        ok = np.isfinite(v)
+        return v if ok.all() else np.interp(self.t, self.t[ok], v[ok])
+
     def has(self, name: str) -> bool:
         """Whether the record has a column ``name`` with at least one finite value."""
         return name in self.columns and bool(np.any(np.isfinite(self.columns[name])))
@@ -184,12 +190,9 @@ def _plausibility(rec: Record, kind: Kind, p: Params, locked: bool) -> None:
                               ("gimbal_angle", w_gimbal, p.sensors.gimbal_encoder_bits)):
         if not rec.has(name) or (name == "gimbal_angle" and locked):
             continue
-        a = cols[name]
-        ok = np.isfinite(a)
-        if ok.sum() < 8:
+        if np.isfinite(cols[name]).sum() < 8:
             continue
-        rate = lowpass_decimate(rate_from_angle(np.interp(rec.t, rec.t[ok], a[ok]), rec.fs), rec.fs,
-                                min(20.0, 0.2 * rec.fs))
+        rate = lowpass_decimate(rate_from_angle(rec.filled(name), rec.fs), rec.fs, min(20.0, 0.2 * rec.fs))
         peak = float(np.max(np.abs(rate)))
         if peak > PLAUSIBLE_FACTOR * w_max:
             raise ParameterError(
@@ -201,10 +204,7 @@ def _plausibility(rec: Record, kind: Kind, p: Params, locked: bool) -> None:
         for name in ("gimbal_angle", "motor_angle"):
             if not rec.has(name):
                 continue
-            a = cols[name]
-            ok = np.isfinite(a)
-            rate = rate_from_angle(np.interp(rec.t, rec.t[ok], a[ok]), rec.fs) / (d.ratio if name == "motor_angle"
-                                                                                   else 1.0)
+            rate = rate_from_angle(rec.filled(name), rec.fs) / (d.ratio if name == "motor_angle" else 1.0)
             slow = lowpass_decimate(rate, rec.fs, min(2.0, 0.2 * rec.fs))
             cmd = lowpass_decimate(c, rec.fs, min(2.0, 0.2 * rec.fs))
             rms_cmd, rms_rate = float(np.sqrt(np.mean(cmd**2))), float(np.sqrt(np.mean(slow**2)))
