@@ -285,9 +285,9 @@ def test_nan_and_empty_values_refused_without_resample(tmp_path):
 
 
 def test_rows_without_a_value_left_out_with_resample(tmp_path):
-    """A three-slope record with nan in 12 scattered rows (as MATLAB and pandas write a missing value), 5 empty
-    fields and a run of 60 rows (0.12 s) without a torque: the rows are left out and counted, the run is a gap
-    whose chord is left out too, and the law fits the rest to its noise and values."""
+    """A three-slope record with nan in 14 scattered rows (as MATLAB and pandas write a missing value: 11 twists,
+    3 torques), 3 empty torque fields and a run of 60 rows (0.12 s) without a torque: the rows are left out and
+    counted, the run is a gap whose chord is left out too, and the law fits the rest to its noise and values."""
     path = tmp_path / "three_slope.csv"
     write_static_record(path, "three_slope", THREE_SLOPE)
     text = path.read_text().splitlines()
@@ -345,8 +345,8 @@ def test_current_in_milliamps_refused(tmp_path):
 
 def test_a_torque_beyond_the_motor_is_an_outside_load_and_n_mm_is_refused(tmp_path):
     """The seed servo puts at most N·K_t·I_lim = 216 N·m through its gear.  A bench that loads the gear from outside
-    (a lever, a dynamometer) to ±500 N·m is fitted with a warning naming it; the same cycle at 50 N·m logged in
-    N·mm (50 000) is refused."""
+    (a lever, a dynamometer) to ±500 N·m is fitted with a warning naming it; a 50 N·m cycle logged in N·mm
+    (50 000) is refused."""
     t = np.arange(400) * 1e-2
     tq = 500.0 * np.sin(2 * np.pi * t / 2.0)
     rows = [f"{a:.9g},{b / 60000:.9g},{b:.9g}" for a, b in zip(t, tq)]
