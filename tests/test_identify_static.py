@@ -18,7 +18,7 @@ from sgcmg.models.harmonic_drive import dahl_hysteresis_after, dahl_hysteresis_p
 from sgcmg.sim.records import read_columns, write_columns
 from sgcmg.studies.identify import identify_file, load_spec
 from sgcmg.studies.identify.static import LAWS, fit_law, load_static_record, play, turned
-from static_records import DAHL, SEED, THREE_SLOPE, write_identification, write_static_record
+from static_records import DAHL, SEED, THREE_SLOPE, torque_path, twist_path, write_identification, write_static_record
 
 K1, K2, K3, T1, T2, HL = 6000.0, 9000.0, 11000.0, 20.0, 60.0, 3e-4
 
@@ -160,6 +160,67 @@ def test_dahl_record_ranked_first_and_offsets_confounded(tmp_path):
         assert lo <= true <= hi, (key, true, lo, hi)
     # T = K·Δθ + z: a twist offset and a torque offset act alike; the later one is held, not given a false interval
     assert entries["offset.flexspline_torque@dahl.csv"]["ci95"] is None
+
+
+def _spring_record(path, *, delay=0.0, loss=0.0, torque_noise=0.2, seed=3, three_slope=None):
+    """A three-slope record (500 Hz, uniform, two 4 s cycles to ±100 N·m, no offsets; THREE_SLOPE updated by
+    ``three_slope``) whose torque column is the torque ``delay`` seconds earlier than the twist's."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(4000) * 2e-3
+    values = {**THREE_SLOPE, **(three_slope or {}), "harmonic_drive.hysteresis_loss": loss}
+    twist = twist_path("three_slope", values, torque_path(t, 100.0, 4.0))
+    torque = torque_path(t - delay, 100.0, 4.0) + torque_noise * rng.standard_normal(t.size)
+    write_columns(path, t, {"twist": twist + 2e-6 * rng.standard_normal(t.size), "flexspline_torque": torque})
+
+
+def test_a_loop_running_the_wrong_way_is_named_with_the_delay_that_gives_it(tmp_path):
+    """A spring without hysteresis whose torque is logged 10 ms late: at the same twist the loading branch lies
+    below the unloading one by 2·τ·|dT/dt| (the cosine cycle's mean |dT/dt| is 4·100/4 = 100 N·m/s: 2 N·m),
+    which no law dissipating energy gives.  The warning names the delay within 10 %.  The same spring logged
+    on time shows no loop, and a three-slope loop of H_L = 0.3 mrad lies up by K·H_L, between K1·H_L and K3·H_L."""
+    _spring_record(tmp_path / "late.csv", delay=0.01)
+    path = write_identification(tmp_path / "late.toml", "late.csv", resample=False, offsets=(), compare=False)
+    with pytest.warns(UserWarning, match="runs the wrong way") as caught:
+        result = identify_file(path)
+    loop = result.to_json()["records"]["late.csv"]["loop"]
+    assert loop["reversed"] and loop["delay_s"] == pytest.approx(0.01, rel=0.1), loop
+    assert "0.01" in str(next(w.message for w in caught if "wrong way" in str(w.message)))
+    for name, loss in (("on_time", 0.0), ("lossy", HL)):
+        _spring_record(tmp_path / f"{name}.csv", loss=loss)
+        path = write_identification(tmp_path / f"{name}.toml", f"{name}.csv", resample=False, offsets=(), compare=False)
+        rec = load_static_record(load_spec(path).experiments[0], load_spec(path).base)
+        loop = rec.info["loop"]
+        assert not loop["reversed"], (name, loop)
+        if loss:
+            assert K1 * HL < 2.0 * loop["half_height_n_m"] < K3 * HL, loop
+        else:
+            assert abs(loop["half_height_n_m"]) < 0.02, loop
+
+
+def test_a_key_on_its_bound_keeps_its_standard_error_and_is_named(tmp_path):
+    """The seed law fitted to a linear spring (K = 6000 N·m/rad, no loop) with white torque noise: K_st's unbounded
+    estimate falls below 0 for about half the noise draws, and there it ends on its lower bound 0, where α has no
+    effect.  The model is then linear, T = K1·Δθ + K_st·|Δθ|^α·branch, and K_st's standard error is the
+    least-squares one, σ·√[(AᵀA)⁻¹]₂₂, A those two columns and σ the residual's RMS, whatever scale the fit
+    gives the key near 0.  Its interval is clipped at the bound and the key named.  Of ten draws, the first on
+    the bound is taken (all ten miss it with odds 1 in 1024)."""
+    linear = {"harmonic_drive.stiffness_2": K1, "harmonic_drive.stiffness_3": K1}
+    for seed in range(10):
+        _spring_record(tmp_path / f"spring{seed}.csv", seed=seed, three_slope=linear)
+        path = write_identification(tmp_path / f"spring{seed}.toml", f"spring{seed}.csv", resample=False, offsets=(),
+                                    compare=False)
+        result = identify_file(path)
+        k_st, alpha = (result.parameters[f"harmonic_drive.{k}"] for k in ("hysteresis_coeff", "hysteresis_exp"))
+        if k_st.get("at_bound"):
+            break
+    assert k_st["at_bound"] == "lower" and k_st["ci95"][0] == 0.0 and alpha["std_error"] is None, (k_st, alpha)
+    assert "lower bound 0" in result.at_bound["harmonic_drive.hysteresis_coeff"]
+    rec = result.records[0]
+    used = rec.used
+    A = np.column_stack([rec.twist[used], np.abs(rec.twist[used]) ** alpha["estimate"] * rec.branch[used]])
+    sigma = result.residuals[f"spring{seed}.csv"]["flexspline_torque"]
+    expected = sigma * math.sqrt(np.linalg.inv(A.T @ A)[1, 1])
+    assert k_st["std_error"] == pytest.approx(expected, rel=0.15), (k_st, expected)
 
 
 def test_motor_current_torque_and_angles(tmp_path):

@@ -304,10 +304,16 @@ RHO_CUTOFF = 1e-4
 
 
 def _pinv_gram(J: np.ndarray) -> np.ndarray:
-    """(JᵀJ)⁻¹, the pseudo-inverse where JᵀJ is singular (singular values below 1e-12 of the largest)."""
-    _, sv, vt = np.linalg.svd(J, full_matrices=False)
+    """(JᵀJ)⁻¹, the pseudo-inverse where JᵀJ is singular (singular values below 1e-12 of the largest).
+
+    The columns are equilibrated to unit norm first, so a key whose scale makes its column small (a key
+    at a bound of 0 scaled by its estimate) keeps its variance; only columns that are truly dependent lose
+    theirs.  A column of zeros (no effect) gets a variance of 0."""
+    norms = np.linalg.norm(J, axis=0)
+    d = np.divide(1.0, norms, out=np.zeros_like(norms), where=norms > 0.0)
+    _, sv, vt = np.linalg.svd(J * d, full_matrices=False)
     keep = sv > sv[0] * 1e-12 if sv.size else sv.astype(bool)
-    return (vt[keep].T / sv[keep] ** 2) @ vt[keep]
+    return d[:, None] * ((vt[keep].T / sv[keep] ** 2) @ vt[keep]) * d[None, :]
 
 
 @dataclass

@@ -57,7 +57,7 @@ def _print_identification(result) -> None:
         print(f"{key:<48} {v['estimate']:>12.6g} {se:>10} {total:>10} {v['prior']:>12.6g}  {v['unit']}{tag}")
     print("# std error: statistical (each signal's noise from its residuals); total: with the model error and "
           "the consider terms (fit.json: ci95, ci95_total, uncertainty_parts)")
-    for key, why in result.unidentifiable.items():
+    for key, why in {**result.unidentifiable, **getattr(result, "at_bound", {})}.items():
         print(f"# {key}: {why}")
     comparison = getattr(result, "model_comparison", None)
     if comparison:

@@ -77,6 +77,16 @@ MIN_BRANCH_SAMPLES = 20
 #: A static record's sensor torque up to this many times what the prior's motor can put through the gear is a load
 #: from outside the servo (a lever, a dynamometer), fitted with a warning; beyond it, a torque in N·mm (1000 times).
 EXTERNAL_LOAD_FACTOR = 10.0
+#: A loop whose loading branch lies, at the same twist, more than this many torque noises (1 sigma) below its
+#: unloading branch runs the wrong way: energy would come out of the gear, which every law's loop forbids and a
+#: delay of the torque behind the twist gives.  The branches' gap has its own spread of 2σ/√n, far below; the
+#: margin is for a drift, which moves the two branches apart by its rate times half a cycle.
+REVERSED_LOOP_GAP = 1.0
+#: A key whose standard error, with the others free, exceeds this many times its scale (its start) is one the
+#: records do not see, and is held.
+UNSEEN_SE = 1e6
+#: Degree of the curve both branches share in that comparison.
+LOOP_DEGREE = 7
 #: Lost motion allowed for in the degree check, rad (10 arcmin).
 _LOST_MOTION = 10.0 / 60.0 * math.pi / 180.0
 
@@ -196,6 +206,19 @@ class Law:
             return [[0.7 * k, k, 1.2 * k, f1 * t_max, f2 * t_max, 2.0 * half / k]
                     for f1, f2 in ((0.15, 0.5), (0.3, 0.65), (0.45, 0.8))]
         return [[k, half, half / max(0.05 * span, 1e-12)], [k, half, half / max(0.01 * span, 1e-12)]]
+
+    def typical(self, twist: np.ndarray, torque: np.ndarray) -> list[float]:
+        """Each key's typical size on this record, whatever its loop shows (the scale of a key that ends near 0):
+        a stiffness of the largest torque over the twist's range, breakpoints at that torque, a loop 1 % of the
+        torque's or the twist's range."""
+        t_max = max(float(np.max(np.abs(torque))), 1e-12)
+        span = max(float(np.ptp(twist)), 1e-12)
+        k = t_max / span
+        if self.name == "seed":
+            return [k, 0.01 * t_max / math.sqrt(span), 0.5]
+        if self.name == "three_slope":
+            return [k, k, k, t_max, t_max, 0.01 * span]
+        return [k, 0.01 * t_max, k]
 
 
 def _law_keys(name: str) -> tuple:
@@ -412,7 +435,16 @@ def load_static_record(exp: ExperimentSpec, p: Params) -> StaticRecord:
         if int(np.sum(used & (branch == s))) < MIN_BRANCH_SAMPLES:
             raise ParameterError(f"{path}: fewer than {MIN_BRANCH_SAMPLES} samples on the {name} branch; a static "
                                  f"record needs the torque cycled up and down (both branches)")
-    info = {"torque_source": {"source": source, "column": torque_col}, "twist_from": names,
+    torque_rate = savgol_filter(torque, SMOOTH_SAMPLES, 2, deriv=1, delta=1.0 / fs) if torque.size > SMOOTH_SAMPLES \
+        else np.gradient(torque, 1.0 / fs)
+    loop = _loop_height(twist, torque, branch, used, torque_rate, tq_noise)
+    if loop["reversed"]:
+        warnings.warn(f"{path}: the torque–twist loop runs the wrong way: on loading the torque lies "
+                      f"{-2 * loop['half_height_n_m']:.3g} N·m below its unloading branch at the same twist (torque "
+                      f"noise {tq_noise:.3g} N·m), so energy would come out of the gear.  A delay of about "
+                      f"{loop['delay_s']:.3g} s of the torque behind the twist gives it (two loggers, a sensor's "
+                      f"filter): align the channels' times before fitting", stacklevel=2)
+    info = {"torque_source": {"source": source, "column": torque_col}, "twist_from": names, "loop": loop,
             "samples": int(t.size), "samples_used": int(used.sum()),
             "left_out_reversals": int((~used & ~in_gap).sum()), "left_out_in_gaps": int(in_gap.sum()),
             "left_out_missing_rows": missing["rows"] if missing else 0,
@@ -427,6 +459,21 @@ def load_static_record(exp: ExperimentSpec, p: Params) -> StaticRecord:
                                       "note": "the mesh friction and the motor's own losses count as flexspline "
                                               "torque"})
     return StaticRecord(exp.label, t - t[0], twist, torque, branch, steps, used, current, per_amp, info)
+
+
+def _loop_height(twist, torque, branch, used, torque_rate, noise: float) -> dict:
+    """The loop's half-height (N·m): the coefficient h of the branch (±1) in T = P(Δθ) + h·branch over the fitted
+    samples, P a polynomial of degree :data:`LOOP_DEGREE` both branches share (the curve, whatever its law), h
+    positive for a gear that dissipates; and the delay (s) of the torque behind the twist that would give it,
+    |h| over the mean |dT/dt| (``torque_rate``, N·m/s)."""
+    x = (twist[used] - twist[used].mean()) / max(float(np.ptp(twist[used])), 1e-300)
+    A = np.column_stack([x ** k for k in range(LOOP_DEGREE + 1)] + [branch[used]])
+    half = float(np.linalg.lstsq(A, torque[used], rcond=None)[0][-1])
+    rate = float(np.mean(np.abs(torque_rate[used])))
+    return {"half_height_n_m": half, "reversed": bool(2.0 * half < -REVERSED_LOOP_GAP * noise),
+            "delay_s": abs(half) / rate if rate > 0 else math.inf,
+            "rule": f"h of T = P(twist) + h·branch, P of degree {LOOP_DEGREE} shared by both branches; reversed "
+                    f"where 2h is below −{REVERSED_LOOP_GAP:g} torque noise"}
 
 
 def _twist_torque(data: dict, d, source: str) -> tuple[np.ndarray, np.ndarray]:
@@ -481,16 +528,33 @@ class LawFit:
 
     def entries(self) -> dict:
         """``{key: {estimate, std_error, ci95, unit}}`` in each key's unit; a held key has ``held`` (why) and no
-        interval."""
+        interval.  The interval is clipped to the law's bounds; an estimate on a bound (within a thousandth of
+        its standard error) has ``at_bound`` ("lower" or "upper"): the records show none of the key's effect
+        beyond it, and the clipped interval is then one-sided at 97.5 %."""
         se = np.sqrt(np.clip(np.diag(self.cov), 0.0, None))
+        nl = len(self.law.keys)
+        lower = [*self.law.lower, *[-math.inf] * (len(self.names) - nl)]
+        upper = [*self.law.upper, *[math.inf] * (len(self.names) - nl)]
         out = {}
-        for name, unit, v, s, f in zip(self.names, self.units, self.estimate, se, self.free):
-            out[name] = ({"estimate": float(v), "std_error": float(s), "ci95": [float(v - self.quantile * s),
-                                                                                float(v + self.quantile * s)],
-                          "unit": unit} if f else
-                         {"estimate": float(v), "std_error": None, "ci95": None, "unit": unit,
-                          "held": _held_reason(self.dropped[name])})
+        for name, unit, v, s, f, lo, hi in zip(self.names, self.units, self.estimate, se, self.free, lower, upper):
+            if not f:
+                out[name] = {"estimate": float(v), "std_error": None, "ci95": None, "unit": unit,
+                             "held": _held_reason(self.dropped[name])}
+                continue
+            out[name] = {"estimate": float(v), "std_error": float(s), "unit": unit,
+                         "ci95": [float(max(v - self.quantile * s, lo)), float(min(v + self.quantile * s, hi))]}
+            side = "lower" if v - lo <= 1e-3 * s else "upper" if hi - v <= 1e-3 * s else None
+            if side:
+                out[name]["at_bound"] = side
         return out
+
+
+def _bound_note(entry: dict, law: Law, key: str) -> str:
+    i = [k[0] for k in law.keys].index(key)
+    bound = law.lower[i] if entry["at_bound"] == "lower" else law.upper[i]
+    unit = "" if entry["unit"] in ("", "-") else f" {entry['unit']}"
+    return (f"at the {law.name} law's {entry['at_bound']} bound {bound:g}{unit}: the records show none of "
+            f"its effect beyond it; its interval is clipped there (one-sided, 97.5 %)")
 
 
 def _held_reason(entry: dict) -> str:
@@ -551,11 +615,16 @@ def fit_law(law: Law, records: list, offsets: dict) -> LawFit:
                        np.concatenate([r.branch for r in records]))
     free = np.ones(len(names), dtype=bool)
     dropped: dict = {}
+    # Each law key's scale: its starts' or its typical size, whichever is larger; a later start at an estimate
+    # near a bound of 0, or a first start from a loop that shows nothing, would scale the key to nothing.
+    law_scale = np.maximum(np.max(np.abs(np.array(starts, dtype=float)), axis=0),
+                           law.typical(np.concatenate([r.twist for r in records]),
+                                       np.concatenate([r.torque for r in records])))
     for _ in range(2):
         best = None
         for start in starts:
             full = np.clip(np.array([*start, *[0.0] * len(off)]), lo, hi)
-            scale = np.array([*[max(abs(s), 1e-12) for s in start], *scale_off])
+            scale = np.array([*np.maximum(np.abs(start), law_scale), *scale_off])
             if best is not None:
                 full[~free] = best[2][~free]
 
@@ -573,9 +642,10 @@ def fit_law(law: Law, records: list, offsets: dict) -> LawFit:
         sol, scale, v = best
         J = _jacobian(residual, v, scale)
         # Keys these records cannot tell apart (a twist offset and a torque offset under a law linear in the
-        # twist): the later one, in the order law keys then offsets, is held (an offset at 0).
+        # twist): the later one, in the order law keys then offsets, is held (an offset at 0); and keys they do
+        # not see (α where K_st ends at 0).
         kept, newly = select_identifiable(J[:, free], [n for n, f in zip(names, free) if f],
-                                          undetermined_se=math.inf)
+                                          undetermined_se=UNSEEN_SE)
         if not newly:
             break
         for name in newly:
@@ -650,6 +720,8 @@ class StaticResult:
     unidentifiable: dict = field(default_factory=dict)
     validation: dict = field(default_factory=dict)
     diagnostics: dict = field(default_factory=lambda: {"warnings": []})
+    #: Fitted keys on a bound of their law, each with a note (``at_bound`` in fit.json).
+    at_bound: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
         """The content of ``fit.json``."""
@@ -657,7 +729,7 @@ class StaticResult:
         out = {"static": True, "law": self.law, "formula": LAWS[self.law].formula, "parameters": self.parameters,
                "correlation": self.correlation, "residuals": self.residuals, "cost": 0.5 * fit.rss,
                "iterations": fit.nfev, "converged": self.converged, "message": self.message,
-               "unidentifiable": self.unidentifiable,
+               "unidentifiable": self.unidentifiable, "at_bound": self.at_bound,
                "noise_model": {"method": "per-record residual variance on n - leverage degrees of freedom, "
                                          "autoregressive correlation in a sandwich covariance; Student t quantile "
                                          "at the effective sample size", "dof": fit.dof, "quantile": fit.quantile,
@@ -682,7 +754,8 @@ def _comparison(fits: dict) -> dict:
         out[name] = {"aic": f.aic, "bic": f.bic, "residual_rms": rms, "residual_rms_unit": "N·m",
                      "n_parameters": f.k, "n_samples": f.n, "converged": f.converged, "formula": f.law.formula,
                      "parameters": {k: {"estimate": v["estimate"], "ci95": v["ci95"], "std_error": v["std_error"],
-                                        "unit": v["unit"]} for k, v in f.entries().items()}}
+                                        "unit": v["unit"], **({"at_bound": v["at_bound"]} if "at_bound" in v else {})}
+                                    for k, v in f.entries().items()}}
     best = min(out, key=lambda n: out[n]["bic"])
     for v in out.values():
         v["delta_bic"] = v["bic"] - out[best]["bic"]
@@ -747,6 +820,7 @@ def identify_static(spec: IdentifySpec, models_params: list, *, say=None) -> Sta
             entry.update(_consider_total(entry, fit.current_shift[fit.names.index(key)], spec))
         parameters[key] = entry
     unidentifiable = {k: v["held"] for k, v in parameters.items() if "held" in v}
+    at_bound = {k: _bound_note(v, fit.law, k) for k, v in parameters.items() if "at_bound" in v}
     plant = {k: v["estimate"] for k, v in parameters.items() if not v["nuisance"]}
     source = f"identified from {spec.path.name}"
     try:
@@ -763,4 +837,4 @@ def identify_static(spec: IdentifySpec, models_params: list, *, say=None) -> Sta
                         {"keys": [n for n, f in zip(fit.names, fit.free) if f],
                          "matrix": correlation(fit.cov[np.ix_(fit.free, fit.free)]).tolist()}, residuals, fit.converged,
                         fit.message, records, fits, comparison, {"total_s": time.perf_counter() - t0},
-                        unidentifiable)
+                        unidentifiable, at_bound=at_bound)
