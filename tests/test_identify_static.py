@@ -345,6 +345,24 @@ def test_nan_and_empty_values_refused_without_resample(tmp_path):
         identify_file(_record(tmp_path, rows, resample=False))
 
 
+def test_semicolon_and_tab_separated_records_read_as_commas(tmp_path):
+    """A record as a spreadsheet with a decimal comma writes it (fields by ';', '0,5') and one separated by tabs
+    read to the same columns as the comma-separated file; a comma file's decimal comma stays an error."""
+    write_static_record(tmp_path / "c.csv", "three_slope", THREE_SLOPE, jitter=0.0)
+    text = (tmp_path / "c.csv").read_text(encoding="utf-8")
+    (tmp_path / "s.csv").write_text(text.replace(",", ";").replace(".", ","), encoding="utf-8")
+    (tmp_path / "tab.csv").write_text("# logged by the rig\n" + text.replace(",", "\t"), encoding="utf-8")
+    want = read_columns(tmp_path / "c.csv")
+    for name in ("s.csv", "tab.csv"):
+        got = read_columns(tmp_path / name)
+        assert got.names == want.names
+        for col in want.names:
+            assert np.array_equal(got.data[col], want.data[col]), (name, col)
+    (tmp_path / "bad.csv").write_text("t,twist,flexspline_torque\n0,0,0\n0,002,1e-5,\"1,5\"\n", encoding="utf-8")
+    with pytest.raises(ParameterError, match="line 3"):
+        read_columns(tmp_path / "bad.csv")
+
+
 def test_rows_without_a_value_left_out_with_resample(tmp_path):
     """A three-slope record with nan in 14 scattered rows (as MATLAB and pandas write a missing value: 11 twists,
     3 torques), 3 empty torque fields and a run of 60 rows (0.12 s) without a torque: the rows are left out and

@@ -86,7 +86,9 @@ def read_columns(path: str | Path, what: str = "record", *, nan_missing: bool = 
     """Read a CSV table with a header of column names; empty fields are missing values (NaN).
 
     Accepted as :func:`sgcmg.sim.scenarios.read_table` accepts: a UTF-8
-    byte-order mark, spaces around cells, blank lines and ``#`` comment lines.
+    byte-order mark, spaces around cells, blank lines and ``#`` comment lines;
+    besides commas, fields separated by semicolons (with a decimal comma
+    allowed) or tabs, as the header shows (:func:`_delimiter`).
     A value that is not a number, or not finite (``nan``, ``inf``), is an
     error naming the file, the line and the column; with ``nan_missing`` a
     ``nan`` (any case, as MATLAB and pandas write a missing value) is a
@@ -113,7 +115,8 @@ def read_columns(path: str | Path, what: str = "record", *, nan_missing: bool = 
         raise ParameterError(f"{path}: is a directory, expected a CSV {what}")
     try:
         with path.open(newline="", encoding="utf-8-sig") as fh:
-            reader = csv.reader(fh)
+            delimiter = _delimiter(fh)
+            reader = csv.reader(fh, delimiter=delimiter)
             rows = [(reader.line_num, row) for row in reader
                     if row and any(c.strip() for c in row) and not row[0].lstrip().startswith("#")]
     except UnicodeDecodeError as exc:
@@ -147,7 +150,7 @@ def read_columns(path: str | Path, what: str = "record", *, nan_missing: bool = 
                 values[i, j] = math.nan
                 continue
             try:
-                v = float(cell)
+                v = float(cell.replace(",", ".") if delimiter == ";" else cell)
             except ValueError:
                 raise ParameterError(f"{path}: line {line}: '{names[j]}' = {cell!r} is not a number") from None
             if math.isnan(v) and nan_missing:
@@ -162,6 +165,21 @@ def read_columns(path: str | Path, what: str = "record", *, nan_missing: bool = 
         _CACHE.clear()
     _CACHE[key] = out
     return out
+
+
+def _delimiter(fh) -> str:
+    """The table's field separator, from its header (the first line that is neither blank nor a comment): a comma;
+    a semicolon where the header has one and no comma (as spreadsheets write CSV where the decimal mark is a comma,
+    which its cells may then use); a tab where it has one and neither.  ``fh`` is left at the start."""
+    head = ""
+    for line in fh:
+        if line.strip() and not line.lstrip().startswith("#"):
+            head = line
+            break
+    fh.seek(0)
+    if "," in head:
+        return ","
+    return ";" if ";" in head else "\t" if "\t" in head else ","
 
 
 def check_times_increase(t: np.ndarray, lines, path) -> None:
