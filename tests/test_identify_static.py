@@ -180,11 +180,17 @@ def test_a_loop_running_the_wrong_way_is_named_with_the_delay_that_gives_it(tmp_
     on time shows no loop, and a three-slope loop of H_L = 0.3 mrad lies up by K·H_L, between K1·H_L and K3·H_L."""
     _spring_record(tmp_path / "late.csv", delay=0.01)
     path = write_identification(tmp_path / "late.toml", "late.csv", resample=False, offsets=(), compare=False)
-    with pytest.warns(UserWarning, match="runs the wrong way") as caught:
-        result = identify_file(path)
+    lines = []
+    result = identify_file(path, say=lines.append)
     loop = result.to_json()["records"]["late.csv"]["loop"]
     assert loop["reversed"] and loop["delay_s"] == pytest.approx(0.01, rel=0.1), loop
-    assert "0.01" in str(next(w.message for w in caught if "wrong way" in str(w.message)))
+    (warning,) = result.diagnostics["warnings"]
+    assert "runs the wrong way" in warning and "0.01" in warning and f"warning: {warning}" in lines
+    assert not result.diagnostics["passed"]
+    out = tmp_path / "out"
+    run = subprocess.run([sys.executable, "-m", "sgcmg", "identify", str(path), "--out", str(out), "--strict"],
+                         capture_output=True, text=True)
+    assert run.returncode == 1 and "wrong way" in run.stderr and (out / "fit.json").exists(), run.stderr
     for name, loss in (("on_time", 0.0), ("lossy", HL)):
         _spring_record(tmp_path / f"{name}.csv", loss=loss)
         path = write_identification(tmp_path / f"{name}.toml", f"{name}.csv", resample=False, offsets=(), compare=False)

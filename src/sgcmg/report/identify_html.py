@@ -98,11 +98,16 @@ def _diagnostics(data: dict) -> str:
 
 def _unidentifiable(data: dict) -> str:
     u = data["unidentifiable"]
-    if not u:
-        return "<p>Every candidate key was determined by these records.</p>"
-    return ("<table><tr><th>key</th><th>why it is kept at its prior</th></tr>"
-            + "".join(f"<tr><td><code>{html.escape(k)}</code></td><td>{html.escape(r)}</td></tr>" for k, r in u.items())
-            + "</table>")
+    bound = data.get("at_bound") or {}
+    out = "<p>Every candidate key was determined by these records.</p>" if not u else (
+        "<table><tr><th>key</th><th>why it is kept at its prior</th></tr>"
+        + "".join(f"<tr><td><code>{html.escape(k)}</code></td><td>{html.escape(r)}</td></tr>" for k, r in u.items())
+        + "</table>")
+    if bound:
+        out += ("<table><tr><th>key</th><th>on a bound</th></tr>"
+                + "".join(f"<tr><td><code>{html.escape(k)}</code></td><td>{html.escape(r)}</td></tr>"
+                          for k, r in bound.items()) + "</table>")
+    return out
 
 
 def _correlation(data: dict) -> str:

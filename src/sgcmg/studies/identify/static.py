@@ -438,12 +438,6 @@ def load_static_record(exp: ExperimentSpec, p: Params) -> StaticRecord:
     torque_rate = savgol_filter(torque, SMOOTH_SAMPLES, 2, deriv=1, delta=1.0 / fs) if torque.size > SMOOTH_SAMPLES \
         else np.gradient(torque, 1.0 / fs)
     loop = _loop_height(twist, torque, branch, used, torque_rate, tq_noise)
-    if loop["reversed"]:
-        warnings.warn(f"{path}: the torque–twist loop runs the wrong way: on loading the torque lies "
-                      f"{-2 * loop['half_height_n_m']:.3g} N·m below its unloading branch at the same twist (torque "
-                      f"noise {tq_noise:.3g} N·m), so energy would come out of the gear.  A delay of about "
-                      f"{loop['delay_s']:.3g} s of the torque behind the twist gives it (two loggers, a sensor's "
-                      f"filter): align the channels' times before fitting", stacklevel=2)
     info = {"torque_source": {"source": source, "column": torque_col}, "twist_from": names, "loop": loop,
             "samples": int(t.size), "samples_used": int(used.sum()),
             "left_out_reversals": int((~used & ~in_gap).sum()), "left_out_in_gaps": int(in_gap.sum()),
@@ -474,6 +468,17 @@ def _loop_height(twist, torque, branch, used, torque_rate, noise: float) -> dict
             "delay_s": abs(half) / rate if rate > 0 else math.inf,
             "rule": f"h of T = P(twist) + h·branch, P of degree {LOOP_DEGREE} shared by both branches; reversed "
                     f"where 2h is below −{REVERSED_LOOP_GAP:g} torque noise"}
+
+
+def _loop_warning(rec: StaticRecord) -> str | None:
+    """The diagnostic of a loop that runs the wrong way (None where it does not)."""
+    loop, noise = rec.info["loop"], rec.info["branch"]["torque_noise_n_m"]
+    if not loop["reversed"]:
+        return None
+    return (f"{rec.label}: the torque–twist loop runs the wrong way: on loading the torque lies "
+            f"{-2 * loop['half_height_n_m']:.3g} N·m below its unloading branch at the same twist (torque noise "
+            f"{noise:.3g} N·m), so energy would come out of the gear.  A delay of about {loop['delay_s']:.3g} s of "
+            f"the torque behind the twist gives it (two loggers, a sensor's filter): align the channels' times")
 
 
 def _twist_torque(data: dict, d, source: str) -> tuple[np.ndarray, np.ndarray]:
@@ -799,6 +804,9 @@ def identify_static(spec: IdentifySpec, models_params: list, *, say=None) -> Sta
             + (f", {rec.info['left_out_in_gaps']} inside gaps of the log" if rec.info["left_out_in_gaps"] else "")
             + ")" + (f"; {rec.info['left_out_missing_rows']} row(s) without a value left out"
                      if rec.info["left_out_missing_rows"] else ""))
+    loop_warnings = [w for w in map(_loop_warning, records) if w]
+    for line in loop_warnings:
+        say(f"warning: {line}")
     offsets = {e.label: e.offsets for e in spec.experiments}
     law = spec.base.harmonic_drive.compliance_model
     names = list(LAWS) if spec.compare_laws else [law]
@@ -837,4 +845,5 @@ def identify_static(spec: IdentifySpec, models_params: list, *, say=None) -> Sta
                         {"keys": [n for n, f in zip(fit.names, fit.free) if f],
                          "matrix": correlation(fit.cov[np.ix_(fit.free, fit.free)]).tolist()}, residuals, fit.converged,
                         fit.message, records, fits, comparison, {"total_s": time.perf_counter() - t0},
-                        unidentifiable, at_bound=at_bound)
+                        unidentifiable, diagnostics={"warnings": loop_warnings, "passed": not loop_warnings},
+                        at_bound=at_bound)
