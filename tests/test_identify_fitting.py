@@ -12,6 +12,7 @@ from sgcmg.analysis.fitting import (
     covariance,
     lowpass_decimate,
     noise_gain,
+    noise_model,
     plateaus,
     rate_from_angle,
     select_identifiable,
@@ -96,3 +97,21 @@ def test_consider_covariance_accounts_for_a_key_held_at_a_wrong_prior():
 def test_correlation_of_a_covariance():
     c = correlation(np.array([[4.0, 1.0], [1.0, 1.0]]))
     assert c[0, 1] == pytest.approx(0.5) and c[0, 0] == 1.0 and math.isclose(c[1, 1], 1.0)
+
+
+def test_noise_model_covariance_follows_a_columns_scale_however_small():
+    """Scaling a key by c scales its column by c and its variance by 1/c²: the covariance of the noise model is
+    the same statement in other units, for c = 1e-14 as for 1 (a key scaled by an estimate near 0).  The
+    pseudo-inverse still drops a column that depends on the others (the third, the sum of the first two)."""
+    rng = np.random.default_rng(5)
+    J = rng.normal(size=(400, 3))
+    r = rng.normal(size=400)
+    r -= J @ np.linalg.lstsq(J, r, rcond=None)[0]
+    base = noise_model(J, r, [slice(0, 400)]).covariance
+    for c in (1e-14, 1e8):
+        scaled = noise_model(J * np.array([1.0, c, 1.0]), r, [slice(0, 400)]).covariance
+        back = scaled * np.outer([1.0, c, 1.0], [1.0, c, 1.0])
+        assert np.allclose(back, base, rtol=1e-8, atol=0.0), (c, back, base)
+    dependent = np.column_stack([J[:, 0], J[:, 1], J[:, 0] + J[:, 1]])
+    cov = noise_model(dependent, r, [slice(0, 400)]).covariance
+    assert np.linalg.matrix_rank(cov) == 2
