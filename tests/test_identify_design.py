@@ -142,7 +142,7 @@ def test_limits_belong_in_a_plan_and_optimise_needs_one(tmp_path, capsys):
 
 def _info(J: np.ndarray, roles: list[str]) -> PlanInformation:
     keys = [KeyInfo(f"k{i}", 1.0, 1.0, 1.0, 0.1, 10.0, "-", role) for i, role in enumerate(roles)]
-    return PlanInformation(keys, J, np.zeros((J.shape[0], 0)), list(range(len(roles))), {}, [], 0, None,
+    return PlanInformation(keys, J, {}, list(range(len(roles))), {}, [], 0, None,
                            np.zeros(J.shape[0]), [slice(0, J.shape[0])], [None])
 
 

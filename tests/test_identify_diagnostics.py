@@ -95,6 +95,24 @@ def test_the_bench_torque_drift_key_raises_the_trend_diagnostic(tmp_path):
     assert res.diagnostics["records"]["bench_steady.csv"]["channels"]["flexspline_torque"]["trend"]["passed"]
 
 
+def test_the_sign_bands_term_is_what_another_band_moves_the_estimates_by(tmp_path):
+    """A record of the replay's own numerics fitted by the default replay and by one whose twist-rate band is 3
+    times wider (the experiment's ``set``; the standstills left out of both): the first fit's term
+    ``numerics: solver.twist_rate_band`` (numerics_uncertainty 3) is K1's and K_st's move between the two
+    within 0.75-1.5 times.  The two sides of a band are far from symmetric; their half difference gave 0.47
+    and 0.61 times.  Measured: move 6.05 and 4.00 statistical standard errors, term 5.09 and 4.98."""
+    spec = _twist(tmp_path, "bands", options={"standstill": "leave_out", "model_error": 0.0})
+    narrow = identify_file(spec)
+    spec.write_text(spec.read_text() + 'set = { "solver.twist_rate_band" = 3e-4 }\n')
+    wide = identify_file(spec)
+    for key in TWIST:
+        a, b = narrow.parameters[key], wide.parameters[key]
+        move = abs(b["estimate"] - a["estimate"])
+        assert move > 2.0 * a["std_error"], (key, move, a)   # the case: a move the statistical interval misses
+        term = a["uncertainty_parts"]["numerics: solver.twist_rate_band"]
+        assert 0.75 < term / move < 1.5, (key, term, move)
+
+
 def test_a_wrong_torque_constant_is_named_and_considering_it_covers_the_truth(tmp_path):
     """The servo of the record has K_t 5 % above the prior's: K1 comes out about 5 % low, far outside its
     statistical interval; the torque sensor's consistency with K_t·i_q·N (gain ≈ 1.05) and its residual

@@ -17,7 +17,7 @@ from sgcmg.analysis.fitting import (
     rate_from_angle,
     select_identifiable,
 )
-from sgcmg.studies.identify.estimation import consider
+from sgcmg.studies.identify.estimation import consider, larger_move
 
 
 @pytest.mark.parametrize("cutoff, differentiate", [(5.0, False), (80.0, False), (5.0, True), (80.0, True)])
@@ -92,6 +92,19 @@ def test_consider_covariance_accounts_for_a_key_held_at_a_wrong_prior():
     widened = consider(cov, Jk, Jh, 0.3)
     assert widened[0, 0] == pytest.approx(1e-6 + 0.09 * S * S)
     assert consider(cov, Jk, np.zeros((300, 0)), 0.3) is cov
+
+
+def test_a_sign_band_counts_the_side_that_moves_the_estimates_more():
+    """Two one-sided residual changes of a held choice, one moving the estimates (a, b) by (0.1, 0) and the other
+    by (0, −3), with standard errors 1 and 2: the term is the second's S·Sᵀ = diag(0, 9), whichever side comes
+    first; the half difference, (0.05, 1.5), would understate the larger move by half."""
+    rng = np.random.default_rng(6)
+    Jk = rng.normal(size=(300, 2))
+    small, large = Jk @ np.array([-0.1, 0.0]), Jk @ np.array([0.0, 3.0])
+    cov = np.diag([1.0, 4.0])
+    for sides in ((small, large), (large, small)):
+        assert larger_move(cov, Jk, sides) == pytest.approx(np.diag([0.0, 9.0]), abs=1e-12)
+    assert larger_move(cov, Jk, (small,)) == pytest.approx(np.diag([0.01, 0.0]), abs=1e-12)
 
 
 def test_correlation_of_a_covariance():

@@ -37,6 +37,7 @@ from .estimation import (
     candidate_keys,
     consider,
     held_reason,
+    larger_move,
     priority_order,
     structural_confounding,
 )
@@ -70,8 +71,9 @@ class PlanInformation:
         Every candidate key (requested, sensor offsets, nuisance), in the problem's order.
     J : float[m, p]
         Central-difference Jacobian of the weighted residuals at the prior, z units (∂r/∂z, z = Δvalue/scale).
-    numerics : float[m, q]
-        The sign-band columns of the consider covariance (q = 0 when ``numerics_uncertainty`` is 1).
+    numerics : dict
+        The sign bands' residual columns, each band's (wider, narrower), for the consider covariance
+        (:meth:`~.estimation.Problem.numerics_columns`; empty when ``numerics_uncertainty`` is 1).
     order : list of int
         The keys judged, in priority order, the structurally confounded ones left out.
     structural : dict
@@ -92,7 +94,7 @@ class PlanInformation:
 
     keys: list
     J: np.ndarray
-    numerics: np.ndarray
+    numerics: dict
     order: list
     structural: dict
     experiments: list
@@ -116,9 +118,11 @@ class PlanInformation:
 
     def widened(self, cov: np.ndarray, cols: list[int], held: list[int], prior_uncertainty: float) -> np.ndarray:
         """The covariance ``cov`` of the keys ``cols`` widened, as an identification's total intervals are, by the
-        keys ``held`` at their prior (±``prior_uncertainty``) and by the sign bands (:func:`consider`)."""
-        cov = consider(cov, self.J[:, cols], self.J[:, held], prior_uncertainty)
-        return consider(cov, self.J[:, cols], self.numerics, 1.0)
+        keys ``held`` at their prior (±``prior_uncertainty``, :func:`consider`) and by the sign bands, each band's
+        side that moves them more (:func:`larger_move`)."""
+        widened = consider(cov, self.J[:, cols], self.J[:, held], prior_uncertainty)
+        return widened + sum((larger_move(cov, self.J[:, cols], sides) for sides in self.numerics.values()),
+                             np.zeros_like(cov))
 
     def held(self, dropped: dict) -> list[int]:
         """The columns of the keys held at their prior that move the records (dropped for a reason other than
@@ -165,7 +169,7 @@ def plan_information(spec: IdentifySpec, *, say: Callable[[str], None] | None = 
         order = [i for i in order if names[i] not in structural]
         J = problem.jacobian(z, list(range(len(keys))), ANALYSIS_STEP)
         factor = spec.options["numerics_uncertainty"]
-        numerics = problem.numerics_columns(z, factor) if factor > 1.0 else np.zeros((J.shape[0], 0))
+        numerics = problem.numerics_columns(z, factor) if factor > 1.0 else {}
         residual = problem.residual_at(z)
         counts = problem.count_errors(z)
     experiments = [{"label": m.label, "kind": m.kind.name, "duration_s": m.record.duration,

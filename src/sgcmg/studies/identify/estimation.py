@@ -34,7 +34,8 @@ from ...sim.pack import pack_params
 from .kinds import default_keys, nuisance_keys
 from .spec import IdentifySpec
 
-__all__ = ["KeyInfo", "Problem", "candidate_keys", "consider", "held_reason", "model_error_covariance", "polish",
+__all__ = ["KeyInfo", "Problem", "candidate_keys", "consider", "held_reason", "larger_move", "model_error_covariance",
+           "polish",
            "priority_order", "structural_confounding", "ANALYSIS_STEP", "DEFAULT_BOUND_FACTOR", "NUMERICS_KEYS",
            "POLISH_STEPS", "POLISH_TOLERANCE", "Z95"]
 
@@ -322,12 +323,16 @@ class Problem:
                             max_nfev=max_nfev)
         return full(sol.x), sol
 
-    def numerics_columns(self, z: np.ndarray, factor: float, named: bool = False):
-        """The change of the residuals when each sign band of the friction laws is ``factor`` times wider
-        rather than narrower (half the difference): one column per band, for the consider covariance.
+    def numerics_columns(self, z: np.ndarray, factor: float) -> dict:
+        """The change of the residuals when each sign band of the friction laws is ``factor`` times wider, and
+        when it is ``factor`` times narrower: ``{key: (wider, narrower)}`` (one side where the other's run
+        stops; a band whose runs both stop is left out), for the consider covariance (:func:`larger_move`).
 
         How the sign of a friction law is taken at zero speed is a choice of each implementation of the
-        model (here ``sat(v/band)``); another choice moves the estimates by what these columns say.
+        model (here ``sat(v/band)``); another choice moves the estimates by what these columns say.  The two
+        sides are far from symmetric, so each is kept: on a torque–twist record of sign bands 3, 2 and 2
+        times the replay's, K1 moved 3.1 statistical standard errors with the twist-rate band 3 times wider
+        and 0.2 with it 3 times narrower; their half difference, 1.6, understated the record's 3.2.
         """
         here = self.values(z)
         cands = []
@@ -335,13 +340,14 @@ class Problem:
             band = self.models[0].fixed.get(key)
             cands += [{**here, key: band * factor}, {**here, key: band / factor}]
         sims = self.simulate(cands)
+        r0 = self.residual_at(z)
         cols = {}
         for key, c in zip(NUMERICS_KEYS, range(0, len(cands), 2)):
-            if all(x is not None for x in sims[c]) and all(x is not None for x in sims[c + 1]):
-                cols[key] = 0.5 * (self.residual(sims[c], cands[c]) - self.residual(sims[c + 1], cands[c + 1]))
-        if named:
-            return cols
-        return np.column_stack(list(cols.values())) if cols else np.zeros((self.residual_at(z).size, 0))
+            sides = tuple(self.residual(sims[i], cands[i]) - r0 for i in (c, c + 1)
+                          if all(x is not None for x in sims[i]))
+            if sides:
+                cols[key] = sides
+        return cols
 
     def consider_columns(self, z: np.ndarray, sigmas: dict) -> dict:
         """The change of the weighted residuals when each considered key moves by one sigma (half the
@@ -552,6 +558,15 @@ def consider(cov: np.ndarray, J_kept: np.ndarray, J_held: np.ndarray, uncertaint
         return cov
     S = np.linalg.lstsq(J_kept, J_held, rcond=None)[0]
     return cov + uncertainty**2 * (S @ S.T)
+
+
+def larger_move(cov: np.ndarray, J_kept: np.ndarray, sides: tuple) -> np.ndarray:
+    """The consider covariance (:func:`consider`, one unit) of whichever of ``sides`` moves the estimated keys
+    more, each key's move counted in its standard error of ``cov``: ``sides`` the residual columns of one held
+    choice moved either way (:meth:`Problem.numerics_columns`)."""
+    var = np.clip(np.diag(cov), 1e-300, None)
+    parts = [consider(np.zeros_like(cov), J_kept, col[:, None], 1.0) for col in sides]
+    return max(parts, key=lambda part: float(np.sum(np.diag(part) / var)))
 
 
 def structural_confounding(models: list, keys: list, order: list[int]) -> dict:

@@ -67,6 +67,7 @@ from .estimation import (
     candidate_keys,
     consider,
     held_reason,
+    larger_move,
     model_error_covariance,
     polish,
     priority_order,
@@ -375,8 +376,8 @@ def _uncertainty(problem: Problem, spec: IdentifySpec, keys: list[KeyInfo], z: n
                                                    spec.options["prior_uncertainty"])
         factor = spec.options["numerics_uncertainty"]
         if factor > 1.0:
-            for name, col in problem.numerics_columns(z, factor, named=True).items():
-                parts[f"numerics: {name}"] = consider(np.zeros_like(cov_stat), Jk, col[:, None], 1.0)
+            for name, sides in problem.numerics_columns(z, factor).items():
+                parts[f"numerics: {name}"] = larger_move(cov_stat, Jk, sides)
         for name, col in problem.consider_columns(z, spec.consider).items():
             parts[f"consider: {name}"] = consider(np.zeros_like(cov_stat), Jk, col[:, None], 1.0)
     cov_z = cov_stat + sum(parts.values()) if cols else cov_stat
