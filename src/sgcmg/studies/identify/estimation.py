@@ -35,9 +35,8 @@ from .kinds import default_keys, nuisance_keys
 from .spec import IdentifySpec
 
 __all__ = ["KeyInfo", "Problem", "candidate_keys", "consider", "held_reason", "larger_move", "model_error_covariance",
-           "polish",
-           "priority_order", "structural_confounding", "ANALYSIS_STEP", "DEFAULT_BOUND_FACTOR", "NUMERICS_KEYS",
-           "POLISH_STEPS", "POLISH_TOLERANCE", "Z95"]
+           "polish", "priority_order", "structural_confounding", "ANALYSIS_STEP", "DEFAULT_BOUND_FACTOR",
+           "NUMERICS_KEYS", "POLISH_STEPS", "POLISH_TOLERANCE", "Z95"]
 
 #: Default bounds: the schema's range, and within a factor of the prior each way.
 DEFAULT_BOUND_FACTOR = 10.0
