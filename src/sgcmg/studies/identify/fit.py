@@ -138,7 +138,9 @@ def identify_spec(spec: IdentifySpec, *, say: Callable[[str], None] | None = Non
         for label, still in flagged.items():
             say(f"{label}: the {still['signal']} residual near the motor's standstills is "
                 f"{math.sqrt(still['largest_ratio']):.3g} times its RMS elsewhere (the stuck state differs from the "
-                f"replay's); fitting again without those samples")
+                f"replay's); fitting again without those samples.  Where the record's friction sign bands or step "
+                f"are not the replay's, they can move the estimates beyond the statistical intervals elsewhere "
+                f"too: the total intervals' 'numerics' terms hold the bands'")
         result = _identify(spec, build(set(flagged)), say, threads, t_start)
         for label, still in flagged.items():
             result.diagnostics["records"][label]["standstill"]["first_fit_residual_ratio"] = still["residual_ratio"]
