@@ -92,6 +92,13 @@ def _diagnostics(data: dict) -> str:
             rows.append(f"<tr><td>{html.escape(label)}</td><td>torque sensor / K_t·i_q·N</td><td colspan='2'>gain "
                         f"{number_span(f'diagnostics/records/{_key(label)}/consistency/torque_gain/gain', g['gain'])}"
                         f"</td><td>{'passed' if g['passed'] else '<b>failed</b>'}</td></tr>")
+        step = e.get("step")
+        if step and step["channels"]:
+            name, c = max(step["channels"].items(), key=lambda item: item[1]["ratio"])
+            rows.append(f"<tr><td>{html.escape(label)}</td><td>plant step: {step['refined']} against "
+                        f"{step['substeps']} per tick</td><td colspan='2'>moves {name} by {c['rms_change']:.3g} "
+                        f"{html.escape(c['unit'])} RMS</td><td>{c['ratio']:.3g} "
+                        f"({'resolved' if step['resolved'] else '<b>not resolved</b>'})</td></tr>")
     return (head + "<table><tr><th>record</th><th>signal</th><th>whiteness (Ljung–Box p)</th>"
             "<th>trend over the record (p)</th><th>residual RMS / noise</th></tr>" + "".join(rows) + "</table>")
 

@@ -19,6 +19,7 @@ Jacobians at the prior.
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import dataclass
@@ -27,7 +28,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ...analysis.fitting import noise_model, processing_correlation, select_identifiable
-from ...params import ParameterError, Params
+from ...params import ParameterError, Params, with_overrides
 from ...params.schema import SECTIONS, field_info
 from ...sim.engine import simulate_batch
 from ...sim.pack import pack_params
@@ -36,7 +37,7 @@ from .spec import IdentifySpec
 
 __all__ = ["KeyInfo", "Problem", "candidate_keys", "consider", "held_reason", "larger_move", "model_error_covariance",
            "polish", "priority_order", "structural_confounding", "ANALYSIS_STEP", "DEFAULT_BOUND_FACTOR",
-           "NUMERICS_KEYS", "POLISH_STEPS", "POLISH_TOLERANCE", "Z95"]
+           "NUMERICS_KEYS", "POLISH_STEPS", "POLISH_TOLERANCE", "STEP_CHECK_REFINE", "Z95"]
 
 #: Default bounds: the schema's range, and within a factor of the prior each way.
 DEFAULT_BOUND_FACTOR = 10.0
@@ -51,6 +52,8 @@ POLISH_TOLERANCE = 0.1
 #: The implementation choices whose uncertainty widens the intervals (``numerics_uncertainty``): the
 #: zero-speed bands of the friction and hysteresis signs.
 NUMERICS_KEYS = ("solver.twist_rate_band", "solver.motor_speed_band", "solver.bearing_speed_band")
+#: The step check's refinement: this many times the replay's plant steps per tick (:meth:`Problem.step_check`).
+STEP_CHECK_REFINE = 2
 #: 95 % two-sided quantile of the normal distribution.
 Z95 = 1.959963984540054
 
@@ -347,6 +350,37 @@ class Problem:
             if sides:
                 cols[key] = sides
         return cols
+
+    def step_check(self, z: np.ndarray) -> list[dict]:
+        """Per model, how far its compared signals move at z when the plant takes :data:`STEP_CHECK_REFINE`
+        times the replay's steps per tick: each channel's RMS change (its unit) and that over its noise.
+
+        A step that does not resolve the sign bands' zero-speed zones (a steep friction or hysteresis slope
+        against the motor shaft's inertia) leaves the motor's stuck state to the integrator: the tests'
+        servo at one step per tick moves by 1.04 N·m RMS near its standstills with two, the seed servo by
+        5·10⁻⁶ N·m.  ``resolved``: no channel moves by more than its noise.
+        """
+        fine = []
+        for m in self.models:
+            twin = copy.copy(m)
+            twin.fixed = with_overrides(m.fixed, {"solver.substeps": m.fixed.solver.substeps * STEP_CHECK_REFINE},
+                                        origin="step check")
+            fine.append(twin)
+        values = self.values(z)
+        base, refined = self.simulate([values])[0], self.simulate([values], models=fine)[0]
+        out = []
+        for m, s0, s1 in zip(self.models, base, refined):
+            entry = {"substeps": m.fixed.solver.substeps, "refined": m.fixed.solver.substeps * STEP_CHECK_REFINE,
+                     "channels": {}}
+            if s0 is not None and s1 is not None:
+                change = m.residuals(s1, values) - m.residuals(s0, values)
+                for c, sl in m.channel_slices():
+                    rms = float(np.sqrt(np.mean(change[sl] ** 2))) * c.sigma if sl.stop > sl.start else 0.0
+                    entry["channels"][c.channel.name] = {"rms_change": rms, "noise": c.noise,
+                                                         "ratio": rms / c.noise, "unit": c.channel.unit}
+            entry["resolved"] = all(v["ratio"] <= 1.0 for v in entry["channels"].values())
+            out.append(entry)
+        return out
 
     def consider_columns(self, z: np.ndarray, sigmas: dict) -> dict:
         """The change of the weighted residuals when each considered key moves by one sigma (half the

@@ -169,6 +169,18 @@ def _identify(spec: IdentifySpec, models: list, say, threads, t_start) -> Identi
     diagnostics, warnings = residual_diagnostics(fitted, r)
     for line in warnings:
         say(f"warning: {line}")
+    t0 = time.perf_counter()
+    steps = problem.step_check(z)
+    timing["step_check_s"] = time.perf_counter() - t0
+    for m, step in zip(fitted, steps):
+        diagnostics.setdefault(m.label, {})["step"] = step
+        moved = {name: v for name, v in step["channels"].items() if v["ratio"] > 1.0}
+        if moved:
+            name, v = max(moved.items(), key=lambda item: item[1]["ratio"])
+            say(f"note: {m.label}: the replay's plant step does not resolve this record: {step['refined']} steps "
+                f"per tick move {name} by {v['rms_change']:.3g} {v['unit']} RMS, {v['ratio']:.3g} times its noise "
+                f"(a steep zero-speed friction slope against the motor's inertia); give "
+                f"\"solver.substeps\" = {step['refined']} in the experiment's set and check that more moves nothing")
     noise_json = {"method": "per-signal noise from its residual, corrected for the fit's projection: the "
                             "processing's correlation of white noise or an autoregressive one (lower BIC), in a "
                             "sandwich covariance; Student t quantile at the effective sample size",
