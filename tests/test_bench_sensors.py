@@ -24,7 +24,7 @@ from sgcmg.sim.engine import simulate
 from sgcmg.sim.layout import PARAM
 from sgcmg.sim.pack import pack_params
 from sgcmg.sim.records import bench_record, read_columns
-from sgcmg.studies.identify.synthetic import check_options, synthesize
+from sgcmg.studies.identify.synthetic import check_options, record_substeps, synthesize
 
 #: No cogging or ripple: the motor torque is K_t·i_q exactly, whatever angle the motor rests at.
 SMOOTH = {"motor.cogging_torque": 0.0, "motor.ripple_fraction": 0.0}
@@ -198,3 +198,26 @@ def test_the_earth_rate_shows_as_h_omega_t_in_the_flexspline_torque_of_a_record(
     expected = -h * EARTH_RATE * np.cos(delta[late])
     assert np.mean(diff) == pytest.approx(np.mean(expected), rel=0.02)
     assert h * EARTH_RATE == pytest.approx(0.014584, rel=1e-4) and np.all(np.cos(delta[late]) > 0.997)
+
+
+def test_a_record_takes_the_plant_steps_that_resolve_its_standstills(tmp_path):
+    """The torque–twist cycle of a lighter, stickier motor (rotor inertia −30 %, mesh Coulomb +30 %, K_st +50 %)
+    is not resolved at one plant step per tick: two move its torque by about 1 N·m RMS near the standstills,
+    four move it from two by 10⁻⁶ N·m.  The record is made at two steps, exactly as one asked for two; the
+    seed servo's is resolved at one (5·10⁻⁶ N·m)."""
+    sticky = with_overrides(preset("seed-harmonic"), {"motor.rotor_inertia": 3.5e-5, "harmonic_drive.coulomb_torque":
+                                                      0.0598, "harmonic_drive.hysteresis_coeff": 114.0})
+    opts = check_options("torque_twist", {"period": 4.0, "cycles": 1}, "test")
+    notes = []
+    auto = synthesize("torque_twist", opts, sticky, tmp_path / "auto.csv", say=notes.append)
+    two = synthesize("torque_twist", opts, with_overrides(sticky, {"solver.substeps": 2}), tmp_path / "two.csv")
+    assert np.array_equal(auto["flexspline_torque"], two["flexspline_torque"])
+    assert len(notes) == 1 and "2 steps per tick" in notes[0], notes
+    run_p = with_overrides(sticky, {"setup.mode": "torque", "setup.locked_gimbal": True,
+                                    "scenario.input_table": str(tmp_path / "two.csv"), "scenario.duration": 4.0})
+    steps, changes, _ = record_substeps(run_p, ["flexspline_torque"])
+    assert steps == 2 and changes[0] > 10.0 and changes[1] < 1e-2, changes
+    seed = with_overrides(run_p, {"motor.rotor_inertia": 5e-5, "harmonic_drive.coulomb_torque": 0.046,
+                                  "harmonic_drive.hysteresis_coeff": 76.0})
+    steps, changes, _ = record_substeps(seed, ["flexspline_torque"])
+    assert steps == 1 and changes == [changes[0]] and changes[0] < 1.0, changes

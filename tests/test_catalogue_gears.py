@@ -126,20 +126,22 @@ def test_constant_rate_error_on_the_size_25_gear_is_the_cogging_filtered_by_the_
 
 
 def test_replayed_torque_twist_fit_of_a_catalogue_gear_takes_its_laws_keys(tmp_path):
-    """A torque–twist record (1.5 A cycles, 54 N·m at the output: through T1 and T2) of the size-25 gear with
-    K1 −10 %, K2 +10 %, K3 +5 % and 0.05 N·m torque noise, identified with ``base = "csf-25-120"`` and no
-    ``fit``: the three-slope law's keys are the defaults (K_st, which that law does not use, is not).  K1,
-    K2, T1 and T2 come back within 1 %, K3, seen only over the last 6 N·m of the cycle, within 5 %; each
-    inside its 95 % total interval (measured: K1 +0.02 %, K2 +0.11 %, K3 −2.8 %, T1 +0.15 %, T2 +0.27 %).
-    Fitted over the motor's standstills (``standstill = "fit"``): this cycle shows K3 only just before its
-    load reversal, and the fit stops short of its optimum there (docs/identify.md §5), so the torque residual
-    near the standstill is 2.7 times that elsewhere, which by default ('auto') sends the fit round again
-    without those samples, and K3 and T2 are then not identified from this record."""
+    """A torque–twist record (2 A cycles, 72 N·m at the output: through T1 and T2, and 24 N·m along K3) of the
+    size-25 gear with K1 −10 %, K2 +10 %, K3 +5 % and 0.05 N·m torque noise, identified with
+    ``base = "csf-25-120"`` and no ``fit``: the three-slope law's keys are the defaults (K_st, which that law
+    does not use, is not).  Each comes back within 1 % and inside its 95 % total interval (measured: K1
+    +0.004 %, K2 −0.001 %, K3 −0.005 %, T1 +0.006 %, T2 −0.012 %).  The record and the replay each take the
+    plant steps that resolve them (four and two per tick; at one, two move the torque by 0.89 N·m RMS).  On a
+    1.5 A cycle (54 N·m) K3 is seen over its last 6 N·m only, and T2 is then 97 % confounded with it.
+    Fitted over the motor's standstills (``standstill = "fit"``): this cycle shows K3 just before its load
+    reversal, and the motor angle's residual near the standstill is 2.9 times that elsewhere, which by
+    default ('auto') sends the fit round again without those samples, and K3 and T2 are then not
+    identified from this record."""
     truth = {"harmonic_drive.stiffness": 3.1e4 * 0.9, "harmonic_drive.stiffness_2": 5.0e4 * 1.1,
              "harmonic_drive.stiffness_3": 5.7e4 * 1.05, "harmonic_drive.torque_1": 14.0,
              "harmonic_drive.torque_2": 48.0}
     p = with_overrides(preset("csf-25-120"), {**truth, "sensors.torque_noise": 0.05})
-    record(tmp_path, "tt.csv", "torque_twist", p, period=4.0, cycles=1)
+    record(tmp_path, "tt.csv", "torque_twist", p, period=4.0, cycles=1, amplitude=2.0)
     res = identify_file(write_spec(tmp_path, [{"kind": "torque_twist", "file": "tt.csv",
                                                 "noise": {"flexspline_torque": 0.05}}], base="csf-25-120",
                                    options={"standstill": "fit"}))
@@ -148,7 +150,7 @@ def test_replayed_torque_twist_fit_of_a_catalogue_gear_takes_its_laws_keys(tmp_p
     for key, value in truth.items():
         v = res.parameters[key]
         assert v["identified"], key
-        assert v["estimate"] == pytest.approx(value, rel=0.05 if key.endswith("stiffness_3") else 0.01), key
+        assert v["estimate"] == pytest.approx(value, rel=0.01), key
         assert v["ci95_total"][0] <= value <= v["ci95_total"][1], key
 
 

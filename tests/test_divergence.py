@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from sgcmg import simulate, simulate_array
-from sgcmg.analysis.convergence import compare_metrics, convergence_columns
+from sgcmg.analysis.convergence import compare_metrics, convergence_columns, resolving_substeps
 from sgcmg.analysis.feasibility import check_case_limits, check_feasible
 from sgcmg.analysis.steady import steady_motor_torque
 from sgcmg.cli import main
@@ -289,6 +289,24 @@ def test_compare_metrics_floor_and_missing_values():
     rep = compare_metrics(a, {**b, "rate_error_rms": None}, tolerance=0.01)
     assert not rep["converged"] and rep["worst_metric"] == "rate_error_rms"
     assert convergence_columns(rep)["convergence_max_change"] is None
+
+
+def test_resolving_substeps_doubles_while_the_change_is_large_and_shrinks():
+    """A step error of RK4's order (the change at n steps 300/n⁴ over its tolerance) is resolved at n = 8
+    (300/4096 < 1); a change that does not shrink is not the step's, and the start is kept; the finer run of
+    each check stays within ``most``."""
+    asked = []
+
+    def rk4(n):
+        asked.append(n)
+        return 300.0 / n**4
+
+    assert resolving_substeps(rk4, 1) == (8, [300.0, 300.0 / 16, 300.0 / 256, 300.0 / 4096])
+    assert asked == [1, 2, 4, 8]
+    assert resolving_substeps(lambda n: 5.0, 1) == (1, [5.0, 5.0])
+    assert resolving_substeps(lambda n: 0.5, 3) == (3, [0.5])
+    steps, changes = resolving_substeps(rk4, 1, most=8)
+    assert steps == 4 and len(changes) == 3   # 4 against 8 is the last check within 8
 
 
 def test_convergence_batch_and_cli(tmp_path, capsys):

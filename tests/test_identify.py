@@ -281,34 +281,37 @@ def test_joint_fit_of_four_kinds_predicts_a_holdout_sine(tmp_path):
 
 @pytest.mark.slow
 def test_intervals_cover_the_truth_at_their_confidence(tmp_path):
-    """20 records differing only in their sensor noise (torque 0.5 N·m, 1 sigma), made by the replay's own
-    model and numerics (so neither a model error nor another implementation's sign bands is assumed:
-    model_error = 0, numerics_uncertainty = 1): the 95 % intervals of K1 and K_st contain the truth in
-    about 95 % of them.  Of 40 intervals at least 33 must (if each covers
-    with 95 %, fewer than 33 happen with probability 0.2 %), and not all 40 at once if the intervals were
-    ten times too wide (each would then cover with probability > 0.999)."""
+    """20 records differing only in their sensor noise (torque 0.5 N·m and motor angle 10⁻⁴ rad, white, 1 sigma,
+    each drawn anew; an ideal encoder, so that no count error common to every record sets the estimates),
+    made by the replay's own model and numerics (so neither a model error nor another implementation's sign
+    bands is assumed: model_error = 0, numerics_uncertainty = 1): the 95 % intervals of K1 and K_st contain
+    the truth in about 95 % of them.  Of 40 intervals at least 33 must (if each covers with 95 %, fewer than
+    33 happen with probability 0.2 %), and each key's standardised errors spread as a unit normal's would
+    (intervals twice too wide halve that spread, twice too narrow double it)."""
     truth = {"harmonic_drive.stiffness": TRUTH["harmonic_drive.stiffness"],
              "harmonic_drive.hysteresis_coeff": TRUTH["harmonic_drive.hysteresis_coeff"]}
-    inside, z = 0, []
+    ideal = {"sensors.motor_encoder_bits": 0}
+    inside, z = 0, {key: [] for key in truth}
     for seed in range(20):
         p = truth_params(truth, sensors=False, seed=seed)
-        p = with_overrides(p, {"sensors.torque_noise": 0.5})
-        record(tmp_path, f"twist{seed}.csv", "torque_twist", p, period=4.0, cycles=1)
-        spec = write_spec(tmp_path, [{"kind": "torque_twist", "file": f"twist{seed}.csv",
-                                      "noise": {"flexspline_torque": 0.5}}],
+        p = with_overrides(p, {"sensors.torque_noise": 0.5, **ideal})
+        path = record(tmp_path, f"twist{seed}.csv", "torque_twist", p, period=4.0, cycles=1)
+        rng = np.random.default_rng(seed)
+        add_to_column(path, "motor_angle", lambda t, rng=rng: rng.normal(0.0, 1e-4, t.size))
+        spec = write_spec(tmp_path, [{"kind": "torque_twist", "file": f"twist{seed}.csv", "set": ideal,
+                                      "noise": {"flexspline_torque": 0.5, "motor_angle": 1e-4}}],
                           fit=list(truth), options={"nuisance": False, "model_error": 0.0,
                                                     "numerics_uncertainty": 1.0},
                           name=f"twist{seed}.toml")
         res = identify_file(spec)
         for key in truth:
             inside += _covered(res, key, truth)
-            z.append((res.parameters[key]["estimate"] - truth[key]) / res.parameters[key]["std_error"])
+            z[key].append((res.parameters[key]["estimate"] - truth[key]) / res.parameters[key]["std_error"])
     assert inside >= 33, (inside, z)
-    # The spread of the standardised errors is about 1 for intervals as wide as the estimates' spread
-    # (0.6-1.6 for 40 samples of a unit normal, allowing for their correlation in pairs); an interval up to
-    # twice as wide as the spread is accepted (measured 0.54: the statistical intervals are the wider).
-    assert 0.5 < float(np.std(z)) < 1.6, z
-    assert math.isfinite(sum(z))
+    # The spread of each key's standardised errors is about 1 for intervals as wide as the estimates' spread
+    # (0.6-1.45 for 20 samples of a unit normal); an interval up to twice as wide as the spread is accepted.
+    for key, errors in z.items():
+        assert 0.5 < float(np.std(errors, ddof=1)) < 1.45, (key, errors)
 
 
 @pytest.mark.slow

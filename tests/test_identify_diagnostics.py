@@ -113,24 +113,26 @@ def test_the_sign_bands_term_is_what_another_band_moves_the_estimates_by(tmp_pat
         assert 0.75 < term / move < 1.5, (key, term, move)
 
 
-def test_the_step_check_names_a_plant_step_that_does_not_resolve_the_standstills(tmp_path):
+def test_the_replay_refines_a_plant_step_that_does_not_resolve_the_standstills(tmp_path):
     """The records' servo (K_st +50 %) at one plant step per tick leaves the motor's stuck state to the integrator:
-    two steps move the replayed torque far beyond its noise, and the fit says so, naming the setting to give.
-    A record of two steps per tick replayed at two is resolved: four move nothing.  Measured: 1.03 N·m RMS,
-    218 times the noise; at two steps 3.9·10⁻⁷ N·m, 8·10⁻⁵ times it."""
+    two steps move the replayed torque far beyond its noise.  The replay takes two steps and says so, and four
+    then move nothing; with ``refine_step`` off it keeps one, and the fit names the setting to give.
+    Measured: from one step, 214 times the noise (1.03 N·m RMS); at two, 8·10⁻⁵ times it."""
     lines = []
-    one = identify_file(_twist(tmp_path, "one"), say=lines.append)
-    step = one.diagnostics["records"]["one.csv"]["step"]
-    assert (step["substeps"], step["refined"]) == (1, 2) and not step["resolved"]
-    assert step["channels"]["flexspline_torque"]["ratio"] > 10.0, step
-    assert any(line.startswith("note: one.csv") and '"solver.substeps" = 2' in line for line in lines), lines
-    spec = _twist(tmp_path, "two", extra={"solver.substeps": 2})
-    spec.write_text(spec.read_text() + 'set = { "solver.substeps" = 2 }\n')
-    lines = []
-    two = identify_file(spec, say=lines.append)
-    step = two.diagnostics["records"]["two.csv"]["step"]
+    fit = identify_file(_twist(tmp_path, "auto"), say=lines.append)
+    step = fit.diagnostics["records"]["auto.csv"]["step"]
     assert (step["substeps"], step["refined"]) == (2, 4) and step["resolved"], step
-    assert not any("plant step" in line for line in lines)
+    assert step["channels"]["flexspline_torque"]["ratio"] < 0.01, step
+    refined = [line for line in lines if line.startswith("auto.csv: replayed at 2 plant steps per tick")]
+    assert refined and "flexspline_torque" in refined[0], lines
+    assert not any(line.startswith("note:") and "plant step" in line for line in lines), lines
+    spec = _twist(tmp_path, "kept", options={"refine_step": False, "standstill": "fit"})
+    lines = []
+    kept = identify_file(spec, say=lines.append)
+    step = kept.diagnostics["records"]["kept.csv"]["step"]
+    assert (step["substeps"], step["refined"]) == (1, 2) and not step["resolved"], step
+    assert step["channels"]["flexspline_torque"]["ratio"] > 10.0, step
+    assert any(line.startswith("note: kept.csv") and '"solver.substeps" = 2' in line for line in lines), lines
 
 
 def test_a_wrong_torque_constant_is_named_and_considering_it_covers_the_truth(tmp_path):

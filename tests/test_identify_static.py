@@ -226,7 +226,7 @@ def test_a_key_on_its_bound_keeps_its_standard_error_and_is_named(tmp_path):
     A = np.column_stack([rec.twist[used], np.abs(rec.twist[used]) ** alpha["estimate"] * rec.branch[used]])
     sigma = result.residuals[f"spring{seed}.csv"]["flexspline_torque"]
     expected = sigma * math.sqrt(np.linalg.inv(A.T @ A)[1, 1])
-    assert k_st["std_error"] == pytest.approx(expected, rel=0.15), (k_st, expected)
+    assert k_st["std_error"] == pytest.approx(expected, rel=0.01), (k_st, expected)
 
 
 def test_motor_current_torque_and_angles(tmp_path):

@@ -230,7 +230,7 @@ def _stub(base: str, blocks: list[str], kinds: list[str], p: Params, note: str, 
 
 def write_experiment(kind: str, p: Params, out: str | Path, *, base: str, overrides: dict | None = None,
                      options: dict | None = None, holdout: bool = False, locked: bool | None = None,
-                     overwrite: bool = False) -> dict:
+                     overwrite: bool = False, say: Callable[[str], None] | None = None) -> dict:
     """Simulate one bench test of ``p`` and write ``out/KIND.csv``, ``out/identify.toml`` and ``out/truth.toml``.
 
     Parameters
@@ -245,6 +245,8 @@ def write_experiment(kind: str, p: Params, out: str | Path, *, base: str, overri
         The overrides that made ``p`` from ``base``; those of the bench's sections go into ``set``.
     options : dict
         The test's options (:data:`sgcmg.studies.identify.OPTIONS`).
+    say : callable, optional
+        Takes a note where the record needs more plant steps per tick than ``p``'s.
 
     Returns
     -------
@@ -257,7 +259,7 @@ def write_experiment(kind: str, p: Params, out: str | Path, *, base: str, overri
     locked = KINDS[kind].locked_gimbal if locked is None else locked
     out = Path(out)
     with staged_output(out, overwrite) as stage:
-        synthesize(kind, opts, p, stage / f"{kind}.csv", locked=locked)
+        synthesize(kind, opts, p, stage / f"{kind}.csv", locked=locked, say=say)
         block = _experiment_block(kind, f"{kind}.csv", p, overrides or {}, locked, holdout)
         (stage / "identify.toml").write_text(_stub(base, [block], [kind], p, f"record {kind}.csv, simulated by "
                                                                              "sgcmg experiment"), encoding="utf-8")
@@ -281,7 +283,7 @@ def write_campaign(plan: str | Path, out: str | Path, *, overwrite: bool = False
                                origin=f"experiment {exp.index}")
             if say:
                 say(f"simulating experiment {exp.index} ({exp.kind.name}) -> {name}")
-            synthesize(exp.kind.name, exp.options, p, stage / name, locked=exp.locked_gimbal)
+            synthesize(exp.kind.name, exp.options, p, stage / name, locked=exp.locked_gimbal, say=say)
             blocks.append(_experiment_block(exp.kind.name, name, p, exp.set, exp.locked_gimbal, exp.holdout))
             records.append(out / name)
         text = _stub(spec.base_name, blocks, [e.kind.name for e in spec.experiments], truth,

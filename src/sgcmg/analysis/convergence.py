@@ -26,7 +26,7 @@ flag (they count discrete events and may move by one sample).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 
 import numpy as np
 
@@ -35,7 +35,7 @@ from ..sim.scenarios import Scenario
 
 __all__ = [
     "CHECKED_METRICS", "REPORTED_METRICS", "RATE_FLOOR_FRACTION", "compare_metrics", "metric_floors",
-    "convergence_columns",
+    "convergence_columns", "MOST_RESOLVING_SUBSTEPS", "CONVERGING_SHRINK", "resolving_substeps",
 ]
 
 #: Metrics whose relative change sets the ``converged`` flag.
@@ -124,3 +124,31 @@ def convergence_columns(report: Mapping | None) -> dict:
     return {"converged": report.get("converged"),
             "convergence_max_change": None if mc is None or not math.isfinite(mc) else float(mc),
             "convergence_worst_metric": report.get("worst_metric")}
+
+
+#: Most plant steps per tick :func:`resolving_substeps` goes to.
+MOST_RESOLVING_SUBSTEPS = 16
+#: A doubling of the steps converges where it shrinks the change at least this much (RK4 shrinks a resolved
+#: step's change by about 16, Heun by 4; a change that does not shrink is not the step's: quantised feedback
+#: flips counts at any step).
+CONVERGING_SHRINK = 2.0
+
+
+def resolving_substeps(change: Callable[[int], float], start: int,
+                       most: int = MOST_RESOLVING_SUBSTEPS) -> tuple[int, list[float]]:
+    """The plant steps per tick, doubled from ``start``, at which twice as many move nothing that matters.
+
+    ``change(s)``: how far ``2·s`` steps per tick move the run from ``s``, over its tolerance (at most 1:
+    resolved).  The steps are doubled while the change is above 1, each doubling shrinks it by at least
+    :data:`CONVERGING_SHRINK` and the check's finer run stays within ``most``; where a doubling does not
+    shrink it, the step is not what moves the run, and the coarser step is kept.
+
+    Returns (the steps per tick, the changes checked in order: ``change(start)``, ``change(2·start)``, ...).
+    """
+    steps, changes = start, [change(start)]
+    while changes[-1] > 1.0 and 4 * steps <= most:
+        changes.append(change(2 * steps))
+        if changes[-1] > changes[-2] / CONVERGING_SHRINK:
+            break
+        steps *= 2
+    return steps, changes

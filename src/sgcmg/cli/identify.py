@@ -42,7 +42,8 @@ def cmd_experiment(args) -> int:
         options[name.strip()] = parse_value(raw.strip())
     base = args.prior or (str(Path(args.file).resolve()) if args.file else (args.preset or "seed-harmonic"))
     paths = write_experiment(args.kind, p, Path(args.out), base=base, overrides=overrides, options=options,
-                             holdout=args.holdout, overwrite=args.overwrite)
+                             holdout=args.holdout, overwrite=args.overwrite,
+                             say=lambda text: print(f"note: {text}", file=sys.stderr))
     print(f"{paths['record'].name}, {paths['identification'].name}, {paths['truth'].name} -> {args.out}/",
           file=sys.stderr)
     return EXIT_OK

@@ -161,6 +161,8 @@ def plan_information(spec: IdentifySpec, *, say: Callable[[str], None] | None = 
         names = [k.key for k in keys]
         problem = Problem(models, keys, threads, step=spec.options["jacobian_step"])
         z = np.zeros(len(keys))
+        # The replay at the steps that resolve the records, as a fit's (the records are made at those).
+        problem.resolve_steps(z)
         # What the prior leaves of its own record: the sensor noise, the encoder's flips, and at least the
         # model error's share of each signal.
         problem.reweight(z)

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
+from ...analysis.convergence import resolving_substeps
 from ...analysis.fitting import noise_model, processing_correlation, select_identifiable
 from ...params import ParameterError, Params, with_overrides
 from ...params.schema import SECTIONS, field_info
@@ -52,7 +53,7 @@ POLISH_TOLERANCE = 0.1
 #: The implementation choices whose uncertainty widens the intervals (``numerics_uncertainty``): the
 #: zero-speed bands of the friction and hysteresis signs.
 NUMERICS_KEYS = ("solver.twist_rate_band", "solver.motor_speed_band", "solver.bearing_speed_band")
-#: The step check's refinement: this many times the replay's plant steps per tick (:meth:`Problem.step_check`).
+#: The step check's refinement: this many times the replay's plant steps per tick (:meth:`Problem.resolve_steps`).
 STEP_CHECK_REFINE = 2
 #: 95 % two-sided quantile of the normal distribution.
 Z95 = 1.959963984540054
@@ -351,36 +352,73 @@ class Problem:
                 cols[key] = sides
         return cols
 
-    def step_check(self, z: np.ndarray) -> list[dict]:
-        """Per model, how far its compared signals move at z when the plant takes :data:`STEP_CHECK_REFINE`
-        times the replay's steps per tick: each channel's RMS change (its unit) and that over its noise.
+    def resolve_steps(self, z: np.ndarray, refine: bool = True) -> list[dict]:
+        """Per model, the plant steps per tick that resolve its record at z, and how far twice as many move
+        its compared signals there: each channel's RMS change (its unit) and that over its noise.
 
         A step that does not resolve the sign bands' zero-speed zones (a steep friction or hysteresis slope
         against the motor shaft's inertia) leaves the motor's stuck state to the integrator: the tests'
         servo at one step per tick moves by 1.04 N·m RMS near its standstills with two, the seed servo by
-        5·10⁻⁶ N·m.  ``resolved``: no channel moves by more than its noise.
+        5·10⁻⁶ N·m.  With ``refine``, each model whose signals move beyond their noise takes twice the
+        steps while that converges (:func:`~sgcmg.analysis.convergence.resolving_substeps`, from the
+        experiment's ``solver.substeps``); else the step is only checked.  Each entry: ``substeps`` (those
+        kept), ``refined`` (twice that), ``channels`` (at those), ``resolved`` (no channel moves by more
+        than its noise) and ``checked`` (each step tried: its largest ratio and channel).
         """
-        fine = []
-        for m in self.models:
-            twin = copy.copy(m)
-            twin.fixed = with_overrides(m.fixed, {"solver.substeps": m.fixed.solver.substeps * STEP_CHECK_REFINE},
-                                        origin="step check")
-            fine.append(twin)
         values = self.values(z)
-        base, refined = self.simulate([values])[0], self.simulate([values], models=fine)[0]
-        out = []
-        for m, s0, s1 in zip(self.models, base, refined):
-            entry = {"substeps": m.fixed.solver.substeps, "refined": m.fixed.solver.substeps * STEP_CHECK_REFINE,
-                     "channels": {}}
+        runs: dict = {}
+
+        def run(pairs: list) -> None:
+            todo = [(j, n) for j, n in dict.fromkeys(pairs) if (j, n) not in runs]
+            if not todo:
+                return
+            twins = []
+            for j, n in todo:
+                twin = copy.copy(self.models[j])
+                if n != twin.fixed.solver.substeps:
+                    twin.fixed = with_overrides(twin.fixed, {"solver.substeps": n}, origin="step check")
+                twins.append(twin)
+            for (j, n), sim in zip(todo, self.simulate([values], models=twins)[0]):
+                runs[(j, n)] = sim
+
+        def channels(j: int, n: int) -> dict:
+            m, s0, s1 = self.models[j], runs[(j, n)], runs[(j, STEP_CHECK_REFINE * n)]
+            out = {}
             if s0 is not None and s1 is not None:
                 change = m.residuals(s1, values) - m.residuals(s0, values)
                 for c, sl in m.channel_slices():
                     rms = float(np.sqrt(np.mean(change[sl] ** 2))) * c.sigma if sl.stop > sl.start else 0.0
-                    entry["channels"][c.channel.name] = {"rms_change": rms, "noise": c.noise,
-                                                         "ratio": rms / c.noise, "unit": c.channel.unit}
-            entry["resolved"] = all(v["ratio"] <= 1.0 for v in entry["channels"].values())
-            out.append(entry)
-        return out
+                    out[c.channel.name] = {"rms_change": rms, "noise": c.noise, "ratio": rms / c.noise,
+                                           "unit": c.channel.unit}
+            return out
+
+        # Every model's first check in one batch; further steps only where a model needs them.
+        run([(j, k * m.fixed.solver.substeps) for j, m in enumerate(self.models) for k in (1, STEP_CHECK_REFINE)])
+        entries = []
+        for j, m in enumerate(self.models):
+            checked: list = []
+
+            def change(n: int, j=j, checked=checked) -> float:
+                run([(j, n), (j, STEP_CHECK_REFINE * n)])
+                ch = channels(j, n)
+                worst = max(ch.items(), key=lambda item: item[1]["ratio"], default=(None, {"ratio": 0.0}))
+                checked.append({"substeps": n, "ratio": worst[1]["ratio"], "channel": worst[0]})
+                return worst[1]["ratio"]
+
+            n = m.fixed.solver.substeps
+            if refine:
+                n = resolving_substeps(change, n)[0]
+            else:
+                change(n)
+            ch = channels(j, n)
+            entries.append({"substeps": n, "refined": STEP_CHECK_REFINE * n, "channels": ch,
+                            "resolved": all(v["ratio"] <= 1.0 for v in ch.values()), "checked": checked})
+        for m, e in zip(self.models, entries):
+            if e["substeps"] != m.fixed.solver.substeps:
+                m.fixed = with_overrides(m.fixed, {"solver.substeps": e["substeps"]},
+                                         origin=f"{m.fixed.source}, {e['substeps']} plant steps per tick")
+                self._cache = {}
+        return entries
 
     def consider_columns(self, z: np.ndarray, sigmas: dict) -> dict:
         """The change of the weighted residuals when each considered key moves by one sigma (half the

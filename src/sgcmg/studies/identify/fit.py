@@ -7,7 +7,10 @@
    offsets of the compared currents and torques (nuisance), and the plant
    keys each kind's replay cannot hold at a wrong prior (nuisance).
 3. A first stage that needs no simulation gives starting values where the
-   physics has a closed form (:mod:`~sgcmg.studies.identify.first_stage`).
+   physics has a closed form (:mod:`~sgcmg.studies.identify.first_stage`);
+   each replay takes the plant steps per tick that resolve its record there
+   (:meth:`~sgcmg.studies.identify.estimation.Problem.resolve_steps`), and
+   again at the optimum of step 5, which is fitted again where they changed.
 4. Keys the kernel sees only in combination (their effects on the packed
    parameters are one) are held at their prior; then the Jacobian of the
    weighted residuals at the start (rows weighted never below the model
@@ -55,6 +58,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ...analysis.convergence import MOST_RESOLVING_SUBSTEPS
 from ...analysis.fitting import correlation, covariance, rate_from_angle, select_identifiable
 from ...params import Params, with_overrides
 from .diagnostics import ALPHA as DIAGNOSTIC_ALPHA
@@ -156,12 +160,23 @@ def _identify(spec: IdentifySpec, models: list, say, threads, t_start) -> Identi
     first, start = _starting_values(problem, fitted, keys, timing, say)
 
     z = problem.z_of(start)
+    refine = spec.options["refine_step"]
+    _resolve_steps(problem, z, refine, timing, say)
     problem.residual_at(z)
     problem.reweight(z)   # first weights: each signal at its own scale at the start (never below its noise)
 
     z, order, kept, dropped = _select_keys(problem, fitted, keys, z, spec.options["model_error"], timing, say)
     z, J, kept, dropped, passes = _fit_passes(problem, keys, z, order, kept, dropped, spec.options, timing, say)
     iterations, nfev, converged, message = passes
+    before = [m.fixed.solver.substeps for m in fitted]
+    steps = _resolve_steps(problem, z, refine, timing, say)
+    if [m.fixed.solver.substeps for m in fitted] != before:
+        # The optimum's servo needs a finer step than the start's (a lighter or stickier motor): fit again there.
+        fit_s = timing["fit_s"]
+        z, J, kept, dropped, passes = _fit_passes(problem, keys, z, order, kept, dropped, spec.options, timing, say)
+        timing["fit_s"] += fit_s
+        iterations, nfev = iterations + passes[0], nfev + passes[1]
+        converged, message = passes[2], passes[3]
 
     z, r, noise, cov, cols, s2, parameters = _uncertainty(problem, spec, keys, z, J, kept, dropped, timing)
     cost = 0.5 * float(r @ r)
@@ -169,18 +184,16 @@ def _identify(spec: IdentifySpec, models: list, say, threads, t_start) -> Identi
     diagnostics, warnings = residual_diagnostics(fitted, r)
     for line in warnings:
         say(f"warning: {line}")
-    t0 = time.perf_counter()
-    steps = problem.step_check(z)
-    timing["step_check_s"] = time.perf_counter() - t0
     for m, step in zip(fitted, steps):
         diagnostics.setdefault(m.label, {})["step"] = step
         moved = {name: v for name, v in step["channels"].items() if v["ratio"] > 1.0}
         if moved:
             name, v = max(moved.items(), key=lambda item: item[1]["ratio"])
+            how = (f"more steps did not converge it (at most {MOST_RESOLVING_SUBSTEPS} per tick)" if refine else
+                   f"give \"solver.substeps\" = {step['refined']} in the experiment's set, or options.refine_step")
             say(f"note: {m.label}: the replay's plant step does not resolve this record: {step['refined']} steps "
                 f"per tick move {name} by {v['rms_change']:.3g} {v['unit']} RMS, {v['ratio']:.3g} times its noise "
-                f"(a steep zero-speed friction slope against the motor's inertia); give "
-                f"\"solver.substeps\" = {step['refined']} in the experiment's set and check that more moves nothing")
+                f"(a steep zero-speed friction slope against the motor's inertia); {how}")
     noise_json = {"method": "per-signal noise from its residual, corrected for the fit's projection: the "
                             "processing's correlation of white noise or an autoregressive one (lower BIC), in a "
                             "sandwich covariance; Student t quantile at the effective sample size",
@@ -217,6 +230,21 @@ def _identify(spec: IdentifySpec, models: list, say, threads, t_start) -> Identi
         arrays=arrays, derived=derived,
         records={m.label: {"samples": int(m.record.t.size), "sample_rate_hz": m.record.fs,
                            "resample": m.record.resample} for m in models})
+
+
+def _resolve_steps(problem: Problem, z: np.ndarray, refine: bool, timing: dict, say) -> list[dict]:
+    """The replays' plant steps at z (:meth:`~sgcmg.studies.identify.estimation.Problem.resolve_steps`), a line
+    for each record whose step was refined; returns the step entries."""
+    t0 = time.perf_counter()
+    before = [m.fixed.solver.substeps for m in problem.models]
+    steps = problem.resolve_steps(z, refine)
+    timing["step_check_s"] = timing.get("step_check_s", 0.0) + time.perf_counter() - t0
+    for m, n, step in zip(problem.models, before, steps):
+        if step["substeps"] != n:
+            first = step["checked"][0]
+            say(f"{m.label}: replayed at {step['substeps']} plant steps per tick: from {n}, twice as many moved "
+                f"{first['channel']} by {first['ratio']:.3g} times its noise (options.refine_step)")
+    return steps
 
 
 def _starting_values(problem: Problem, fitted: list, keys: list[KeyInfo], timing: dict, say) -> tuple[dict, dict]:

@@ -72,6 +72,10 @@ FIT_OPTIONS = {
                                 "and the mesh friction to the solver's zero-speed bands: 'auto' fits again without "
                                 "them where a compared signal's mean square residual there is above 4 times "
                                 "(STANDSTILL_RATIO) the rest's, 'leave_out' always leaves them out, 'fit' never"),
+    "refine_step": (bool, True, "each replay takes twice its plant steps per tick (from its experiment's "
+                                "solver.substeps, at most 16) where that moves a compared signal beyond its noise, "
+                                "at the start and at the optimum, fitting again where the optimum's step was "
+                                "refined (false: the step is only checked, and a note names it)"),
     "jacobian_step": (float, 0.01, "step of the optimiser's forward-difference Jacobians, as a fraction of each "
                                    "key's scale (the intervals use central differences of 0.01)"),
 }

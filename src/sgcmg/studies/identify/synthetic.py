@@ -5,7 +5,9 @@ the record's time grid (:func:`experiment_inputs`); :func:`synthesize` runs
 them through the simulator in the test's set-up (torque mode, locked gimbal)
 and logs the result with the sensor model of
 :func:`sgcmg.sim.records.bench_record`, in exactly the format
-``sgcmg identify`` reads.
+``sgcmg identify`` reads.  The plant takes as many steps per tick as resolve
+the record (:func:`record_substeps`): a bench's record is the physics, not an
+integrator's error.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ...analysis.convergence import resolving_substeps
 from ...analysis.frf import chirp_at
 from ...params import ParameterError, Params, with_overrides
 from ...params.schema import ScenarioParams
@@ -25,7 +28,7 @@ from ...sim.scenarios import Scenario
 from .kinds import KINDS
 
 __all__ = ["OPTIONS", "COMMON_OPTIONS", "check_options", "experiment_inputs", "experiment_duration",
-           "synthesize", "record_signals", "BENCH_SECTIONS"]
+           "synthesize", "record_signals", "record_substeps", "BENCH_SECTIONS", "RECORD_STEP_TOLERANCE"]
 
 #: Options every planned experiment takes: (type, default, meaning).
 COMMON_OPTIONS = {
@@ -66,6 +69,10 @@ BENCH_SECTIONS = ("control", "sensors", "filters", "compensation", "solver", "me
 #: Signals a synthetic record carries by default (the encoders, the phase currents, the torque sensor).
 DEFAULT_SIGNALS = ("motor_angle", "gimbal_angle", "i_d", "i_q", "flexspline_torque")
 
+
+#: A record's plant step is resolved where twice the steps per tick move no recorded signal by more than this
+#: fraction of its standard deviation (RMS).
+RECORD_STEP_TOLERANCE = 1e-4
 
 #: Options that may be zero or negative (a rate, a time offset); every other number must be > 0.
 _SIGNED = {"rate_deg_s"}
@@ -170,7 +177,43 @@ def record_signals(kind: str, p: Params, locked: bool, options: dict) -> list[st
             if not (s == "gimbal_angle" and locked) and not (s == "flexspline_torque" and not p.harmonic)]
 
 
-def synthesize(kind: str, options: dict, p: Params, path: Path, *, locked: bool | None = None) -> dict:
+def record_substeps(run_p: Params, signals: list[str]) -> tuple[int, list[float], object]:
+    """The plant steps per tick that resolve a record of ``run_p`` (:func:`resolving_substeps` from
+    ``solver.substeps``, each change the largest RMS change of a signal over :data:`RECORD_STEP_TOLERANCE` of
+    its standard deviation); returns (steps, the changes checked, the run at those steps).
+
+    The tests' servo (rotor inertia −30 %, mesh Coulomb +30 %) on its torque–twist cycle moves its torque by
+    1.04 N·m RMS from one step per tick to two, 3.5·10⁻² of its spread, near the motor's standstills; from two
+    to four by 10⁻⁶ N·m.  With the encoders' counts in the speed loop, a free gimbal's torque moves by about
+    10⁻² N·m at any step (the counts flip elsewhere): no doubling shrinks that, and the step is kept.
+    """
+    runs: dict = {}
+
+    def run(steps: int):
+        if steps not in runs:
+            q = run_p if steps == run_p.solver.substeps else with_overrides(
+                run_p, {"solver.substeps": steps}, origin=f"{run_p.source}, {steps} plant steps per tick")
+            runs[steps] = simulate(q, signals=signals)
+        return runs[steps]
+
+    def change(steps: int) -> float:
+        a, b = run(steps), run(2 * steps)
+        worst = 0.0
+        for name in signals:
+            x, y = a.signals[name], b.signals[name]
+            m = min(x.size, y.size)
+            spread = float(np.std(x[:m])) if m else 0.0
+            if m == 0 or spread == 0.0:
+                continue
+            worst = max(worst, float(np.sqrt(np.mean((x[:m] - y[:m]) ** 2))) / (RECORD_STEP_TOLERANCE * spread))
+        return worst
+
+    steps, changes = resolving_substeps(change, run_p.solver.substeps)
+    return steps, changes, runs[steps]
+
+
+def synthesize(kind: str, options: dict, p: Params, path: Path, *, locked: bool | None = None,
+               say=None) -> dict:
     """Simulate a planned experiment and write its record to ``path`` (CSV); returns the record's columns.
 
     Parameters
@@ -186,6 +229,9 @@ def synthesize(kind: str, options: dict, p: Params, path: Path, *, locked: bool 
         Where the record goes.
     locked : bool, optional
         Gimbal clamped (default: the kind's set-up).
+    say : callable, optional
+        Takes a note where the plant needs more steps per tick than ``p``'s to resolve the record
+        (:func:`record_substeps`).
     """
     k = KINDS[kind]
     locked = k.locked_gimbal if locked is None else locked
@@ -203,7 +249,10 @@ def synthesize(kind: str, options: dict, p: Params, path: Path, *, locked: bool 
         run_p = with_overrides(p, {"setup.mode": k.mode, "setup.locked_gimbal": locked,
                                    "scenario.input_table": str(table), "scenario.duration": n / rate,
                                    "solver.save_rate": rate}, origin=f"experiment {kind}")
-        result = simulate(run_p, signals=[s for s in names if s != "t"])
+        steps, changes, result = record_substeps(run_p, [s for s in names if s != "t"])
+    if steps != run_p.solver.substeps and say:
+        say(f"{kind}: the plant took {steps} steps per tick ({run_p.solver.substeps} moved a recorded signal by "
+            f"{changes[0] * RECORD_STEP_TOLERANCE:.3g} of its spread against twice as many)")
     record = bench_record(result.signals, run_p, names)
     m = min(n, result.t.size)
     columns = {**{c: v[:m] for c, v in inputs.items()}, **{c: v[:m] for c, v in record.items()}}
