@@ -207,7 +207,8 @@ def _identify(spec: IdentifySpec, models: list, say, threads, t_start) -> Identi
     identified = with_overrides(spec.base, plant_values, origin=source) if plant_values else spec.base
     identified = identified.replace(source=source) if plant_values else identified
 
-    residuals, weights, arrays, validation = _replays(models, keys, values, spec.base, identified, threads, timing)
+    residuals, weights, arrays, validation = _replays(models, keys, values, spec.base, identified, threads, timing,
+                                                      refine)
     jt = problem.jacobian_times
     timing.update({"total_s": time.perf_counter() - t_start, "jacobians": len(jt),
                    "jacobian_s_median": float(np.median(jt)) if jt else None, "cases": problem.cases,
@@ -449,9 +450,9 @@ def _uncertainty(problem: Problem, spec: IdentifySpec, keys: list[KeyInfo], z: n
 
 
 def _replays(models: list, keys: list[KeyInfo], values: dict, prior: Params, identified: Params, threads,
-             timing: dict):
+             timing: dict, refine: bool = True):
     """Step 6, what the report shows and the validation: every experiment replayed by the prior and by the
-    identified set.
+    identified set (each holdout, with ``refine``, at the plant steps that resolve it at the identified set).
 
     Returns (``{experiment: {signal: RMS}}`` of the fitted experiments' residuals at the identified set,
     their weights, the report's arrays per experiment, ``{holdout: {recorded, prior, identified}}``
@@ -459,6 +460,9 @@ def _replays(models: list, keys: list[KeyInfo], values: dict, prior: Params, ide
     """
     t0 = time.perf_counter()
     prior_values = {k.key: k.prior for k in keys}
+    holdouts = Problem([m for m in models if m.exp.holdout], keys, threads)
+    if refine and holdouts.models:
+        holdouts.resolve_steps(holdouts.z_of(values))
     report_problem = Problem(models, keys, threads)
     sims = report_problem.simulate([prior_values, values], raw=True)
     residuals, weights, arrays, validation = {}, {}, {}, {}
