@@ -182,9 +182,9 @@ def record_substeps(run_p: Params, signals: list[str]) -> tuple[int, list[float]
     ``solver.substeps``, each change the largest RMS change of a signal over :data:`RECORD_STEP_TOLERANCE` of
     its standard deviation); returns (steps, the changes checked, the run at those steps).
 
-    The tests' servo (rotor inertia −30 %, mesh Coulomb +30 %) on its torque–twist cycle moves its torque by
-    1.04 N·m RMS from one step per tick to two, 3.5·10⁻² of its spread, near the motor's standstills; from two
-    to four by 10⁻⁶ N·m.  With the encoders' counts in the speed loop, a free gimbal's torque moves by about
+    The tests' servo (rotor inertia −30 %, mesh Coulomb +30 %, K_st +50 %) on its torque–twist cycle moves its
+    torque by 1.04 N·m RMS from one step per tick to two, 3.5·10⁻² of its spread, near the motor's standstills;
+    from two to four by 10⁻⁶ N·m.  With the encoders' counts in the speed loop, a free gimbal's torque moves by about
     10⁻² N·m at any step (the counts flip elsewhere): no doubling shrinks that, and the step is kept.
     """
     runs: dict = {}
