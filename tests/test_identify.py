@@ -321,13 +321,12 @@ def test_flexspline_keys_and_the_torque_offset_cover_under_white_and_coloured_no
     AR(1) with a time constant of 0.5 s (its 50 compared samples span 8 time constants), fitted with the
     default keys and nuisances: of the 60 statistical 95 % intervals of K1, K_st and the offset at least 52
     hold the truth (57 expected; fewer than 52 with probability 0.3 % if each covers with 95 %), and with
-    white noise the standardised errors' RMS stays below 2.  Measured on these records: white 60/60 (RMS 1.31,
-    1.12, 1.10), coloured 58/60 (1.02, 1.10, 1.82); over 40 records before the staged fit and the noise model's
+    white noise the standardised errors' RMS stays below 2.  Measured on these records: white 59/60 (RMS 0.55,
+    0.62, 1.18), coloured 58/60 (0.55, 0.62, 1.78); over 40 records before the staged fit and the noise model's
     projection correction and processing baseline, the offset alone 24/40 and 30/40.  K1 and K_st come from
     the encoder channel, which is the same in every record (only the torque noise differs): their estimates
-    barely spread (interquartile range over 1.349: 6e-4 and 6e-5) and carry the same error in every record,
-    the replay's mean-of-count reading against the record's counts (standardised errors +0.8…+1.5 and
-    −0.9…−1.35), which their intervals cover; their widths are judged where every channel is noisy
+    barely spread and carry the same error in every record, the replay's mean-of-count reading against the
+    record's counts, which their intervals cover; their widths are judged where every channel is noisy
     (:func:`test_interval_widths_follow_the_estimates_spread_when_every_channel_is_noisy`)."""
     sigma = 0.3
 
@@ -352,7 +351,7 @@ def test_interval_widths_follow_the_estimates_spread_when_every_channel_is_noisy
     """20 torque–twist records as above, with white noise on the motor angle too (2e-4 rad, stated) and the
     torque's 0.3 N·m: of the 60 statistical 95 % intervals of K1, K_st and the torque offset at least 52 hold
     the truth, and each key's median standard error (half-width over its quantile) lies within 0.5-2 times the
-    spread of its estimates (interquartile range over 1.349).  Measured: 56/60; 1.02, 1.15 and 1.77."""
+    spread of its estimates (interquartile range over 1.349).  Measured: 58/60; 1.01, 1.31 and 1.32."""
     sigma, angle_sigma = 0.3, 2e-4
 
     def white_noise(path, t, rng):

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 import pytest
-from scipy import stats
+from scipy import signal, stats
 
 from identify_helpers import ar1_series, record, truth_params, write_spec
 from sgcmg.analysis import fitting
@@ -21,6 +21,7 @@ from sgcmg.analysis.fitting import (
     ar_model,
     coefficient_dof,
     correlated_gram,
+    debiased,
     expected_residual_autocovariance,
     ljung_box,
     lowpass_decimate,
@@ -117,6 +118,42 @@ def test_ar_fit_of_an_ar1_series_and_of_white_noise():
     assert white.coefficients.size == 0 and white.variance_factor == 1.0
 
 
+def test_ar_fit_keeps_the_least_order_it_is_asked_for():
+    """White noise: BIC takes order 0, and order 1 where that is the least allowed (the noise model's
+    MIN_AR_ORDER), its coefficient near 0 (standard error 1/√n = 0.016) and its long-run factor near 1."""
+    x = np.random.default_rng(4).normal(size=4000)
+    assert ar_fit(x).coefficients.size == 0
+    fit = ar_fit(x, min_order=fitting.MIN_AR_ORDER)
+    assert fit.coefficients.size == 1 and abs(fit.coefficients[0]) < 0.05
+    assert fit.variance_factor == pytest.approx(1.0, abs=0.15)
+
+
+@pytest.mark.parametrize("phi", [0.3, 0.85])
+def test_the_yule_walker_bias_of_ar1_is_minus_two_phi_over_n(phi):
+    """The second-order delta method on Bartlett's covariances gives the closed form −2φ/n for AR(1)."""
+    assert fitting._yule_walker_bias(np.array([phi])) == pytest.approx([-2.0 * phi], rel=1e-5)
+
+
+def test_debiased_ar2_coefficients_are_unbiased_where_the_estimates_are_not():
+    """4000 series of 100 samples of the AR(2) xₜ = 0.5xₜ₋₁ + 0.3xₜ₋₂ + uₜ, their coefficients from autocovariances
+    estimated without bias (Σxₜxₜ₊ₖ/(n − k)): the estimates' mean misses a₂ by −0.019 (13 standard errors of
+    the mean); corrected (debiased), both coefficients' means are within 3 standard errors of the truth."""
+    rng = np.random.default_rng(6)
+    n, a, runs = 100, np.array([0.5, 0.3]), 4000
+    u = rng.normal(size=(runs, n + 300))
+    x = signal.lfilter([1.0], [1.0, -a[0], -a[1]], u, axis=1)[:, 300:]
+    raw, corrected = [], []
+    for row in x:
+        gamma = np.array([row[k:] @ row[:n - k] / (n - k) for k in range(3)])
+        ar = ar_model(gamma / gamma[0], 2, n)
+        raw.append(ar.coefficients)
+        corrected.append(debiased(ar, n).coefficients)
+    raw, corrected = np.array(raw), np.array(corrected)
+    se = raw.std(axis=0) / math.sqrt(runs)
+    assert raw.mean(axis=0)[1] - a[1] < -8.0 * se[1], raw.mean(axis=0)
+    assert np.all(np.abs(corrected.mean(axis=0) - a) < 3.0 * se), (corrected.mean(axis=0), se)
+
+
 def test_white_noise_passes_ljung_box_and_ar1_fails_it():
     rng = np.random.default_rng(5)
     white = rng.normal(size=500)
@@ -208,12 +245,12 @@ def test_trend_of_a_ramp_is_found_and_of_coloured_noise_is_not_overstated():
 
 def test_a_key_seen_by_one_short_correlated_signal_gets_that_signals_degrees_of_freedom():
     """Two signals, each determining one parameter: a long white one (2000 samples) for a, a short AR(1)
-    one (40 samples, φ = 0.8, about 4 effective samples) for b.  The pooled degrees of freedom (about 2000)
+    one (40 samples, φ = 0.8, about 4 effective samples) for b.  The pooled degrees of freedom (hundreds)
     give b the normal quantile; Welch–Satterthwaite gives it its own signal's few, its AR coefficient's
     uncertainty included (coefficient_dof), and a wider interval.  Measured over 400 records: pooled
-    87.0 %, per key 93.8 % (3.0 degrees of freedom, the floor; 94.5 % at the delta method's 2.0 without
-    it); 89.0 % (5.6) with the effective sample size alone, 82.5 % and 86.8 % without the projection
-    correction of the noise model."""
+    89.0 %, per key 95.5 % (3.0 degrees of freedom, the floor).  The white signal's key gets about a third
+    of its samples, 665: its AR(1) coefficient is estimated too (MIN_AR_ORDER), and for white noise
+    Var(ln v) = 2/n + 4/n."""
     rng = np.random.default_rng(5)
     n1, n2, phi = 2000, 40, 0.8
     X = np.zeros((n1 + n2, 2))
@@ -230,7 +267,7 @@ def test_a_key_seen_by_one_short_correlated_signal_gets_that_signals_degrees_of_
         covered_pooled += int(abs(b[1]) <= nm.quantile * se)
         dofs.append(nm.key_dof)
     dofs = np.array(dofs)
-    assert np.median(dofs[:, 0]) > 1000 and np.median(dofs[:, 1]) < 4.5, np.median(dofs, axis=0)
+    assert np.median(dofs[:, 0]) > 500 and np.median(dofs[:, 1]) < 4.5, np.median(dofs, axis=0)
     assert covered_pooled / SEEDS < 0.95 - TOLERANCE, covered_pooled / SEEDS
     assert abs(covered / SEEDS - 0.95) <= TOLERANCE, (covered, covered_pooled)
 
@@ -298,11 +335,20 @@ def _offset_slope_branch_coverage(n, phi, seeds=SEEDS):
     return covered / seeds
 
 
+@pytest.mark.parametrize("phi, least", [(0.5, 0.95 - TOLERANCE), (0.85, 0.89)])
+def test_fifty_correlated_samples_cover_with_the_ar_unbiased_and_no_white_pretest(phi, least):
+    """50 samples of AR(1) noise under an offset, a slope and a square wave (about 17 and 4 effective samples).
+    Measured over 400 records: φ = 0.5, 94-95 % (90-91 % where BIC may take order 0); φ = 0.85, 91, 94 and
+    96 % (87, 93 and 95 % with order 0 offered and the AR's small-sample bias left in, median lag-1 0.805)."""
+    covered = _offset_slope_branch_coverage(50, phi)
+    assert np.all(covered >= least), covered
+
+
 def test_projection_correction_restores_coverage_on_short_correlated_records(monkeypatch):
     """100 samples of AR(1) noise (φ = 0.85, about 8 effective samples) under an offset, a slope and a square
     wave: the residual, projected off the columns, looks whiter and smaller than the noise.  Its AR model alone
-    covers the truth 86-89 % of the time; corrected for the projection (projected_noise), 93-95 % (80-85 % and
-    90-92 % with the effective sample size alone as the degrees of freedom, without coefficient_dof)."""
+    covers the truth 86-89 % of the time; corrected for the projection (projected_noise), 94-96 % (92-93 % with
+    the effective sample size alone as the degrees of freedom, without coefficient_dof)."""
     corrected = _offset_slope_branch_coverage(100, 0.85)
     monkeypatch.setattr(fitting, "PROJECTION_ROUNDS", 0)
     raw = _offset_slope_branch_coverage(100, 0.85)
