@@ -168,9 +168,8 @@ def _identify(spec: IdentifySpec, models: list, say, threads, t_start) -> Identi
     z, order, kept, dropped = _select_keys(problem, fitted, keys, z, spec.options["model_error"], timing, say)
     z, J, kept, dropped, passes = _fit_passes(problem, keys, z, order, kept, dropped, spec.options, timing, say)
     iterations, nfev, converged, message = passes
-    before = [m.fixed.solver.substeps for m in fitted]
-    steps = _resolve_steps(problem, z, refine, timing, say)
-    if [m.fixed.solver.substeps for m in fitted] != before:
+    steps, refined = _resolve_steps(problem, z, refine, timing, say)
+    if refined:
         # The optimum's servo needs a finer step than the start's (a lighter or stickier motor): fit again there.
         fit_s = timing["fit_s"]
         z, J, kept, dropped, passes = _fit_passes(problem, keys, z, order, kept, dropped, spec.options, timing, say)
@@ -233,19 +232,21 @@ def _identify(spec: IdentifySpec, models: list, say, threads, t_start) -> Identi
                            "resample": m.record.resample} for m in models})
 
 
-def _resolve_steps(problem: Problem, z: np.ndarray, refine: bool, timing: dict, say) -> list[dict]:
+def _resolve_steps(problem: Problem, z: np.ndarray, refine: bool, timing: dict, say) -> tuple[list[dict], bool]:
     """The replays' plant steps at z (:meth:`~sgcmg.studies.identify.estimation.Problem.resolve_steps`), a line
-    for each record whose step was refined; returns the step entries."""
+    for each record whose step was refined; returns the step entries and whether any step was refined."""
     t0 = time.perf_counter()
     before = [m.fixed.solver.substeps for m in problem.models]
     steps = problem.resolve_steps(z, refine)
     timing["step_check_s"] = timing.get("step_check_s", 0.0) + time.perf_counter() - t0
+    refined = False
     for m, n, step in zip(problem.models, before, steps):
         if step["substeps"] != n:
+            refined = True
             first = step["checked"][0]
             say(f"{m.label}: replayed at {step['substeps']} plant steps per tick: from {n}, twice as many moved "
                 f"{first['channel']} by {first['ratio']:.3g} times its noise (options.refine_step)")
-    return steps
+    return steps, refined
 
 
 def _starting_values(problem: Problem, fitted: list, keys: list[KeyInfo], timing: dict, say) -> tuple[dict, dict]:
