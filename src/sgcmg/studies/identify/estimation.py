@@ -38,7 +38,7 @@ from .spec import IdentifySpec
 
 __all__ = ["KeyInfo", "Problem", "candidate_keys", "consider", "held_reason", "larger_move", "model_error_covariance",
            "polish", "priority_order", "structural_confounding", "ANALYSIS_STEP", "DEFAULT_BOUND_FACTOR",
-           "NUMERICS_KEYS", "POLISH_STEPS", "POLISH_TOLERANCE", "STEP_CHECK_REFINE", "Z95"]
+           "NUMERICS_KEYS", "POLISH_STEPS", "POLISH_TOLERANCE", "Z95"]
 
 #: Default bounds: the schema's range, and within a factor of the prior each way.
 DEFAULT_BOUND_FACTOR = 10.0
@@ -53,8 +53,6 @@ POLISH_TOLERANCE = 0.1
 #: The implementation choices whose uncertainty widens the intervals (``numerics_uncertainty``): the
 #: zero-speed bands of the friction and hysteresis signs.
 NUMERICS_KEYS = ("solver.twist_rate_band", "solver.motor_speed_band", "solver.bearing_speed_band")
-#: The step check's refinement: this many times the replay's plant steps per tick (:meth:`Problem.resolve_steps`).
-STEP_CHECK_REFINE = 2
 #: 95 % two-sided quantile of the normal distribution.
 Z95 = 1.959963984540054
 
@@ -382,7 +380,7 @@ class Problem:
                 runs[(j, n)] = sim
 
         def channels(j: int, n: int) -> dict:
-            m, s0, s1 = self.models[j], runs[(j, n)], runs[(j, STEP_CHECK_REFINE * n)]
+            m, s0, s1 = self.models[j], runs[(j, n)], runs[(j, 2 * n)]
             out = {}
             if s0 is not None and s1 is not None:
                 change = m.residuals(s1, values) - m.residuals(s0, values)
@@ -392,14 +390,15 @@ class Problem:
                                            "unit": c.channel.unit}
             return out
 
-        # Every model's first check in one batch; further steps only where a model needs them.
-        run([(j, k * m.fixed.solver.substeps) for j, m in enumerate(self.models) for k in (1, STEP_CHECK_REFINE)])
+        # Every model's first check (its steps and twice them, resolving_substeps' doubling) in one batch; further
+        # steps only where a model needs them.
+        run([(j, k * m.fixed.solver.substeps) for j, m in enumerate(self.models) for k in (1, 2)])
         entries = []
         for j, m in enumerate(self.models):
             checked: list = []
 
             def change(n: int, j=j, checked=checked) -> float:
-                run([(j, n), (j, STEP_CHECK_REFINE * n)])
+                run([(j, n), (j, 2 * n)])
                 ch = channels(j, n)
                 worst = max(ch.items(), key=lambda item: item[1]["ratio"], default=(None, {"ratio": 0.0}))
                 checked.append({"substeps": n, "ratio": worst[1]["ratio"], "channel": worst[0]})
@@ -411,7 +410,7 @@ class Problem:
             else:
                 change(n)
             ch = channels(j, n)
-            entries.append({"substeps": n, "refined": STEP_CHECK_REFINE * n, "channels": ch,
+            entries.append({"substeps": n, "refined": 2 * n, "channels": ch,
                             "resolved": all(v["ratio"] <= 1.0 for v in ch.values()), "checked": checked})
         for m, e in zip(self.models, entries):
             if e["substeps"] != m.fixed.solver.substeps:
