@@ -173,14 +173,18 @@ def test_a_gap_in_the_log_across_the_peak_of_the_torque_ramp_is_bridged(tmp_path
     """The log stops for 0.1 s (1.999 to 2.1 s) across the peak of the 1.5 A current triangle.  Held at its last
     row through the gap, i_q_cmd steps at the gap's end, and K_st came out 4.4 standard errors off (114.19 ±
     0.044 against 114).  Interpolated between the rows either side, the fit keeps K1, K_st and the 0.2 N·m offset
-    within 3 standard errors and every diagnostic passes."""
+    within 3 standard errors and every diagnostic passes.  Its standstills (31 of 50 compared samples) are left
+    out; the 10 more the sign bands move would leave too few to determine any key, so that fit is not kept."""
     spec = _twist(tmp_path, "gap")
     cols = read_columns(tmp_path / "gap.csv")
     keep = (cols.data["t"] < 1.9995) | (cols.data["t"] > 2.0995)
     write_columns(tmp_path / "gap.csv", cols.data["t"][keep], {k: v[keep] for k, v in cols.data.items() if k != "t"})
     spec.write_text(spec.read_text().replace('file = "gap.csv"', 'file = "gap.csv"\nresample = true'))
+    lines = []
     with pytest.warns(UserWarning, match="1 gap"):
-        res = identify_file(spec)
+        res = identify_file(spec, say=lines.append)
+    assert any("no longer determine" in line for line in lines), lines
+    assert res.diagnostics["records"]["gap.csv"]["standstill"]["band_sensitive_left_out"] == 0
     for key, true in (*TWIST.items(), ("sensors.torque_offset@gap.csv", 0.2)):
         v = res.parameters[key]
         assert abs(v["estimate"] - true) < 3.0 * v["std_error"], (key, v)
@@ -191,14 +195,18 @@ def test_a_gap_in_the_log_across_the_peak_of_the_torque_ramp_is_bridged(tmp_path
 @pytest.mark.slow
 def test_a_record_of_other_sign_bands_is_fitted_again_without_the_motors_standstills(tmp_path, capsys):
     """A 16 s record made with other zero-speed bands (N·twist_rate_band/motor_speed_band 1.8 against the
-    replay's 1.2) differs from the replay only while the motor stands at a load reversal, where the law
+    replay's 1.2) differs from the replay most while the motor stands at a load reversal, where the law
     leaves the torque's split between the hysteresis branch and the mesh friction to that ratio.  Fitted
     over them (standstill = 'fit') the residual there is far above the rest's, a warning names the
     option, and K_st misses by more than 3 statistical standard errors; by default ('auto') that check
-    sends the fit round again without those samples: K1 and K_st within 3 standard errors, the residual
-    its noise, no warning.  A record of the replay's own bands is fitted once, over every sample.
-    Measured: fitted over them, residual 237 times the noise, z = −4.1 (K1) and −4.4 (K_st); again
-    without 78 of 200 compared samples, 1.16 times the noise, z = +1.15 and −1.09."""
+    sends the fit round again without those samples, and once more without the samples the sign bands
+    still move (BAND_SENSITIVE_NOISE: the motor breaking free, slowing to a reversal, crossing zero
+    torque): K1 and K_st within 3 standard errors, the twist-rate band's term below half K1's standard
+    error, the residual its noise, no warning.  A record of the replay's own bands is fitted once, over
+    every sample.  Measured: fitted over them, residual 237 times the noise, z = −4.1 (K1) and −4.4 (K_st);
+    without the 78 of 200 compared samples at the standstills, z = +1.15 and −1.09, the band's term 3.2
+    of K1's standard error; without 66 more, z = −1.01 and −2.87 (the encoder's zero the same in every
+    draw, so one draw of its count errors), the band's term 0.05."""
     def z(res, key):
         v = res.parameters[key]
         return (v["estimate"] - TWIST[key]) / v["std_error"]
@@ -218,8 +226,11 @@ def test_a_record_of_other_sign_bands_is_fitted_again_without_the_motors_standst
     assert still["left_out"] and max(still["first_fit_residual_ratio"].values()) > 100.0
     assert 0.2 < still["samples"] / still["compared"] < 0.45, still
     assert any("fitting again without those samples" in line for line in lines)
+    assert still["band_sensitive_left_out"] > 20 and any("more compared samples left out" in line for line in lines)
     assert not any(line.startswith("warning:") and "standstill" in line for line in lines)
     assert abs(z(out, K1)) < 3.0 and abs(z(out, "harmonic_drive.hysteresis_coeff")) < 3.0
+    k1 = out.parameters[K1]
+    assert k1["uncertainty_parts"]["numerics: solver.twist_rate_band"] < 0.5 * k1["std_error"], k1
     assert torque(out, "out") < 1.5 and out.diagnostics["passed"], out.diagnostics["warnings"]
     own = identify_file(_twist(tmp_path, "own", period=8.0, cycles=2))
     still = own.diagnostics["records"]["own.csv"]["standstill"]

@@ -187,6 +187,7 @@ def standstill_check(m, residual: np.ndarray) -> dict | None:
            "rule": f"compared samples within {STUCK_REACH_CUTOFFS:g} cutoff periods of a low-passed motor speed "
                    f"below {STUCK_FRACTION:g} of its median (options.standstill)"}
     if m.standstill_left_out:
+        out["band_sensitive_left_out"] = int(m.band_sensitive.size)
         return out
     ratios = {}
     for c, sl in m.channel_slices():

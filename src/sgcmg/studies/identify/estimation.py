@@ -38,7 +38,7 @@ from .spec import IdentifySpec
 
 __all__ = ["KeyInfo", "Problem", "candidate_keys", "consider", "held_reason", "larger_move", "model_error_covariance",
            "polish", "priority_order", "structural_confounding", "ANALYSIS_STEP", "DEFAULT_BOUND_FACTOR",
-           "NUMERICS_KEYS", "POLISH_STEPS", "POLISH_TOLERANCE", "Z95"]
+           "BAND_SENSITIVE_NOISE", "NUMERICS_KEYS", "POLISH_STEPS", "POLISH_TOLERANCE", "Z95"]
 
 #: Default bounds: the schema's range, and within a factor of the prior each way.
 DEFAULT_BOUND_FACTOR = 10.0
@@ -53,6 +53,15 @@ POLISH_TOLERANCE = 0.1
 #: The implementation choices whose uncertainty widens the intervals (``numerics_uncertainty``): the
 #: zero-speed bands of the friction and hysteresis signs.
 NUMERICS_KEYS = ("solver.twist_rate_band", "solver.motor_speed_band", "solver.bearing_speed_band")
+#: A compared sample that a sign band ``numerics_uncertainty`` times wider or narrower moves by more than this
+#: fraction of its signal's noise, at the optimum, depends on the implementation's choice of band
+#: (:meth:`Problem.band_sensitive`).  On torque–twist records of other numerics (bands 3, 2 and 2 times the
+#: replay's) such samples lie in the half second after the motor breaks free, as it slows to a load reversal
+#: and where the torque crosses zero.  Left out besides the standstills, on 10 records: at 0.3 (44 more of 200)
+#: K_st's interval held the truth in 6, the deviations left (0.2-0.27 of the noise, their sign the branch's)
+#: passing to it; at 0.2 in 9; at 0.15 (64 more) K1, K_st and the offset in 10, 10 and 9 (0, 9 and 10 with the
+#: standstills alone); at 0.1 (76 more) K1's in 7, its standard error from 46 compared samples too small.
+BAND_SENSITIVE_NOISE = 0.15
 #: 95 % two-sided quantile of the normal distribution.
 Z95 = 1.959963984540054
 
@@ -349,6 +358,22 @@ class Problem:
             if sides:
                 cols[key] = sides
         return cols
+
+    def band_sensitive(self, columns: dict) -> list[np.ndarray]:
+        """Per model, the compared samples (indices, ascending) where a side of ``columns``
+        (:meth:`numerics_columns`) moves a compared signal by more than :data:`BAND_SENSITIVE_NOISE` of its noise."""
+        out, first = [], 0
+        for m in self.models:
+            worst = np.zeros(max((c.mask.size for c in m.channels), default=0))
+            for sides in columns.values():
+                for col in sides:
+                    for c, sl in m.channel_slices():
+                        idx = np.flatnonzero(c.mask)
+                        moved = np.abs(col[first + sl.start:first + sl.stop]) * c.sigma / c.noise
+                        worst[idx] = np.maximum(worst[idx], moved)
+            out.append(np.flatnonzero(worst > BAND_SENSITIVE_NOISE))
+            first += m.size
+        return out
 
     def resolve_steps(self, z: np.ndarray, refine: bool = True) -> list[dict]:
         """Per model, the plant steps per tick that resolve its record at z, and how far twice as many move

@@ -65,6 +65,7 @@ from .diagnostics import ALPHA as DIAGNOSTIC_ALPHA
 from .diagnostics import residual_diagnostics
 from .estimation import (
     ANALYSIS_STEP,
+    BAND_SENSITIVE_NOISE,
     Z95,
     KeyInfo,
     Problem,
@@ -115,11 +116,12 @@ def identify_spec(spec: IdentifySpec, *, say: Callable[[str], None] | None = Non
             if rec.resample:
                 say(f"{exp.label}: {rec.resample['note']}")
 
-        def build(leave_out: set) -> list:
+        def build(leave_out: set, sensitive: dict | None = None) -> list:
             # Each signal weighted by its noise, or by its residual where the model matches it less well:
             # the model error is a term of the total intervals, not a floor under the weights.
             models = [ExperimentModel(exp, rec, spec.base, exact_quantisation=spec.options["exact_quantisation"],
-                                      leave_out_standstill=mode == "leave_out" or exp.label in leave_out)
+                                      leave_out_standstill=mode == "leave_out" or exp.label in leave_out,
+                                      band_sensitive=(sensitive or {}).get(exp.label))
                       for exp, rec in records]
             for m in models:
                 if m.standstill_left_out:
@@ -146,6 +148,25 @@ def identify_spec(spec: IdentifySpec, *, say: Callable[[str], None] | None = Non
                 f"are not the replay's, they can move the estimates beyond the statistical intervals elsewhere "
                 f"too: the total intervals' 'numerics' terms hold the bands'")
         result = _identify(spec, build(set(flagged)), say, threads, t_start)
+        # Where the stuck state differs, so may the motion the bands touch besides it: those samples go too.
+        sensitive = {label: e["standstill"]["band_sensitive"]["samples"] for label, e in
+                     result.diagnostics["records"].items()
+                     if label in flagged and e.get("standstill", {}).get("band_sensitive", {}).get("samples")}
+        if sensitive:
+            for label, found in sensitive.items():
+                say(f"{label}: {len(found)} more compared samples left out, where a sign band "
+                    f"{spec.options['numerics_uncertainty']:g} times wider or narrower moves a signal by more than "
+                    f"{BAND_SENSITIVE_NOISE:g} of its noise (the motor breaking free, slowing to a reversal or "
+                    f"crossing zero torque); fitting again")
+            third = _identify(spec, build(set(flagged), sensitive), say, threads, t_start)
+            # On a short record the rest may no longer determine a key: then the standstills alone go.
+            lost = [k for k, v in result.parameters.items()
+                    if v["identified"] and not third.parameters.get(k, {}).get("identified")]
+            if lost:
+                say(f"note: without those samples the records no longer determine {', '.join(lost)}; the fit "
+                    f"without the standstills alone is kept")
+            else:
+                result = third
         for label, still in flagged.items():
             result.diagnostics["records"][label]["standstill"]["first_fit_residual_ratio"] = still["residual_ratio"]
         return result
@@ -177,14 +198,19 @@ def _identify(spec: IdentifySpec, models: list, say, threads, t_start) -> Identi
         iterations, nfev = iterations + passes[0], nfev + passes[1]
         converged, message = passes[2], passes[3]
 
-    z, r, noise, cov, cols, s2, parameters = _uncertainty(problem, spec, keys, z, J, kept, dropped, timing)
+    z, r, noise, cov, cols, s2, parameters, numerics = _uncertainty(problem, spec, keys, z, J, kept, dropped, timing)
     cost = 0.5 * float(r @ r)
     values = problem.values(z)
     diagnostics, warnings = residual_diagnostics(fitted, r)
     for line in warnings:
         say(f"warning: {line}")
-    for m, step in zip(fitted, steps):
+    for m, step, found in zip(fitted, steps, problem.band_sensitive(numerics)):
         diagnostics.setdefault(m.label, {})["step"] = step
+        if m.standstill_left_out and "standstill" in diagnostics[m.label]:
+            diagnostics[m.label]["standstill"]["band_sensitive"] = {
+                "samples": found.tolist(), "times": m.t[found[found < m.t.size]].tolist(),
+                "rule": f"compared samples a sign band {spec.options['numerics_uncertainty']:g} times wider or "
+                        f"narrower moves by more than {BAND_SENSITIVE_NOISE:g} of a signal's noise, at this optimum"}
         moved = {name: v for name, v in step["channels"].items() if v["ratio"] > 1.0}
         if moved:
             name, v = max(moved.items(), key=lambda item: item[1]["ratio"])
@@ -414,13 +440,14 @@ def _uncertainty(problem: Problem, spec: IdentifySpec, keys: list[KeyInfo], z: n
     cov_stat = noise.covariance
     parts = {"model error": model_error_covariance(problem, Jk, spec.options["model_error"])} if cols else {}
     held = [names.index(k) for k, v in dropped.items() if v["reason"] != "no effect" and k not in spec.consider]
+    factor, numerics = spec.options["numerics_uncertainty"], {}
     if cols:
         for col, i in zip(J[:, held].T, held):
             parts[f"prior: {names[i]}"] = consider(np.zeros_like(cov_stat), Jk, col[:, None],
                                                    spec.options["prior_uncertainty"])
-        factor = spec.options["numerics_uncertainty"]
         if factor > 1.0:
-            for name, sides in problem.numerics_columns(z, factor).items():
+            numerics = problem.numerics_columns(z, factor)
+            for name, sides in numerics.items():
                 parts[f"numerics: {name}"] = larger_move(cov_stat, Jk, sides)
         for name, col in problem.consider_columns(z, spec.consider).items():
             parts[f"consider: {name}"] = consider(np.zeros_like(cov_stat), Jk, col[:, None], 1.0)
@@ -447,7 +474,7 @@ def _uncertainty(problem: Problem, spec: IdentifySpec, keys: list[KeyInfo], z: n
                 "uncertainty_parts": {"statistical": float(se_stat[j]),
                                       **{name: float(v[j]) for name, v in part_se.items()}}})
         parameters[k.key] = entry
-    return z, r, noise, cov, cols, s2, parameters
+    return z, r, noise, cov, cols, s2, parameters, numerics
 
 
 def _replays(models: list, keys: list[KeyInfo], values: dict, prior: Params, identified: Params, threads,

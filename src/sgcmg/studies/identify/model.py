@@ -127,10 +127,16 @@ class ExperimentModel:
     record : Record
     base : Params
         The prior (the experiment's ``set`` is applied here).
+    leave_out_standstill : bool
+        Leave the compared samples near the motor's standstills (:meth:`_standstill`) out of every channel.
+    band_sensitive : int array, optional
+        Compared samples (indices) left out with them, where another implementation's sign bands move a
+        compared signal beyond a fraction of its noise.
     """
 
     def __init__(self, exp: ExperimentSpec, record: Record, base: Params, exact_quantisation: bool = False,
-                 model_error: float = 0.0, leave_out_standstill: bool = False):
+                 model_error: float = 0.0, leave_out_standstill: bool = False,
+                 band_sensitive: np.ndarray | None = None):
         self.exp = exp
         #: Fraction of each compared signal's RMS below which its weight does not go (the part no replay
         #: reproduces, however small the sensor noise).
@@ -182,6 +188,10 @@ class ExperimentModel:
         #: Whether they are left out of every channel.
         self.standstill_left_out = bool(leave_out_standstill and self.standstill is not None
                                         and self.standstill.any())
+        #: Compared samples left out besides the standstills, where the sign bands' choice moves a signal
+        #: (:meth:`~sgcmg.studies.identify.estimation.Problem.band_sensitive`; only with the standstills).
+        self.band_sensitive = (np.asarray(band_sensitive, dtype=int) if band_sensitive is not None
+                               and self.standstill_left_out else np.zeros(0, dtype=int))
         self.channels = self._channels()
         #: Simulated signals the replay keeps: the compared ones, and the gimbal angle a holdout is judged on.
         self.signals = sorted({c.channel.source for c in self.channels} | {"gimbal_angle"})
@@ -242,6 +252,7 @@ class ExperimentModel:
             mask = ~_widened(~ok, int(2 * fs / self.cutoff) + 1)[::self.decimation][:processed.size]
         if self.standstill_left_out:
             mask &= ~self.standstill[:processed.size]
+            mask[self.band_sensitive[self.band_sensitive < mask.size]] = False
         if ch.source in exp.noise:
             sigma, source = exp.noise[ch.source], "stated"
         elif ch.source in ("motor_angle", "gimbal_angle"):
