@@ -183,7 +183,7 @@ def test_a_gap_in_the_log_across_the_peak_of_the_torque_ramp_is_bridged(tmp_path
     lines = []
     with pytest.warns(UserWarning, match="1 gap"):
         res = identify_file(spec, say=lines.append)
-    assert any("no longer determine" in line for line in lines), lines
+    assert any("do not determine" in line for line in lines), lines
     assert res.diagnostics["records"]["gap.csv"]["standstill"]["band_sensitive_left_out"] == 0
     for key, true in (*TWIST.items(), ("sensors.torque_offset@gap.csv", 0.2)):
         v = res.parameters[key]

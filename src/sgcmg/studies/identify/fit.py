@@ -159,11 +159,11 @@ def identify_spec(spec: IdentifySpec, *, say: Callable[[str], None] | None = Non
                     f"{BAND_SENSITIVE_NOISE:g} of its noise (the motor breaking free, slowing to a reversal or "
                     f"crossing zero torque); fitting again")
             third = _identify(spec, build(set(flagged), sensitive), say, threads, t_start)
-            # On a short record the rest may no longer determine a key: then the standstills alone go.
+            # On a short record the rest may not determine a key: then the standstills alone go.
             lost = [k for k, v in result.parameters.items()
                     if v["identified"] and not third.parameters.get(k, {}).get("identified")]
             if lost:
-                say(f"note: without those samples the records no longer determine {', '.join(lost)}; the fit "
+                say(f"note: without those samples the records do not determine {', '.join(lost)}; the fit "
                     f"without the standstills alone is kept")
             else:
                 result = third
