@@ -13,9 +13,19 @@ import math
 import numpy as np
 import pytest
 
-from identify_helpers import NOISE, OTHER_NUMERICS, TRUTH, add_to_column, ar1_series, record, truth_params, write_spec
+from identify_helpers import (
+    NOISE,
+    OTHER_NUMERICS,
+    TRUTH,
+    add_to_column,
+    ar1_series,
+    gains,
+    record,
+    truth_params,
+    write_spec,
+)
 from sgcmg.cli import main
-from sgcmg.params import with_overrides
+from sgcmg.params import preset, with_overrides
 from sgcmg.sim.records import read_columns, write_columns
 from sgcmg.studies.identify import identify_file
 
@@ -133,6 +143,40 @@ def test_the_replay_refines_a_plant_step_that_does_not_resolve_the_standstills(t
     assert (step["substeps"], step["refined"]) == (1, 2) and not step["resolved"], step
     assert step["channels"]["flexspline_torque"]["ratio"] > 10.0, step
     assert any(line.startswith("note: kept.csv") and '"solver.substeps" = 2' in line for line in lines), lines
+
+
+def test_a_replay_step_too_coarse_for_the_intervals_is_named_and_its_term_is_the_bias(tmp_path):
+    """A 12 s friction record made at two plant steps per tick (ideal encoders, so that the bench resolves it), the
+    replay at one: twice as many move no compared signal beyond its noise, so the replay keeps one step, yet
+    summed over the record that step error moves the estimates by several statistical standard errors.  The
+    term ``numerics: solver.substeps@f.csv`` of the total intervals, the move from one step to two, is then
+    each key's error to within 0.7-1.4 times (for the keys it moves by more than 3 standard errors), the
+    total intervals hold the truth, and a warning names the key and the step to give.  Measured: K1 23.3
+    standard errors off, the term 24.7; the bearing Coulomb torque 7.8 and 8.2."""
+    ideal = {"sensors.motor_encoder_bits": 0, "sensors.gimbal_encoder_bits": 0}
+    p = with_overrides(truth_params(), ideal)
+    record(tmp_path, "f.csv", "friction", p, rates_deg_s=[0.05, 0.2, 1.0], step_duration=2.0)
+    truth = {**TRUTH, "sensors.current_offset@f.csv": 0.01, "sensors.torque_offset@f.csv": 0.2}
+    lines = []
+    res = identify_file(write_spec(tmp_path, [{"kind": "friction", "file": "f.csv", "set": {**gains(p), **ideal},
+                                               "noise": NOISE}]), say=lines.append)
+    step = res.diagnostics["records"]["f.csv"]["step"]
+    assert step["substeps"] == 1 and step["resolved"], step   # the case: every sample within its noise
+    prior, checked = preset("seed-harmonic"), 0
+    for key, v in res.parameters.items():
+        if not v["identified"]:
+            continue
+        true = truth[key] if key in truth else prior.get(key)
+        term = v["uncertainty_parts"]["numerics: solver.substeps@f.csv"]
+        assert math.isclose(step["estimate_move"][key], term / v["std_error"], rel_tol=1e-9)
+        assert v["ci95_total"][0] <= true <= v["ci95_total"][1], (key, v)
+        if term > 3.0 * v["std_error"]:
+            checked += 1
+            assert 0.7 < abs(v["estimate"] - true) / term < 1.4, (key, v["estimate"], true, term)
+    assert checked >= 4, step["estimate_move"]
+    assert not res.diagnostics["passed"]
+    assert any(line.startswith("warning: record f.csv: twice the replay's plant steps (2 per tick) move "
+                               "harmonic_drive.stiffness") and '"solver.substeps" = 2' in line for line in lines), lines
 
 
 def test_a_wrong_torque_constant_is_named_and_considering_it_covers_the_truth(tmp_path):

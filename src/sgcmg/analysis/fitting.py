@@ -948,11 +948,13 @@ def ljung_box(x: np.ndarray, lags: int, fitted: int = 0) -> tuple[float, float]:
     (Ljung & Box, Biometrika 65, 1978); a small p-value says x is not white.
     """
     x = np.asarray(x, dtype=float)
-    x = x - x.mean()
     n = x.size
-    den = float(x @ x)
     lags = min(lags, n - 2)
-    if lags < 1 or den == 0.0:
+    if lags < 1:
+        return 0.0, 1.0
+    x = x - x.mean()
+    den = float(x @ x)
+    if den == 0.0:
         return 0.0, 1.0
     rho = np.array([x[k:] @ x[:-k] for k in range(1, lags + 1)]) / den
     q = float(n * (n + 2) * np.sum(rho**2 / (n - np.arange(1, lags + 1))))

@@ -38,7 +38,7 @@ from .spec import IdentifySpec
 
 __all__ = ["KeyInfo", "Problem", "candidate_keys", "consider", "held_reason", "larger_move", "model_error_covariance",
            "polish", "priority_order", "structural_confounding", "ANALYSIS_STEP", "DEFAULT_BOUND_FACTOR",
-           "BAND_SENSITIVE_NOISE", "NUMERICS_KEYS", "POLISH_STEPS", "POLISH_TOLERANCE", "Z95"]
+           "BAND_SENSITIVE_NOISE", "NUMERICS_KEYS", "POLISH_STEPS", "POLISH_TOLERANCE", "STEP_MOVE_LIMIT", "Z95"]
 
 #: Default bounds: the schema's range, and within a factor of the prior each way.
 DEFAULT_BOUND_FACTOR = 10.0
@@ -62,6 +62,10 @@ NUMERICS_KEYS = ("solver.twist_rate_band", "solver.motor_speed_band", "solver.be
 #: passing to it; at 0.2 in 9; at 0.15 (64 more) K1, K_st and the offset in 10, 10 and 9 (0, 9 and 10 with the
 #: standstills alone); at 0.1 (76 more) K1's in 7, its standard error from 46 compared samples too small.
 BAND_SENSITIVE_NOISE = 0.15
+#: A replay whose twice as many plant steps per tick move an estimated key by more than this many of its
+#: statistical standard errors (:meth:`Problem.step_columns`) is named in a warning: its step error is then
+#: a bias the statistical interval does not hold.
+STEP_MOVE_LIMIT = 1.0
 #: 95 % two-sided quantile of the normal distribution.
 Z95 = 1.959963984540054
 
@@ -159,7 +163,8 @@ def candidate_keys(spec: IdentifySpec, fitted: list) -> list[KeyInfo]:
     for m in fitted:
         for off in dict.fromkeys(c.offset for c in m.channels if c.offset):
             ch = next(c for c in m.channels if c.offset == off)
-            scale = max(ch.raw_noise, 1e-2 * float(np.sqrt(np.mean(ch.record[ch.mask] ** 2))), 1e-12)
+            seen = ch.record[ch.mask]
+            scale = max(ch.raw_noise, 1e-2 * float(np.sqrt(np.mean(seen ** 2))) if seen.size else 0.0, 1e-12)
             unit = "A" if off.startswith("sensors.current") else "N·m"
             keys.append(KeyInfo(off, 0.0, 0.0, scale, -math.inf, math.inf, unit, "offset"))
     keys += [_plant_key(k, "nuisance", base, spec.bounds) for k in nuisance]
@@ -443,6 +448,35 @@ class Problem:
                                          origin=f"{m.fixed.source}, {e['substeps']} plant steps per tick")
                 self._cache = {}
         return entries
+
+    def step_columns(self, z: np.ndarray) -> dict:
+        """Per model, the change of the weighted residuals (all models', zero outside its own) when its replay
+        takes twice its plant steps per tick, at z: ``{label: column}``, for the consider covariance
+        (:func:`consider`); a model whose finer run stops is left out.
+
+        For an integrator that converges, the change from n to 2n steps is about the n-step replay's error
+        against the exact solution (RK4: 15/16 of it), so its move of the estimates is the step's part of their
+        error.  A change below the noise on every sample can still move an estimate by several standard errors,
+        summed over the record: on a 30 s friction record made at 4 steps per tick, the replay at 2 (its
+        signals moved by less than their noise) put the bearing Coulomb torque and K1 5.9 and 18 standard
+        errors off, at 4 within 0.7.
+        """
+        values = self.values(z)
+        twins = []
+        for m in self.models:
+            twin = copy.copy(m)
+            twin.fixed = with_overrides(m.fixed, {"solver.substeps": 2 * m.fixed.solver.substeps},
+                                        origin="step check")
+            twins.append(twin)
+        r0 = self.residual_at(z)
+        cols, first = {}, 0
+        for m, sim in zip(self.models, self.simulate([values], models=twins)[0]):
+            if sim is not None:
+                col = np.zeros_like(r0)
+                col[first:first + m.size] = m.residuals(sim, values) - r0[first:first + m.size]
+                cols[m.label] = col
+            first += m.size
+        return cols
 
     def consider_columns(self, z: np.ndarray, sigmas: dict) -> dict:
         """The change of the weighted residuals when each considered key moves by one sigma (half the

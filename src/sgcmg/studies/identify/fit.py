@@ -66,6 +66,7 @@ from .diagnostics import residual_diagnostics
 from .estimation import (
     ANALYSIS_STEP,
     BAND_SENSITIVE_NOISE,
+    STEP_MOVE_LIMIT,
     Z95,
     KeyInfo,
     Problem,
@@ -202,10 +203,18 @@ def _identify(spec: IdentifySpec, models: list, say, threads, t_start) -> Identi
     cost = 0.5 * float(r @ r)
     values = problem.values(z)
     diagnostics, warnings = residual_diagnostics(fitted, r)
+    moves = _step_moves(fitted, parameters)
+    for m, step in zip(fitted, steps):
+        key, move = max(moves[m.label].items(), key=lambda item: item[1], default=(None, 0.0))
+        if move > STEP_MOVE_LIMIT:
+            warnings.append(f"record {m.label}: twice the replay's plant steps ({step['refined']} per tick) move {key} "
+                            f"by {move:.3g} statistical standard errors, which its statistical interval does not "
+                            f"hold (the total interval's 'numerics: solver.substeps' term does); give "
+                            f"\"solver.substeps\" = {step['refined']} or more in the experiment's set")
     for line in warnings:
         say(f"warning: {line}")
     for m, step, found in zip(fitted, steps, problem.band_sensitive(numerics)):
-        diagnostics.setdefault(m.label, {})["step"] = step
+        diagnostics.setdefault(m.label, {})["step"] = {**step, "estimate_move": moves[m.label]}
         if m.standstill_left_out and "standstill" in diagnostics[m.label]:
             diagnostics[m.label]["standstill"]["band_sensitive"] = {
                 "samples": found.tolist(), "times": m.t[found[found < m.t.size]].tolist(),
@@ -256,6 +265,17 @@ def _identify(spec: IdentifySpec, models: list, say, threads, t_start) -> Identi
         arrays=arrays, derived=derived,
         records={m.label: {"samples": int(m.record.t.size), "sample_rate_hz": m.record.fs,
                            "resample": m.record.resample} for m in models})
+
+
+def _step_moves(fitted: list, parameters: dict) -> dict:
+    """Per record, how far twice its replay's plant steps move each estimated key, in statistical standard
+    errors (the ``numerics: solver.substeps@label`` part of its total interval over its ``std_error``)."""
+    out = {}
+    for m in fitted:
+        part = f"numerics: solver.substeps@{m.label}"
+        out[m.label] = {k: v["uncertainty_parts"][part] / v["std_error"] for k, v in parameters.items()
+                        if v["identified"] and v["std_error"] and part in v["uncertainty_parts"]}
+    return out
 
 
 def _resolve_steps(problem: Problem, z: np.ndarray, refine: bool, timing: dict, say) -> tuple[list[dict], bool]:
@@ -449,6 +469,10 @@ def _uncertainty(problem: Problem, spec: IdentifySpec, keys: list[KeyInfo], z: n
             numerics = problem.numerics_columns(z, factor)
             for name, sides in numerics.items():
                 parts[f"numerics: {name}"] = larger_move(cov_stat, Jk, sides)
+        t0 = time.perf_counter()
+        for label, col in problem.step_columns(z).items():
+            parts[f"numerics: solver.substeps@{label}"] = consider(np.zeros_like(cov_stat), Jk, col[:, None], 1.0)
+        timing["step_check_s"] = timing.get("step_check_s", 0.0) + time.perf_counter() - t0
         for name, col in problem.consider_columns(z, spec.consider).items():
             parts[f"consider: {name}"] = consider(np.zeros_like(cov_stat), Jk, col[:, None], 1.0)
     cov_z = cov_stat + sum(parts.values()) if cols else cov_stat
@@ -510,7 +534,8 @@ def _replays(models: list, keys: list[KeyInfo], values: dict, prior: Params, ide
             for c in m.channels:
                 off = values.get(c.offset, 0.0) if c.offset else 0.0
                 d = (c.record - ident_sim[0][c.channel.name] - off)[c.mask]
-                residuals[m.label][c.channel.name] = float(np.sqrt(np.mean(d**2)))
+                if d.size:
+                    residuals[m.label][c.channel.name] = float(np.sqrt(np.mean(d**2)))
         weights[m.label] = {c.channel.name: {"noise": c.noise, "sigma": c.sigma, "per_sample_noise": c.raw_noise,
                                              "noise_source": c.noise_source, "unit": c.channel.unit}
                             for c in m.channels}
