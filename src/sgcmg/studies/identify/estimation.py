@@ -400,12 +400,7 @@ class Problem:
             todo = [(j, n) for j, n in dict.fromkeys(pairs) if (j, n) not in runs]
             if not todo:
                 return
-            twins = []
-            for j, n in todo:
-                twin = copy.copy(self.models[j])
-                if n != twin.fixed.solver.substeps:
-                    twin.fixed = with_overrides(twin.fixed, {"solver.substeps": n}, origin="step check")
-                twins.append(twin)
+            twins = [_at_substeps(self.models[j], n) for j, n in todo]
             for (j, n), sim in zip(todo, self.simulate([values], models=twins)[0]):
                 runs[(j, n)] = sim
 
@@ -462,12 +457,7 @@ class Problem:
         errors off, at 4 within 0.7.
         """
         values = self.values(z)
-        twins = []
-        for m in self.models:
-            twin = copy.copy(m)
-            twin.fixed = with_overrides(m.fixed, {"solver.substeps": 2 * m.fixed.solver.substeps},
-                                        origin="step check")
-            twins.append(twin)
+        twins = [_at_substeps(m, 2 * m.fixed.solver.substeps) for m in self.models]
         r0 = self.residual_at(z)
         cols, first = {}, 0
         for m, sim in zip(self.models, self.simulate([values], models=twins)[0]):
@@ -677,6 +667,14 @@ def priority_order(keys: list) -> list[int]:
     plant nuisances; of two that are confounded the later is held at its prior."""
     return ([i for i, k in enumerate(keys) if k.role == "requested"] + [i for i, k in enumerate(keys) if k.offset]
             + [i for i, k in enumerate(keys) if k.role == "nuisance"])
+
+
+def _at_substeps(model, n: int):
+    """A copy of an experiment's model whose replay takes ``n`` plant steps per tick (for the step checks)."""
+    twin = copy.copy(model)
+    if n != twin.fixed.solver.substeps:
+        twin.fixed = with_overrides(twin.fixed, {"solver.substeps": n}, origin="step check")
+    return twin
 
 
 def consider(cov: np.ndarray, J_kept: np.ndarray, J_held: np.ndarray, uncertainty: float) -> np.ndarray:
